@@ -1,0 +1,210 @@
+"""Contact laws as pure vectorised functions (paper Eqs. 4, 5, 6, 12, 13).
+
+Every function works on arrays of contacts: scalars per contact have shape
+(n,), vectors shape (n, 3). No Python loop over contacts. The pipeline, for a
+wall contact as for a particle pair, is::
+
+    geometry (overlap, normal, overlap_rate, tangential_velocity)
+      -> normal_force (elastic and damping parts)
+      -> friction_force (Coulomb)
+      -> contact_torque
+      -> sum_per_particle (np.bincount scatter-add)
+
+Sign conventions: ``normal`` is the unit vector from particle i to its
+partner j (the paper's n_ij; for a wall, from the particle centre towards
+the wall). ``overlap`` delta > 0 means contact (Eqs. 6-8). ``overlap_rate``
+is d(delta)/dt, positive while approaching. The normal force *magnitude*
+f_n = f_elastic + f_damping pushes i along -normal. ``tangential_velocity``
+is the velocity of i's contact point relative to j's, minus its normal part.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+#: Tangential effective mass of two rolling uniform spheres is (2/7) m_eff:
+#: 1/m_t = (1/m_i + 1/m_j) (1 + r^2 m/I) with I = (2/5) m r^2.
+ROLLING_SPHERE_MASS_FACTOR = 2.0 / 7.0
+
+
+def damping_coefficient(alpha, m_eff, k_n):
+    """Tsuji damping coefficient c_n = alpha sqrt(m_eff k_n), in N s m^(-5/4).
+
+    ``alpha`` dimensionless, ``m_eff`` in kg (m_i m_j/(m_i + m_j); m for a
+    wall), ``k_n`` in N/m^1.5. Multiplies delta^(1/4) d(delta)/dt in Eq. (4).
+    Broadcasts.
+    """
+    return np.asarray(alpha, float) * np.sqrt(np.asarray(m_eff, float) * np.asarray(k_n, float))
+
+
+def normal_force(overlap, overlap_rate, k_n, c_n, no_attraction=False):
+    """Normal contact force of the paper's Eq. (4), split into its two parts.
+
+    f_elastic = k_n delta^(3/2) and f_damping = c_n delta^(1/4) d(delta)/dt,
+    in N, for ``overlap`` delta (m), ``overlap_rate`` (m/s), ``k_n``
+    (N/m^1.5) and ``c_n`` (N s m^(-5/4), see :func:`damping_coefficient`).
+    All broadcast; contacts with delta <= 0 get exactly zero force.
+
+    ``no_attraction=True`` clamps the total at zero: where the damping part
+    would make f_elastic + f_damping negative (separating fast), f_damping is
+    set to -f_elastic. The damping part's power f_damping * overlap_rate is
+    never negative in either convention, so damping never creates energy.
+
+    Returns ``(f_elastic, f_damping)``; the magnitude along -normal on
+    particle i is their sum.
+    """
+    overlap = np.asarray(overlap, float)
+    delta = np.maximum(overlap, 0.0)
+    f_elastic = np.asarray(k_n, float) * delta * np.sqrt(delta)
+    f_damping = np.asarray(c_n, float) * np.sqrt(np.sqrt(delta)) * np.asarray(overlap_rate, float)
+    f_damping = np.where(overlap > 0.0, f_damping, 0.0)
+    if no_attraction:
+        f_damping = np.maximum(f_damping, -f_elastic)
+    return f_elastic, f_damping
+
+
+def stable_slip_speed(f_n, mu, m_t, dt):
+    """Slip speed below which full Coulomb friction would reverse the slip in one step.
+
+    s = mu f_n dt / m_t (m/s), for normal force ``f_n`` (N), friction
+    coefficient ``mu``, tangential effective mass ``m_t`` (kg; (2/7) m_eff for
+    rolling spheres, see ROLLING_SPHERE_MASS_FACTOR) and time step ``dt`` (s).
+    Used as ``slip_speed`` in :func:`friction_force`, it makes the
+    regularised law the implicit (backward-Euler) Coulomb law: below s the
+    force is exactly the one that stops the slip within the step, above s it
+    is full Coulomb sliding. Broadcasts.
+    """
+    return np.asarray(mu, float) * np.maximum(np.asarray(f_n, float), 0.0) * dt / np.asarray(m_t, float)
+
+
+def friction_force(f_n, tangential_velocity, mu, slip_speed):
+    """Coulomb friction of the paper's Eq. (5), regularised at small slip speed.
+
+    f_t = -mu f_n v_t / max(|v_t|, slip_speed)   (N, shape (n, 3))
+
+    ``f_n`` (N, shape (n,)) is the total normal force; a negative value
+    (attraction, allowed by Eq. 4 taken literally) is treated as zero, so
+    friction never uses a negative normal force. ``tangential_velocity`` v_t
+    (m/s, shape (n, 3)), ``mu`` (>= 0) and ``slip_speed`` (m/s, > 0, scalar or
+    (n,)) broadcast.
+
+    Above ``slip_speed`` this is pure Coulomb sliding, |f_t| = mu f_n. Below
+    it the force falls linearly to zero with |v_t|, so it is continuous, is 0
+    at v_t = 0 (no direction is invented), never exceeds mu f_n and always
+    opposes v_t: friction never creates energy. See :func:`stable_slip_speed`
+    for the slip speed that makes this the implicit Coulomb law.
+    """
+    f_n = np.maximum(np.asarray(f_n, float), 0.0)
+    v_t = np.asarray(tangential_velocity, float)
+    speed = np.sqrt(np.einsum("...i,...i->...", v_t, v_t))
+    denom = np.maximum(speed, slip_speed)
+    scale = np.divide(np.asarray(mu, float) * f_n, denom,
+                      out=np.zeros(np.broadcast(f_n, denom).shape), where=denom > 0.0)
+    return -scale[..., None] * v_t
+
+
+def contact_torque(radius, normal, f_t):
+    """Torque of a tangential force about a sphere's centre, paper Eq. (13).
+
+    T = r n x f_t (N m, shape (n, 3)) for radius ``r`` (m, (n,) or scalar),
+    unit ``normal`` n towards the contact point and ``f_t`` (N, (n, 3)).
+    """
+    return np.asarray(radius, float)[..., None] * np.cross(normal, f_t)
+
+
+def sum_per_particle(index, values, n_particles):
+    """Scatter-add contact quantities onto particles, paper Eq. (12).
+
+    ``index`` (n,) int gives the particle of each contact; ``values`` is
+    (n,) or (n, k). Returns (n_particles,) or (n_particles, k), summed with
+    np.bincount (one call per component, no Python loop over contacts).
+    """
+    index = np.asarray(index)
+    values = np.asarray(values, float)
+    if values.ndim == 1:
+        return np.bincount(index, weights=values, minlength=n_particles)
+    return np.stack([np.bincount(index, weights=values[:, k], minlength=n_particles)
+                     for k in range(values.shape[1])], axis=1)
+
+
+class PairGeometry(NamedTuple):
+    """Kinematics of sphere pairs (Eq. 6). Shapes: scalars (n,), vectors (n, 3)."""
+
+    overlap: np.ndarray             #: delta = r_i + r_j - |p_j - p_i| (m)
+    normal: np.ndarray              #: unit vector from i to j
+    overlap_rate: np.ndarray        #: d(delta)/dt (m/s), > 0 approaching
+    tangential_velocity: np.ndarray  #: contact-point velocity of i relative to j, tangential part (m/s)
+
+
+#: Normal used when two centres coincide (|p_j - p_i| = 0): any unit vector is
+#: a valid choice; a fixed one keeps the force finite and deterministic.
+FALLBACK_NORMAL = np.array([0.0, 1.0, 0.0])
+
+
+def pair_geometry(pos_i, pos_j, vel_i, vel_j, omega_i, omega_j, r_i, r_j):
+    """Overlap, normal, overlap rate and tangential velocity of sphere pairs (Eq. 6).
+
+    Positions (m), velocities (m/s) and angular velocities (rad/s) are
+    (n, 3); radii (m) are (n,) or scalars. The contact point of i is
+    p_i + r_i n, so the relative contact-point velocity is
+    v_i - v_j + (r_i w_i + r_j w_j) x n. Coincident centres use
+    FALLBACK_NORMAL, so no NaN is produced.
+    """
+    d = np.asarray(pos_j, float) - np.asarray(pos_i, float)
+    dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+    safe = dist > 0.0
+    normal = np.where(safe[:, None], d / np.where(safe, dist, 1.0)[:, None], FALLBACK_NORMAL)
+    r_i = np.asarray(r_i, float)
+    r_j = np.asarray(r_j, float)
+    overlap = r_i + r_j - dist
+    v_rel = np.asarray(vel_i, float) - np.asarray(vel_j, float)
+    overlap_rate = np.einsum("ij,ij->i", v_rel, normal)
+    spin = np.atleast_1d(r_i)[:, None] * omega_i + np.atleast_1d(r_j)[:, None] * omega_j
+    v_contact = v_rel + np.cross(spin, normal)
+    v_t = v_contact - np.einsum("ij,ij->i", v_contact, normal)[:, None] * normal
+    return PairGeometry(overlap, normal, overlap_rate, v_t)
+
+
+class ContactForces(NamedTuple):
+    """Forces of a set of contacts, with their parts and energy rates.
+
+    Shapes: scalars (n,), vectors (n, 3). ``force`` acts on particle i; its
+    partner j gets -force (Newton's third law). Powers are in W and are >= 0.
+    """
+
+    f_elastic: np.ndarray       #: k_n delta^(3/2) (N)
+    f_damping: np.ndarray       #: c_n delta^(1/4) d(delta)/dt (N), clamped if no_attraction
+    friction: np.ndarray        #: tangential force on i (N, (n, 3))
+    force: np.ndarray           #: total force on i: -(f_elastic + f_damping) normal + friction
+    torque_i: np.ndarray        #: r_i n x friction (N m)
+    torque_j: np.ndarray        #: r_j n x friction (N m): the partner's torque
+    power_damping: np.ndarray   #: f_damping * overlap_rate (W), dissipated by normal damping
+    power_friction: np.ndarray  #: -friction . tangential_velocity (W), dissipated by friction
+
+
+def contact_forces(geometry: PairGeometry, k_n, c_n, mu, slip_speed, r_i, r_j,
+                   no_attraction=False):
+    """Compose the laws for a set of contacts: Eqs. (4), (5) and (13).
+
+    ``geometry`` from :func:`pair_geometry` (or a wall's geometry, with
+    ``r_j`` = 0 as the wall does not rotate), ``k_n`` (N/m^1.5), ``c_n``
+    (N s m^(-5/4)), ``mu`` and ``slip_speed`` (m/s) scalars or (n,). With
+    ``mu`` = 0 the friction and torque work is skipped. Returns
+    :class:`ContactForces`.
+    """
+    f_e, f_d = normal_force(geometry.overlap, geometry.overlap_rate, k_n, c_n, no_attraction)
+    f_n = f_e + f_d
+    force = -f_n[:, None] * geometry.normal
+    power_damping = f_d * geometry.overlap_rate
+    if np.all(np.asarray(mu) == 0.0):
+        zeros3 = np.zeros_like(force)
+        return ContactForces(f_e, f_d, zeros3, force, zeros3, zeros3, power_damping,
+                             np.zeros_like(f_e))
+    f_t = friction_force(f_n, geometry.tangential_velocity, mu, slip_speed)
+    force = force + f_t
+    torque_i = contact_torque(r_i, geometry.normal, f_t)
+    torque_j = contact_torque(r_j, geometry.normal, f_t)
+    power_friction = -np.einsum("ij,ij->i", f_t, geometry.tangential_velocity)
+    return ContactForces(f_e, f_d, f_t, force, torque_i, torque_j, power_damping, power_friction)
