@@ -45,7 +45,7 @@ def check_range(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=Fa
     if hi is not None:
         bad |= (arr >= hi) if hi_open else (arr > hi)
     if np.any(bad):
-        first = arr[bad].flat[0] if arr.ndim else float(arr)
+        first = float(arr[bad].flat[0]) if arr.ndim else float(arr)
         where = "" if arr.ndim == 0 else f" (element {int(np.flatnonzero(bad.ravel())[0])})"
         rng = _describe_range(lo, hi, lo_open, hi_open)
         unit_txt = f" ({unit})" if unit else ""

@@ -113,8 +113,8 @@ def _check_r_R(r, R):
     if np.any(bad):
         i = int(np.flatnonzero(bad.ravel())[0])
         raise ValueError(
-            f"R = {R_b.ravel()[i]!r} is out of range: the cavity radius must be > the particle "
-            f"radius r = {r_b.ravel()[i]!r} (m)")
+            f"R = {float(R_b.ravel()[i])!r} is out of range: the cavity radius must be > the "
+            f"particle radius r = {float(r_b.ravel()[i])!r} (m)")
     return r, R
 
 

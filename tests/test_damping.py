@@ -1,0 +1,110 @@
+"""Restitution <-> Tsuji alpha: closed forms, inverses, and independent integration."""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from refdem.contact import alpha_from_restitution, lammps_tsuji_alpha, restitution_from_alpha
+
+from .reference import tsuji_impact_reference
+
+BOTH = pytest.mark.parametrize("no_attraction", [False, True])
+
+
+@BOTH
+@pytest.mark.parametrize("alpha", [0.0, 0.01, 0.077, 0.3, 0.7, 1.0, 1.6, 2.2])
+def test_map_confirmed_by_solve_ivp(alpha, no_attraction):
+    e_ref, _, _ = tsuji_impact_reference(alpha, no_attraction)
+    assert restitution_from_alpha(alpha, no_attraction) == pytest.approx(e_ref, rel=1e-8, abs=1e-12)
+
+
+@pytest.mark.parametrize("alpha", [3.0, 5.0])
+def test_no_attraction_map_overdamped_branch(alpha):
+    """zeta = alpha/sqrt(5) > 1: the clamped map continues (arccosh form)."""
+    e_ref, _, _ = tsuji_impact_reference(alpha, no_attraction=True)
+    assert restitution_from_alpha(alpha, True) == pytest.approx(e_ref, rel=1e-7)
+
+
+def test_restitution_independent_of_speed_mass_stiffness():
+    base = tsuji_impact_reference(0.3)[0]
+    for K, m, v in [(1e5, 1e-3, 1e-3), (1e9, 1e-6, 10.0)]:
+        assert tsuji_impact_reference(0.3, K=K, m_eff=m, v=v)[0] == pytest.approx(base, rel=1e-8)
+
+
+def test_known_values():
+    assert restitution_from_alpha(0.0) == 1.0
+    assert restitution_from_alpha(0.0, True) == 1.0
+    assert restitution_from_alpha(np.sqrt(5.0)) == 0.0
+    assert restitution_from_alpha(np.sqrt(5.0), True) == pytest.approx(np.exp(-2.0), rel=1e-12)
+    z = 0.3 / np.sqrt(5)
+    assert restitution_from_alpha(0.3) == pytest.approx(np.exp(-np.pi * z / np.sqrt(1 - z * z)), rel=1e-15)
+    assert alpha_from_restitution(0.0) == pytest.approx(np.sqrt(5.0), rel=1e-15)
+
+
+def test_continuous_through_critical_damping():
+    a = np.sqrt(5.0) * (1 + np.array([-1e-3, -1e-6, -1e-9, 0.0, 1e-9, 1e-6, 1e-3]))
+    e = restitution_from_alpha(a, True)
+    assert np.all(np.diff(e) < 0)
+    np.testing.assert_allclose(e, np.exp(-2.0), rtol=5e-3)
+
+
+@BOTH
+def test_monotone_decreasing(no_attraction):
+    a = np.linspace(0.0, 2.2 if not no_attraction else 20.0, 5001)
+    e = restitution_from_alpha(a, no_attraction)
+    assert np.all(np.diff(e) < 0)
+    assert e[0] == 1.0 and np.all((e >= 0) & (e <= 1))
+
+
+@BOTH
+@given(e=st.floats(1e-6, 1.0))
+def test_inverse_round_trip_from_e(e, no_attraction):
+    a = alpha_from_restitution(e, no_attraction)
+    assert restitution_from_alpha(a, no_attraction) == pytest.approx(e, rel=1e-12, abs=1e-15)
+
+
+@BOTH
+@given(alpha=st.floats(0.0, 2.2))
+def test_inverse_round_trip_from_alpha(alpha, no_attraction):
+    e = restitution_from_alpha(alpha, no_attraction)
+    back = alpha_from_restitution(e, no_attraction)
+    # d alpha/d e is large where e is tiny; compare in e and in alpha where well conditioned
+    assert restitution_from_alpha(back, no_attraction) == pytest.approx(e, rel=1e-12, abs=1e-15)
+    if e > 1e-3:
+        assert back == pytest.approx(alpha, rel=1e-9, abs=1e-12)
+
+
+@BOTH
+def test_vectorised(no_attraction):
+    e = np.linspace(0.05, 1.0, 24).reshape(4, 6)
+    a = alpha_from_restitution(e, no_attraction)
+    assert a.shape == (4, 6)
+    np.testing.assert_allclose(a.ravel(), [alpha_from_restitution(x, no_attraction) for x in e.ravel()],
+                               rtol=1e-14)
+
+
+def test_clamping_raises_restitution_at_moderate_damping():
+    """Clamping removes the attractive pull at the end: e is larger."""
+    a = np.linspace(0.05, 2.0, 50)
+    assert np.all(restitution_from_alpha(a, True) > restitution_from_alpha(a))
+
+
+def test_lammps_polynomial_is_exact_map_over_sqrt2():
+    e = np.linspace(0.1, 0.95, 18)
+    exact = alpha_from_restitution(e) / np.sqrt(2.0)
+    np.testing.assert_allclose(lammps_tsuji_alpha(e), exact, rtol=0.03)
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: restitution_from_alpha(-0.1), r"alpha = -0.1 is out of range: must be >= 0"),
+    (lambda: restitution_from_alpha([0.1, np.nan]), r"alpha = nan \(element 1\)"),
+    (lambda: alpha_from_restitution(1.2), r"e = 1.2 is out of range: must be >= 0 and <= 1"),
+    (lambda: alpha_from_restitution(-0.5), r"e = -0.5 is out of range"),
+    (lambda: alpha_from_restitution(0.0, no_attraction=True), r"e = 0.0 is out of range: must be > 0"),
+    (lambda: lammps_tsuji_alpha(2.0), r"e = 2.0 is out of range"),
+    (lambda: restitution_from_alpha("x"), r"alpha = 'x' is not allowed"),
+])
+def test_bad_inputs(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()

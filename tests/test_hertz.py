@@ -1,0 +1,180 @@
+"""Hertz stiffness: Eqs. (9)-(11), zeta(R), against independent calculations."""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.optimize import brentq
+from scipy.special import ellipe, ellipk
+
+from refdem.contact import (SQRT_128_9, ZetaTable, combined_modulus, cylinder_stiffness_factor,
+                            ellipse_aspect, hertz_sphere_cylinder, hertz_sphere_plane,
+                            hertz_sphere_sphere, zeta, zeta_flat)
+
+R_PARTICLE = 0.003
+
+
+def reference_cylinder_stiffness(r, R, e_star):
+    """Independent: PHYSICS.md's formula with ellipk/ellipe and brentq."""
+    A = 0.5 * (1.0 / r - 1.0 / R)
+    B = 0.5 / r
+
+    def g(m):
+        return (ellipe(m) / (1 - m) - ellipk(m)) / (ellipk(m) - ellipe(m)) - B / A
+
+    m = brentq(g, 1e-10, 1 - 1e-14, xtol=1e-15, rtol=1e-15)
+    K, E = ellipk(m), ellipe(m)
+    return (2.0 / 3.0) * np.pi * e_star * A ** -0.5 * np.sqrt(K - E) / (np.sqrt(m) * K ** 1.5)
+
+
+def reference_cylinder_stiffness_by_quadrature(r, R, e_star):
+    """Second independent route: elliptic integrals by Gauss-Legendre quadrature."""
+    A = 0.5 * (1.0 / r - 1.0 / R)
+    B = 0.5 / r
+    x, w = np.polynomial.legendre.leggauss(400)
+    theta = 0.25 * np.pi * (x + 1.0)
+    sin2 = np.sin(theta) ** 2
+
+    def KE(m):
+        root = np.sqrt(1.0 - m * sin2)
+        return 0.25 * np.pi * np.sum(w / root), 0.25 * np.pi * np.sum(w * root)
+
+    def g(m):
+        K, E = KE(m)
+        return (E / (1 - m) - K) / (K - E) - B / A
+
+    m = brentq(g, 1e-6, 1 - 1e-12, xtol=1e-15, rtol=1e-14)
+    K, E = KE(m)
+    return (2.0 / 3.0) * np.pi * e_star * A ** -0.5 * np.sqrt(K - E) / (np.sqrt(m) * K ** 1.5)
+
+
+def test_combined_modulus():
+    assert combined_modulus(2e9, 0.3, 2e9, 0.3) == pytest.approx(2e9 / (2 * (1 - 0.09)), rel=1e-14)
+    assert combined_modulus(2e9, 0.3, np.inf, 0.3) == pytest.approx(2e9 / (1 - 0.09), rel=1e-14)
+    np.testing.assert_allclose(combined_modulus([1e9, 2e9], 0.25, 3e9, 0.35),
+                               1 / ((1 - 0.0625) / np.array([1e9, 2e9]) + (1 - 0.1225) / 3e9), rtol=1e-14)
+
+
+def test_sphere_sphere_is_paper_eq9():
+    E, nu, r = 3.2e9, 0.35, 0.003
+    e_star = combined_modulus(E, nu, E, nu)
+    eq9 = np.sqrt(2 * r) / 3 * E / (1 - nu ** 2)
+    assert hertz_sphere_sphere(r, r, e_star) == pytest.approx(eq9, rel=1e-14)
+
+
+def test_sphere_plane_is_paper_eq10_and_large_sphere_limit():
+    Ep, nup, E0, nu0, r = 3.2e9, 0.35, 2e11, 0.3, 0.003
+    e_star = combined_modulus(Ep, nup, E0, nu0)
+    eq10 = 4 * np.sqrt(r) / 3 * Ep * E0 / ((1 - nup ** 2) * E0 + (1 - nu0 ** 2) * Ep)
+    assert hertz_sphere_plane(r, e_star) == pytest.approx(eq10, rel=1e-14)
+    assert hertz_sphere_sphere(r, 1e12, e_star) == pytest.approx(eq10, rel=1e-8)
+
+
+@pytest.mark.parametrize("R", [0.0031, 0.004, 0.01, 0.02, 0.025, 0.03, 0.035, 0.038, 0.04, 0.1, 1.0])
+def test_cylinder_stiffness_matches_independent_elliptic_solution(R):
+    e_star = 1.78e8
+    ours = hertz_sphere_cylinder(R_PARTICLE, R, e_star)
+    assert ours == pytest.approx(reference_cylinder_stiffness(R_PARTICLE, R, e_star), rel=1e-9)
+
+
+@pytest.mark.parametrize("R", [0.005, 0.03])
+def test_cylinder_stiffness_matches_quadrature(R):
+    e_star = 1.0e9
+    assert hertz_sphere_cylinder(R_PARTICLE, R, e_star) == pytest.approx(
+        reference_cylinder_stiffness_by_quadrature(R_PARTICLE, R, e_star), rel=1e-8)
+
+
+def test_zeta_definition_and_flat_limit():
+    r = R_PARTICLE
+    assert zeta_flat(r) == pytest.approx(np.sqrt(r / 8), rel=1e-15)
+    assert zeta(r, np.inf) == pytest.approx(np.sqrt(r / 8), rel=1e-14)
+    # sqrt(128/9) zeta_flat E* is Eq. (10)'s (4/3) E* sqrt(r)
+    assert SQRT_128_9 * zeta_flat(r) == pytest.approx(4 / 3 * np.sqrt(r), rel=1e-14)
+    assert hertz_sphere_cylinder(r, np.inf, 2e8) == pytest.approx(hertz_sphere_plane(r, 2e8), rel=1e-14)
+
+
+def test_zeta_monotone_decreasing_towards_flat():
+    R = np.geomspace(1.0001 * R_PARTICLE, 1e6, 400)
+    z = zeta(R_PARTICLE, R)
+    assert np.all(np.diff(z) < 0)
+    assert np.all(z > zeta_flat(R_PARTICLE))
+    # the excess over flat vanishes like r/R at large R
+    excess = z / zeta_flat(R_PARTICLE) - 1
+    assert excess[-1] < 1e-8
+    ratio = excess[-50:] / (R_PARTICLE / R[-50:])
+    assert np.ptp(ratio) < 1e-3 * ratio.mean()
+
+
+def test_stable_at_huge_radius_ratio():
+    R = np.array([1e3, 1e6, 1e9, 1e12, 1e15])
+    f = cylinder_stiffness_factor(R_PARTICLE, R)
+    assert np.all(np.isfinite(f))
+    assert np.all(f >= 1.0 - 1e-15)
+    np.testing.assert_allclose(f, 1.0, atol=1e-5)
+    # leading-order excess c r/R with a fixed c: no loss of digits as R grows
+    c = (f[:2] - 1) / (R_PARTICLE / R[:2])
+    assert c[0] == pytest.approx(c[1], rel=1e-4)
+
+
+def test_near_tight_fit_is_finite_and_increasing():
+    R = R_PARTICLE * (1 + np.array([1e-9, 1e-6, 1e-3, 1e-1]))
+    z = zeta(R_PARTICLE, R)
+    assert np.all(np.isfinite(z)) and np.all(np.diff(z) < 0)
+
+
+def test_ellipse_aspect_limits():
+    assert ellipse_aspect(R_PARTICLE, np.inf) == 1.0
+    t = ellipse_aspect(R_PARTICLE, np.array([0.0031, 0.03, 3.0]))
+    assert np.all((t > 0) & (t < 1)) and np.all(np.diff(t) > 0)
+
+
+def test_paper_claim_cylinder_close_to_flat_above_20mm():
+    """Paper, Fig. 3: cylinder and flat stiffness 'almost the same' for R > 0.02 m."""
+    f = cylinder_stiffness_factor(R_PARTICLE, np.array([0.02, 0.03, 0.038]))
+    np.testing.assert_allclose(f, [1.042039, 1.026928, 1.020916], atol=2e-6)
+    assert np.all(f < 1.05)
+
+
+@given(st.floats(1e-4, 0.1), st.floats(1.0001, 1e4))
+def test_zeta_scales_as_sqrt_r(r, ratio):
+    """zeta(s r, s R) = sqrt(s) zeta(r, R): the factor depends on r/R only.
+
+    Tolerance: rounding of s r ratio perturbs R - r by ~1e-16 R, so near a
+    tight fit (ratio -> 1) zeta is known to ~1e-16/(ratio - 1) only.
+    """
+    s = 7.3
+    tol = 1e-13 + 1e-15 / (ratio - 1.0)
+    assert zeta(s * r, s * r * ratio) == pytest.approx(np.sqrt(s) * zeta(r, r * ratio), rel=tol)
+
+
+def test_vectorised_shapes():
+    R = np.linspace(0.01, 0.05, 12).reshape(3, 4)
+    out = hertz_sphere_cylinder(R_PARTICLE, R, 2e8)
+    assert out.shape == (3, 4)
+    np.testing.assert_allclose(out.ravel(), [hertz_sphere_cylinder(R_PARTICLE, x, 2e8) for x in R.ravel()],
+                               rtol=1e-14)
+
+
+def test_zeta_table_accuracy():
+    table = ZetaTable()
+    assert table.max_rel_error < 1e-8
+    R = np.linspace(0.0032, 1.0, 997)
+    np.testing.assert_allclose(table(R_PARTICLE, R), cylinder_stiffness_factor(R_PARTICLE, R), rtol=1e-8)
+    with pytest.raises(ValueError, match="s_max"):
+        table(R_PARTICLE, 1.01 * R_PARTICLE)
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: zeta(0.003, 0.003), "R = 0.003 is out of range: the cavity radius must be > the particle radius"),
+    (lambda: zeta(0.003, 0.002), "must be > the particle radius"),
+    (lambda: hertz_sphere_cylinder(0.003, [0.03, 0.001], 1e9), r"R = 0.001"),
+    (lambda: zeta(-0.003, 0.03), r"r = -0.003 is out of range: must be > 0"),
+    (lambda: hertz_sphere_plane(0.003, -1.0), r"e_star = -1.0 is out of range"),
+    (lambda: hertz_sphere_sphere(0.003, np.nan, 1e9), r"r2 = nan"),
+    (lambda: combined_modulus(1e9, 0.6, 1e9, 0.3), r"nu1 = 0.6 is out of range"),
+    (lambda: combined_modulus(0.0, 0.3, 1e9, 0.3), r"E1 = 0.0 is out of range"),
+    (lambda: combined_modulus(np.inf, 0.3, np.inf, 0.3), r"infinite"),
+])
+def test_bad_inputs_rejected(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()

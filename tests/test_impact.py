@@ -1,0 +1,111 @@
+"""binary_impact: restitution, contact time and peak overlap of one collision."""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from refdem import binary_impact
+from refdem.contact import contact_time, max_overlap_elastic, restitution_from_alpha
+
+from .reference import tsuji_impact_reference
+
+K = 1.0e7
+M_EFF = 6.7295e-5  # Table 1 particle-particle: m/2
+
+
+@pytest.mark.parametrize("no_attraction", [False, True])
+@given(alpha=st.floats(0.0, 1.0), v=st.floats(1e-3, 10.0))
+def test_restitution_recovered_at_any_speed(alpha, v, no_attraction):
+    res = binary_impact(K, M_EFF, alpha, v, no_attraction=no_attraction)
+    assert res.restitution == pytest.approx(restitution_from_alpha(alpha, no_attraction), rel=1e-3)
+    assert res.rebound_speed == pytest.approx(res.restitution * v, rel=1e-12)
+
+
+@pytest.mark.parametrize("no_attraction", [False, True])
+@pytest.mark.parametrize("alpha", [0.0, 0.077, 0.4, 1.0])
+def test_contact_time_and_overlap_against_solve_ivp(alpha, no_attraction):
+    e_ref, t_ref, d_ref = tsuji_impact_reference(alpha, no_attraction, K=K, m_eff=M_EFF, v=0.5)
+    res = binary_impact(K, M_EFF, alpha, 0.5, no_attraction=no_attraction)
+    assert res.restitution == pytest.approx(e_ref, rel=1e-3)
+    assert res.contact_time == pytest.approx(t_ref, rel=1e-3)
+    assert res.max_overlap == pytest.approx(d_ref, rel=1e-3)
+
+
+@given(v=st.floats(1e-3, 10.0), K_=st.floats(1e5, 1e9), m=st.floats(1e-6, 1e-2))
+def test_elastic_impact_matches_hertz_closed_form(v, K_, m):
+    res = binary_impact(K_, m, 0.0, v)
+    assert res.restitution == pytest.approx(1.0, rel=1e-6)
+    assert res.contact_time == pytest.approx(contact_time(m, K_, v), rel=1e-4)
+    assert res.max_overlap == pytest.approx(max_overlap_elastic(m, K_, v), rel=1e-4)
+
+
+def test_pair_and_wall_geometries_agree():
+    a = binary_impact(K, M_EFF, 0.3, 0.7, geometry="wall")
+    b = binary_impact(K, M_EFF, 0.3, 0.7, geometry="pair")
+    for name in ("restitution", "contact_time", "max_overlap"):
+        assert getattr(a, name) == pytest.approx(getattr(b, name), rel=1e-9)
+
+
+def test_vectorised_equals_one_at_a_time():
+    alpha = np.array([0.0, 0.1, 0.5, 1.0])
+    v = np.array([[1e-3], [1.0], [10.0]])
+    res = binary_impact(K, M_EFF, alpha, v)
+    assert res.restitution.shape == (3, 4)
+    for i in range(3):
+        for j in range(4):
+            one = binary_impact(K, M_EFF, alpha[j], v[i, 0])
+            assert res.restitution[i, j] == pytest.approx(one.restitution, rel=1e-12)
+            assert res.contact_time[i, j] == pytest.approx(one.contact_time, rel=1e-12)
+
+
+def test_error_falls_with_the_time_step():
+    e_exact = restitution_from_alpha(0.5)
+    errs = [abs(binary_impact(K, M_EFF, 0.5, 1.0, steps_per_contact=n).restitution - e_exact)
+            for n in (25, 100, 400)]
+    assert errs[0] > errs[1] > errs[2]
+    assert errs[2] < 5e-4 * e_exact
+
+
+def test_user_time_step_and_history():
+    t_c = contact_time(M_EFF, K, 1.0)
+    res = binary_impact(K, M_EFF, 0.077, 1.0, dt=t_c / 200, record=True)
+    assert res.dt == pytest.approx(t_c / 200)
+    h = res.history
+    assert h["overlap"].shape == (res.n_steps, 1)
+    assert np.max(h["overlap"]) <= res.max_overlap * (1 + 1e-12)
+    # Eq. (4) taken literally pulls at the end of the contact: a few percent of the peak
+    assert h["force"].min() < 0.0
+    assert h["force"].min() > -0.05 * h["force"].max()
+    clamped = binary_impact(K, M_EFF, 0.077, 1.0, dt=t_c / 200, record=True, no_attraction=True)
+    assert clamped.history["force"].min() >= 0.0
+
+
+def test_tsuji_particle_mass_convention_changes_alpha_by_sqrt2():
+    """Tsuji's c_n = alpha sqrt(m K) for two spheres of mass m is alpha sqrt(2) in m_eff terms."""
+    alpha = 0.077
+    res = binary_impact(K, M_EFF, alpha * np.sqrt(2.0), 1.0)
+    assert res.restitution == pytest.approx(restitution_from_alpha(alpha * np.sqrt(2.0)), rel=1e-3)
+    assert res.restitution < restitution_from_alpha(alpha)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(K=-1.0), r"K = -1.0 is out of range: must be > 0"),
+    (dict(m_eff=0.0), r"m_eff = 0.0 is out of range"),
+    (dict(alpha=-0.2), r"alpha = -0.2 is out of range: must be >= 0"),
+    (dict(v=0.0), r"v = 0.0 is out of range: must be > 0"),
+    (dict(v=np.inf), r"v = inf is out of range"),
+    (dict(dt=-1e-6), r"dt = -1e-06 is out of range"),
+    (dict(dt=1e-3), r"dt = 0.001 is out of range: must be <= t_c/2"),
+    (dict(geometry="sphere"), r"geometry = 'sphere' is not allowed"),
+])
+def test_bad_inputs(kwargs, match):
+    args = dict(K=K, m_eff=M_EFF, alpha=0.1, v=1.0)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        binary_impact(**args)
+
+
+def test_overdamped_attractive_contact_is_reported():
+    with pytest.raises(RuntimeError, match="had not ended"):
+        binary_impact(K, M_EFF, 3.0, 1.0, steps_per_contact=20)

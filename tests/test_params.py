@@ -1,0 +1,90 @@
+"""Parameter dataclasses and the Table 1 preset."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from refdem.contact import cylinder_stiffness_factor
+from refdem.params import (ContactModel, ContactParams, Particle, ParticleMaterial, WallMaterial,
+                           contact_params_from_materials)
+from refdem.presets import table1_contact_model, table1_particle
+
+
+def test_table1_values():
+    p = table1_particle()
+    assert p.diameter == 0.006 and p.material.density == 1190.0
+    assert p.radius == 0.003
+    assert p.mass == pytest.approx(1.3459e-4, rel=1e-4)                    # PHYSICS.md
+    assert p.moment_of_inertia == pytest.approx(0.4 * p.mass * 0.003 ** 2, rel=1e-14)
+    c = table1_contact_model()
+    assert c.particle_particle == ContactParams(1.0e7, 0.077, 0.52)
+    assert c.particle_wall == ContactParams(1.3e7, 0.077, 0.52)
+
+
+def test_mass_ratio_counts_of_physics_md():
+    m = table1_particle().mass
+    assert 564 * m / 1.319 == pytest.approx(0.0575, abs=1e-4)
+    assert 957 * m / 1.319 == pytest.approx(0.0976, abs=1e-4)
+
+
+def test_frozen():
+    p = table1_particle()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.diameter = 0.01
+
+
+def test_damping_mass_conventions():
+    p = table1_particle()
+    assert table1_contact_model().damping_masses(p) == (pytest.approx(p.mass / 2), pytest.approx(p.mass))
+    tsuji = table1_contact_model(damping_mass="particle")
+    assert tsuji.damping_masses(p) == (pytest.approx(p.mass), pytest.approx(p.mass))
+
+
+def test_wall_stiffness_exact_and_flat():
+    p = table1_particle()
+    exact = table1_contact_model()
+    flat = table1_contact_model(cylinder_stiffness="flat")
+    assert exact.wall_stiffness(p, 0.03) == pytest.approx(1.3e7 * cylinder_stiffness_factor(0.003, 0.03))
+    assert flat.wall_stiffness(p, 0.03) == 1.3e7
+    for model in (exact, flat):
+        with pytest.raises(ValueError, match="R|cavity_radius"):
+            model.wall_stiffness(p, 0.002)
+
+
+def test_from_materials_reproduces_eqs_9_and_10():
+    E, nu = 3.2e9, 0.35
+    p = Particle(0.006, ParticleMaterial(1190.0, E, nu))
+    pp, pw = contact_params_from_materials(p, WallMaterial(E, nu), 0.077, 0.52)
+    r = 0.003
+    assert pp.stiffness == pytest.approx(math.sqrt(2 * r) / 3 * E / (1 - nu ** 2), rel=1e-12)
+    assert pw.stiffness == pytest.approx(4 * math.sqrt(r) / 3 * E / (2 * (1 - nu ** 2)), rel=1e-12)
+    with pytest.raises(ValueError, match="youngs_modulus"):
+        contact_params_from_materials(table1_particle(), WallMaterial(E, nu), 0.077, 0.52)
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: Particle(-0.006, ParticleMaterial(1190.0)), r"Particle.diameter = -0.006 is out of range: must be > 0 \(m\)"),
+    (lambda: Particle(0.006, "acrylic"), r"Particle.material = 'acrylic' is not allowed"),
+    (lambda: ParticleMaterial(0.0), r"ParticleMaterial.density = 0.0 is out of range"),
+    (lambda: ParticleMaterial(1190.0, youngs_modulus=-1.0), r"ParticleMaterial.youngs_modulus = -1.0"),
+    (lambda: ParticleMaterial(1190.0, poisson_ratio=0.7), r"ParticleMaterial.poisson_ratio = 0.7 is out of range: must be > -1 and <= 0.5"),
+    (lambda: WallMaterial(np.nan, 0.3), r"WallMaterial.youngs_modulus = nan"),
+    (lambda: ContactParams(0.0, 0.077, 0.52), r"ContactParams.stiffness = 0.0 is out of range: must be > 0"),
+    (lambda: ContactParams(1e7, -0.1, 0.52), r"ContactParams.alpha = -0.1"),
+    (lambda: ContactParams(1e7, 0.077, -0.5), r"ContactParams.friction = -0.5"),
+    (lambda: ContactParams("stiff", 0.077, 0.5), r"ContactParams.stiffness = 'stiff' is not allowed"),
+    (lambda: table1_contact_model(damping_mass="tsuji"), r"ContactModel.damping_mass = 'tsuji' is not allowed"),
+    (lambda: table1_contact_model(cylinder_stiffness="curved"), r"ContactModel.cylinder_stiffness"),
+    (lambda: table1_contact_model(no_attraction="yes"), r"ContactModel.no_attraction = 'yes'"),
+    (lambda: table1_contact_model(slip_speed=0.0), r"ContactModel.slip_speed = 0.0 is out of range"),
+    (lambda: ContactModel(ContactParams(1e7, 0.1, 0.5), None), r"ContactModel.particle_wall = None"),
+])
+def test_bad_values_rejected(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
+
+
+def test_wall_may_be_rigid():
+    assert WallMaterial(math.inf, 0.3).youngs_modulus == math.inf
