@@ -19,7 +19,9 @@ normal force returns to zero: with attraction allowed, when delta crosses 0;
 with ``no_attraction=True``, when the unclamped force f_elastic + f_damping
 crosses 0 (delta is then still positive and the bodies separate freely).
 The end time and the peak overlap are located between steps by linear and
-parabolic interpolation, so both converge as dt^2 instead of dt.
+parabolic interpolation, so the sampling adds no first-order error; the
+integration error itself falls as dt^2 for alpha = 0 and as dt^(5/4) for
+alpha > 0 (the delta^(1/4) damping is not smooth at first touch).
 """
 
 from __future__ import annotations
@@ -51,8 +53,10 @@ class ImpactResult:
     Attributes: ``restitution`` (rebound/impact relative speed), ``contact_time``
     (s, duration of non-zero force), ``max_overlap`` (m), ``rebound_speed``
     (m/s, relative), ``impact_speed`` (m/s), ``dt`` (s) and ``n_steps`` (steps
-    taken). With ``record=True``, ``history`` holds arrays ``t`` (steps,),
-    ``overlap``, ``overlap_rate`` and ``force`` (steps, n) of the run.
+    taken). With ``record=True``, ``history`` holds arrays ``t``,
+    ``overlap``, ``overlap_rate`` and ``force`` of shape (steps, n), n the
+    number of impacts, sampled after each step (the first row is t = dt;
+    t = 0 is first touch, overlap 0).
     """
 
     restitution: np.ndarray | float

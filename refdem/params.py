@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from ._validate import check_choice, check_range
+from ._validate import check_choice, check_int, check_range
 from .contact.hertz import (combined_modulus, cylinder_stiffness_factor, hertz_sphere_plane,
                             hertz_sphere_sphere)
 
@@ -204,5 +204,291 @@ def contact_params_from_materials(particle: Particle, wall: WallMaterial, alpha:
     return pp, pw
 
 
-__all__ = ["ParticleMaterial", "WallMaterial", "Particle", "ContactParams", "ContactModel",
-           "contact_params_from_materials", "DAMPING_MASS_CONVENTIONS"]
+
+
+# ---------------------------------------------------------------------------
+# The damper: primary system, excitation, cavities, filling, numerics
+# ---------------------------------------------------------------------------
+
+#: Models of the coupled system (paper Sections 2-3).
+MODELS = ("reduced", "full", "prescribed")
+#: Phase of the support motion: u = a cos(wt) (Eq. 2) or a sin(wt) (Section 5).
+PHASES = ("cos", "sin")
+#: Integrators available to the damper simulator.
+INTEGRATORS = ("velocity_verlet",)
+
+
+@dataclass(frozen=True)
+class PrimarySystem:
+    """Single-degree-of-freedom primary system of Eq. (2): mass (M, kg, > 0),
+    damping (c, N s/m, >= 0) and stiffness (k, N/m, >= 0)."""
+
+    mass: float
+    damping: float
+    stiffness: float
+
+    def __post_init__(self):
+        _field_range(self, "mass", 0.0, lo_open=True, unit="kg")
+        _field_range(self, "damping", 0.0, unit="N s/m")
+        _field_range(self, "stiffness", 0.0, unit="N/m")
+
+    @property
+    def natural_frequency(self) -> float:
+        """f_n = sqrt(k/M)/(2 pi) (Hz) of the primary system alone."""
+        return math.sqrt(self.stiffness / self.mass) / (2.0 * math.pi)
+
+    @property
+    def damping_ratio(self) -> float:
+        """c/(2 sqrt(k M)); inf when k = 0."""
+        denom = 2.0 * math.sqrt(self.stiffness * self.mass)
+        return self.damping / denom if denom > 0 else math.inf
+
+
+@dataclass(frozen=True)
+class Excitation:
+    """Harmonic support motion u = a cos(wt) or a sin(wt), w = 2 pi f.
+
+    amplitude a (m, >= 0), frequency f (Hz, > 0), phase "cos" (Eq. 2,
+    default) or "sin" (Section 5). In the "prescribed" model the cavity
+    itself follows x = a cos(wt) (or sin).
+    """
+
+    amplitude: float
+    frequency: float
+    phase: str = "cos"
+
+    def __post_init__(self):
+        _field_range(self, "amplitude", 0.0, unit="m")
+        _field_range(self, "frequency", 0.0, lo_open=True, unit="Hz")
+        check_choice("Excitation.phase", self.phase, PHASES)
+
+    @property
+    def angular_frequency(self) -> float:
+        """w = 2 pi f (rad/s)."""
+        return 2.0 * math.pi * self.frequency
+
+
+@dataclass(frozen=True)
+class Cavities:
+    """The vertical cylindrical cavities: count N_U (>= 1), radius R (m, > 0)
+    and height H of the lid above the floor (m, > 0; the highest point a
+    particle can reach, paper Section 4)."""
+
+    count: int
+    radius: float
+    height: float
+
+    def __post_init__(self):
+        object.__setattr__(self, "count", check_int("Cavities.count", self.count, 1))
+        _field_range(self, "radius", 0.0, lo_open=True, unit="m")
+        _field_range(self, "height", 0.0, lo_open=True, unit="m")
+
+
+@dataclass(frozen=True)
+class Filling:
+    """How many grains: give exactly one of mass_ratio (lambda = total
+    particle mass / M, > 0) or per_cavity (grains in each cavity, >= 1).
+
+    From lambda the total count is round(lambda M / m) and each cavity gets
+    round(total / N_U) grains, so when the total does not divide evenly the
+    realised mass ratio differs slightly; DamperConfig.mass_ratio reports the
+    realised value.
+    """
+
+    mass_ratio: float | None = None
+    per_cavity: int | None = None
+
+    def __post_init__(self):
+        if (self.mass_ratio is None) == (self.per_cavity is None):
+            raise ValueError(f"Filling: give exactly one of mass_ratio and per_cavity "
+                             f"(got mass_ratio = {self.mass_ratio!r}, per_cavity = {self.per_cavity!r})")
+        if self.mass_ratio is not None:
+            _field_range(self, "mass_ratio", 0.0, lo_open=True)
+        else:
+            object.__setattr__(self, "per_cavity", check_int("Filling.per_cavity", self.per_cavity, 1))
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """Time integration settings.
+
+    dt: time step (s, > 0), or None for the rule dt = t_c(impact_speed) /
+        steps_per_contact of the stiffest contact (refdem.contact.time_step).
+    impact_speed: the impact speed (m/s, > 0) the rule assumes.
+    steps_per_contact: steps per elastic contact time in the rule (>= 5).
+    duration: simulated time after settling (s, > 0).
+    transient: time discarded before the steady-state statistics (s, >= 0;
+        None: the rule of refdem.analysis.steady_state_start).
+    model: "reduced" (one cavity, force times N_U, Eq. 3), "full" (every
+        cavity with its own packing, Eq. 2) or "prescribed" (the cavity
+        follows x = a cos(wt) exactly).
+    integrator: "velocity_verlet".
+    seed: random seed of the filling (int >= 0).
+    gravity: g (m/s^2, >= 0), acting along -y.
+    skin: Verlet-list skin as a fraction of the particle diameter (> 0).
+    record_every: store x and u every this many steps (>= 1).
+    """
+
+    dt: float | None = None
+    impact_speed: float = 1.0
+    steps_per_contact: float = 50.0
+    duration: float = 3.0
+    transient: float | None = None
+    model: str = "reduced"
+    integrator: str = "velocity_verlet"
+    seed: int = 0
+    gravity: float = 9.81
+    skin: float = 0.1
+    record_every: int = 10
+
+    def __post_init__(self):
+        if self.dt is not None:
+            _field_range(self, "dt", 0.0, lo_open=True, unit="s")
+        _field_range(self, "impact_speed", 0.0, lo_open=True, unit="m/s")
+        _field_range(self, "steps_per_contact", 5.0)
+        _field_range(self, "duration", 0.0, lo_open=True, unit="s")
+        if self.transient is not None:
+            _field_range(self, "transient", 0.0, unit="s")
+        check_choice("Numerics.model", self.model, MODELS)
+        check_choice("Numerics.integrator", self.integrator, INTEGRATORS)
+        object.__setattr__(self, "seed", check_int("Numerics.seed", self.seed, 0))
+        _field_range(self, "gravity", 0.0, unit="m/s^2")
+        _field_range(self, "skin", 0.0, 2.0, lo_open=True)
+        object.__setattr__(self, "record_every", check_int("Numerics.record_every", self.record_every, 1))
+
+
+#: Densest packing fraction a random settled bed is assumed to reach when
+#: checking that the grains fit under the lid (random close packing ~0.64;
+#: a bed in a narrow cylinder is looser, so this is the optimistic bound).
+MAX_PACKING_FRACTION = 0.64
+
+
+@dataclass(frozen=True)
+class DamperConfig:
+    """The whole multi-unit particle damper (frozen, validated).
+
+    Checks across fields on construction: R > r, H > 2r, and the grains of
+    one cavity fit under the lid even at a packing fraction of
+    MAX_PACKING_FRACTION (a configuration that cannot exist is refused
+    before anything runs).
+    """
+
+    primary: PrimarySystem
+    excitation: Excitation
+    cavities: Cavities
+    particle: Particle
+    contacts: ContactModel
+    filling: Filling
+    numerics: Numerics = Numerics()
+
+    def __post_init__(self):
+        for name, cls in (("primary", PrimarySystem), ("excitation", Excitation),
+                          ("cavities", Cavities), ("particle", Particle),
+                          ("contacts", ContactModel), ("filling", Filling),
+                          ("numerics", Numerics)):
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"DamperConfig.{name} = {getattr(self, name)!r} is not allowed: "
+                                 f"must be a {cls.__name__}")
+        r = self.particle.radius
+        R, H = self.cavities.radius, self.cavities.height
+        if not R > r:
+            raise ValueError(f"Cavities.radius = {R!r} is out of range: must be > the particle "
+                             f"radius r = {r!r} (m)")
+        if not H > 2.0 * r:
+            raise ValueError(f"Cavities.height = {H!r} is out of range: must be > the particle "
+                             f"diameter {2 * r!r} (m)")
+        n = self.particles_per_cavity
+        bed_volume = n * (math.pi / 6.0) * self.particle.diameter ** 3 / MAX_PACKING_FRACTION
+        cavity_volume = math.pi * R ** 2 * H
+        if bed_volume > cavity_volume:
+            raise ValueError(
+                f"Filling: {n} particles per cavity do not fit under the lid: even at a packing "
+                f"fraction of {MAX_PACKING_FRACTION} they need {bed_volume:.4g} m^3 but the cavity "
+                f"(R = {R:g} m, H = {H:g} m) holds {cavity_volume:.4g} m^3")
+        if self.filling.mass_ratio is not None and n < 1:
+            raise ValueError(f"Filling.mass_ratio = {self.filling.mass_ratio!r} is out of range: it "
+                             f"gives no particle per cavity (need >= {self.particle.mass * self.cavities.count / self.primary.mass:.3g})")
+
+    @property
+    def particles_per_cavity(self) -> int:
+        """Grains in each cavity (see Filling for the rounding rule)."""
+        if self.filling.per_cavity is not None:
+            return self.filling.per_cavity
+        total = round(self.filling.mass_ratio * self.primary.mass / self.particle.mass)
+        return int(round(total / self.cavities.count))
+
+    @property
+    def total_particles(self) -> int:
+        """N_U times particles_per_cavity."""
+        return self.cavities.count * self.particles_per_cavity
+
+    @property
+    def mass_ratio(self) -> float:
+        """Realised lambda = total particle mass / M."""
+        return self.total_particles * self.particle.mass / self.primary.mass
+
+    def time_step(self) -> float:
+        """numerics.dt, or the default rule for the stiffest contact of the scene (s)."""
+        if self.numerics.dt is not None:
+            return self.numerics.dt
+        from .contact.timestep import time_step
+        m = self.particle.mass
+        k_side = self.contacts.wall_stiffness(self.particle, self.cavities.radius)
+        k_wall = max(k_side, self.contacts.particle_wall.stiffness)
+        return float(min(time_step(0.5 * m, self.contacts.particle_particle.stiffness,
+                                   self.numerics.impact_speed, self.numerics.steps_per_contact),
+                         time_step(m, k_wall, self.numerics.impact_speed,
+                                   self.numerics.steps_per_contact)))
+
+    def replace(self, **changes) -> "DamperConfig":
+        """A copy with fields changed; dotted names reach into sections:
+        ``cfg.replace(**{"excitation.frequency": 9.0, "numerics.seed": 2})``."""
+        top = {}
+        nested: dict[str, dict] = {}
+        for key, value in changes.items():
+            if "." in key:
+                section, field_name = key.split(".", 1)
+                nested.setdefault(section, {})[field_name] = value
+            else:
+                top[key] = value
+        for section, fields in nested.items():
+            if not hasattr(self, section):
+                raise ValueError(f"DamperConfig has no section {section!r}")
+            obj = top.get(section, getattr(self, section))
+            sub_nested = {k: v for k, v in fields.items() if "." in k}
+            flat = {k: v for k, v in fields.items() if "." not in k}
+            for key, value in sub_nested.items():
+                sub, name = key.split(".", 1)
+                flat[sub] = replace(flat.get(sub, getattr(obj, sub)), **{name: value})
+            unknown = set(flat) - {f for f in obj.__dataclass_fields__}
+            if unknown:
+                raise ValueError(f"{type(obj).__name__} has no field {sorted(unknown)[0]!r}; "
+                                 f"fields: {sorted(obj.__dataclass_fields__)}")
+            if section == "filling" and ("mass_ratio" in flat) != ("per_cavity" in flat):
+                # setting one of the two replaces the other
+                flat.setdefault("per_cavity" if "mass_ratio" in flat else "mass_ratio", None)
+            top[section] = replace(obj, **flat)
+        return replace(self, **top)
+
+    def to_dict(self) -> dict:
+        """Plain nested dict (JSON-serialisable) of every field."""
+        from dataclasses import asdict
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "DamperConfig":
+        """Inverse of :meth:`to_dict`."""
+        p = data["particle"]
+        c = data["contacts"]
+        return cls(
+            primary=PrimarySystem(**data["primary"]),
+            excitation=Excitation(**data["excitation"]),
+            cavities=Cavities(**data["cavities"]),
+            particle=Particle(p["diameter"], ParticleMaterial(**p["material"])),
+            contacts=ContactModel(ContactParams(**c["particle_particle"]),
+                                  ContactParams(**c["particle_wall"]),
+                                  **{k: v for k, v in c.items()
+                                     if k not in ("particle_particle", "particle_wall")}),
+            filling=Filling(**data["filling"]),
+            numerics=Numerics(**data.get("numerics", {})),
+        )

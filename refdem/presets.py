@@ -37,3 +37,30 @@ def table1_contact_model(**changes) -> ContactModel:
         particle_wall=ContactParams(TABLE1_K_PARTICLE_WALL, TABLE1_ALPHA, TABLE1_FRICTION),
     )
     return model.with_(**changes) if changes else model
+
+
+#: The experimental primary system of Section 4: M = 1.319 kg, c = 0.877 N s/m, k = 3493.2 N/m.
+SAEKI2005_PRIMARY = dict(mass=1.319, damping=0.877, stiffness=3493.2)
+
+
+def saeki2005(n_cavities=5, mass_ratio=0.098, radius=0.03, height=0.03, amplitude=0.001,
+              frequency=8.3, *, phase="cos", per_cavity=None, contacts=None, **numerics):
+    """The paper's damper (Section 4, Table 1) as a validated DamperConfig.
+
+    Defaults are the case of Fig. 6: 5 cavities, lambda = 0.098,
+    R = H = 0.03 m, a = 0.001 m, f = 8.3 Hz. ``per_cavity`` replaces
+    ``mass_ratio`` by a grain count per cavity; ``contacts`` replaces the
+    Table 1 ContactModel; any other keyword is a Numerics field (dt,
+    duration, model, seed, ...).
+    """
+    from .params import Cavities, DamperConfig, Excitation, Filling, Numerics, PrimarySystem
+    filling = Filling(per_cavity=per_cavity) if per_cavity is not None else Filling(mass_ratio=mass_ratio)
+    return DamperConfig(
+        primary=PrimarySystem(**SAEKI2005_PRIMARY),
+        excitation=Excitation(amplitude=amplitude, frequency=frequency, phase=phase),
+        cavities=Cavities(count=n_cavities, radius=radius, height=height),
+        particle=table1_particle(),
+        contacts=contacts if contacts is not None else table1_contact_model(),
+        filling=filling,
+        numerics=Numerics(**numerics),
+    )

@@ -201,7 +201,7 @@ def zeta_flat(r):
 
 
 def cylinder_stiffness_factor(r, R):
-    """K_cyl/K_flat = zeta(r, R)/sqrt(r/8), a number in (0, 1].
+    """K_cyl/K_flat = zeta(r, R)/sqrt(r/8), a number >= 1 (1.042 at R/r = 6.7).
 
     Multiplies a flat-wall Hertz constant (Eq. 10) to give the concave
     cylinder's (Eq. 11) for the same pair of materials. Vectorised.

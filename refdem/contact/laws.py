@@ -65,18 +65,31 @@ def normal_force(overlap, overlap_rate, k_n, c_n, no_attraction=False):
     return f_elastic, f_damping
 
 
-def stable_slip_speed(f_n, mu, m_t, dt):
-    """Slip speed below which full Coulomb friction would reverse the slip in one step.
+#: Width of the friction ramp in units of the one-step stopping speed
+#: mu f_n dt/m_t (see stable_slip_speed).
+FRICTION_RAMP_FACTOR = 2.0
 
-    s = mu f_n dt / m_t (m/s), for normal force ``f_n`` (N), friction
-    coefficient ``mu``, tangential effective mass ``m_t`` (kg; (2/7) m_eff for
-    rolling spheres, see ROLLING_SPHERE_MASS_FACTOR) and time step ``dt`` (s).
-    Used as ``slip_speed`` in :func:`friction_force`, it makes the
-    regularised law the implicit (backward-Euler) Coulomb law: below s the
-    force is exactly the one that stops the slip within the step, above s it
-    is full Coulomb sliding. Broadcasts.
+
+def stable_slip_speed(f_n, mu, m_t, dt, factor=FRICTION_RAMP_FACTOR):
+    """Slip speed of the friction ramp that keeps explicit stepping stable.
+
+    s = factor * mu f_n dt / m_t (m/s), for normal force ``f_n`` (N),
+    friction coefficient ``mu``, tangential effective mass ``m_t`` (kg;
+    (2/7) m_eff for rolling spheres, see ROLLING_SPHERE_MASS_FACTOR) and
+    time step ``dt`` (s). Broadcasts.
+
+    Used as ``slip_speed`` in :func:`friction_force`: above s friction is
+    full Coulomb sliding; below it, it acts as a viscous damper of rate
+    h = dt/(factor m_t) * (mu f_n/s) = 1/factor per step. With factor = 1
+    one Euler kick would stop the slip exactly (the implicit Coulomb law),
+    but velocity Verlet with the force at the predicted velocity has the
+    recurrence matrix [[1 - h/2, h^2/2 - h/2], [1, -h]], whose eigenvalue
+    reaches -1 at h = 1: a marginal, alternating (chattering) mode. The
+    default factor 2 gives h = 1/2, eigenvalues 0.64 and -0.39, and one step
+    can then never reverse the slip.
     """
-    return np.asarray(mu, float) * np.maximum(np.asarray(f_n, float), 0.0) * dt / np.asarray(m_t, float)
+    return (factor * np.asarray(mu, float) * np.maximum(np.asarray(f_n, float), 0.0) * dt
+            / np.asarray(m_t, float))
 
 
 def friction_force(f_n, tangential_velocity, mu, slip_speed):
@@ -111,7 +124,18 @@ def contact_torque(radius, normal, f_t):
     T = r n x f_t (N m, shape (n, 3)) for radius ``r`` (m, (n,) or scalar),
     unit ``normal`` n towards the contact point and ``f_t`` (N, (n, 3)).
     """
-    return np.asarray(radius, float)[..., None] * np.cross(normal, f_t)
+    return np.asarray(radius, float)[..., None] * cross(normal, f_t)
+
+
+def cross(a, b):
+    """Row-wise cross product of (n, 3) arrays (np.cross without its per-call overhead)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b)))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
 
 
 def sum_per_particle(index, values, n_particles):
@@ -124,9 +148,11 @@ def sum_per_particle(index, values, n_particles):
     index = np.asarray(index)
     values = np.asarray(values, float)
     if values.ndim == 1:
-        return np.bincount(index, weights=values, minlength=n_particles)
-    return np.stack([np.bincount(index, weights=values[:, k], minlength=n_particles)
-                     for k in range(values.shape[1])], axis=1)
+        return np.bincount(index, weights=values, minlength=n_particles).astype(float, copy=False)
+    k = values.shape[1]
+    flat = (index[:, None] * k + np.arange(k)).ravel()
+    out = np.bincount(flat, weights=values.ravel(), minlength=n_particles * k)
+    return out.astype(float, copy=False).reshape(n_particles, k)
 
 
 class PairGeometry(NamedTuple):
@@ -143,16 +169,17 @@ class PairGeometry(NamedTuple):
 FALLBACK_NORMAL = np.array([0.0, 1.0, 0.0])
 
 
-def pair_geometry(pos_i, pos_j, vel_i, vel_j, omega_i, omega_j, r_i, r_j):
+def pair_geometry(pos_i, pos_j, vel_i, vel_j, omega_i, omega_j, r_i, r_j, separation=None):
     """Overlap, normal, overlap rate and tangential velocity of sphere pairs (Eq. 6).
 
     Positions (m), velocities (m/s) and angular velocities (rad/s) are
     (n, 3); radii (m) are (n,) or scalars. The contact point of i is
     p_i + r_i n, so the relative contact-point velocity is
     v_i - v_j + (r_i w_i + r_j w_j) x n. Coincident centres use
-    FALLBACK_NORMAL, so no NaN is produced.
+    FALLBACK_NORMAL, so no NaN is produced. ``separation`` may pass
+    pos_j - pos_i when the caller has it already.
     """
-    d = np.asarray(pos_j, float) - np.asarray(pos_i, float)
+    d = np.asarray(pos_j, float) - np.asarray(pos_i, float) if separation is None else separation
     dist = np.sqrt(np.einsum("ij,ij->i", d, d))
     safe = dist > 0.0
     normal = np.where(safe[:, None], d / np.where(safe, dist, 1.0)[:, None], FALLBACK_NORMAL)
@@ -162,7 +189,7 @@ def pair_geometry(pos_i, pos_j, vel_i, vel_j, omega_i, omega_j, r_i, r_j):
     v_rel = np.asarray(vel_i, float) - np.asarray(vel_j, float)
     overlap_rate = np.einsum("ij,ij->i", v_rel, normal)
     spin = np.atleast_1d(r_i)[:, None] * omega_i + np.atleast_1d(r_j)[:, None] * omega_j
-    v_contact = v_rel + np.cross(spin, normal)
+    v_contact = v_rel + cross(spin, normal)
     v_t = v_contact - np.einsum("ij,ij->i", v_contact, normal)[:, None] * normal
     return PairGeometry(overlap, normal, overlap_rate, v_t)
 
@@ -185,14 +212,16 @@ class ContactForces(NamedTuple):
 
 
 def contact_forces(geometry: PairGeometry, k_n, c_n, mu, slip_speed, r_i, r_j,
-                   no_attraction=False):
+                   no_attraction=False, *, m_t=None, dt=None):
     """Compose the laws for a set of contacts: Eqs. (4), (5) and (13).
 
     ``geometry`` from :func:`pair_geometry` (or a wall's geometry, with
     ``r_j`` = 0 as the wall does not rotate), ``k_n`` (N/m^1.5), ``c_n``
     (N s m^(-5/4)), ``mu`` and ``slip_speed`` (m/s) scalars or (n,). With
-    ``mu`` = 0 the friction and torque work is skipped. Returns
-    :class:`ContactForces`.
+    ``slip_speed=None`` the implicit Coulomb slip speed
+    :func:`stable_slip_speed` is used, which needs the tangential effective
+    masses ``m_t`` (kg) and the time step ``dt`` (s). With ``mu`` = 0 the
+    friction and torque work is skipped. Returns :class:`ContactForces`.
     """
     f_e, f_d = normal_force(geometry.overlap, geometry.overlap_rate, k_n, c_n, no_attraction)
     f_n = f_e + f_d
@@ -202,6 +231,10 @@ def contact_forces(geometry: PairGeometry, k_n, c_n, mu, slip_speed, r_i, r_j,
         zeros3 = np.zeros_like(force)
         return ContactForces(f_e, f_d, zeros3, force, zeros3, zeros3, power_damping,
                              np.zeros_like(f_e))
+    if slip_speed is None:
+        if m_t is None or dt is None:
+            raise ValueError("contact_forces: slip_speed = None (implicit Coulomb) needs m_t and dt")
+        slip_speed = stable_slip_speed(f_n, mu, m_t, dt)
     f_t = friction_force(f_n, geometry.tangential_velocity, mu, slip_speed)
     force = force + f_t
     torque_i = contact_torque(r_i, geometry.normal, f_t)

@@ -8,7 +8,7 @@ delta_max = (5 m_eff v^2/(4 K))^(2/5) and the duration::
                                  = (2/5) B(2/5, 1/2) = (2/5) Gamma(2/5) Gamma(1/2)/Gamma(9/10)
 
 (substitute u = x^(5/2)), so t_c = C (m_eff/K)^(2/5) v^(-1/5) with
-C = 2 I (5/4)^(2/5) = 3.21816... (Johnson 1985, ch. 11, quotes 3.218 in the
+C = 2 I (5/4)^(2/5) = 3.2180655 (Johnson 1985, ch. 11, gives the equivalent
 form 2.87 (m_eff^2/(R_eff E*^2 v))^(1/5)).
 """
 
@@ -24,10 +24,12 @@ HERTZ_TIME_INTEGRAL = float(0.4 * beta(0.4, 0.5))
 #: t_c = HERTZ_CONTACT_TIME_CONSTANT (m_eff/K)^(2/5) v^(-1/5).
 HERTZ_CONTACT_TIME_CONSTANT = float(2.0 * HERTZ_TIME_INTEGRAL * 1.25 ** 0.4)
 
-#: Default number of time steps per (elastic) contact duration. With it the
-#: velocity-Verlet binary impact recovers the exact restitution and contact
-#: time to better than 1e-3 relative for every alpha in [0, 1]
-#: (tests/test_impact.py; docs/theory.md gives the measured errors).
+#: Default number of time steps per (elastic) contact duration of the damper's
+#: time-step rule. At the paper's alpha = 0.077 the velocity-Verlet impact
+#: then recovers the restitution to 6e-4 and the contact time to 4e-4
+#: relative; the error grows with alpha (8e-3 at alpha = 1) and falls as
+#: dt^(5/4) (docs/theory.md gives the measured table). binary_impact uses
+#: a finer default of its own (refdem.impact.IMPACT_STEPS_PER_CONTACT).
 DEFAULT_STEPS_PER_CONTACT = 50
 
 #: Impact speed (m/s) the damper's time-step rule assumes by default: above

@@ -1,0 +1,164 @@
+"""The force computation: one pure function of (state, scene, candidate pairs).
+
+:func:`compute_forces` is the single place where forces are computed, and
+the function a faster backend replaces. It composes the fixed pipeline of
+refdem.contact.laws for every contact at once:
+
+1. geometry: particle pairs from the Verlet candidates (Eq. 6), the side
+   wall (Eq. 8), the floor and the lid (Eq. 7) of each particle's cavity;
+2. only contacts with overlap > 0 are kept; particle-pair and wall contacts
+   are concatenated into one set of arrays;
+3. one call of :func:`refdem.contact.laws.contact_forces`: normal force
+   (Eq. 4), Coulomb friction (Eq. 5), torques (Eq. 13);
+4. sums per particle with np.bincount (Eq. 12), gravity (Eq. 1), and the
+   x-force of the grains on the walls of each primary system (Eq. 3).
+
+Model only what a scene needs: the lid and the side wall are only evaluated
+for particles that touch them, and with mu = 0 the friction and torque work
+is skipped by the law.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from . import geometry
+from .contact.laws import PairGeometry, contact_forces, pair_geometry, sum_per_particle
+
+
+class Forces(NamedTuple):
+    """Result of :func:`compute_forces`. N particles, S systems.
+
+    force, torque: (N, 3) total force (N, contacts and gravity) and torque
+    (N m) on each particle. primary_force: (S,) x-force of the grains on the
+    cavity walls of each primary system, already multiplied by the scene's
+    multiplier (N_U in the reduced model), the right-hand side of Eq. (3).
+    The energy rates (W, (S,), >= 0) and contact_energy (J, (S,), elastic
+    energy (2/5) k delta^(5/2) stored in contacts) are those of the
+    simulated grains, *not* multiplied. max_overlap: largest overlap / r.
+    n_contacts: number of active contacts.
+    """
+
+    force: np.ndarray
+    torque: np.ndarray
+    primary_force: np.ndarray
+    power_damping_pp: np.ndarray
+    power_damping_pw: np.ndarray
+    power_friction_pp: np.ndarray
+    power_friction_pw: np.ndarray
+    contact_energy: np.ndarray
+    max_overlap: float
+    n_contacts: int
+
+
+def _wall_contacts(state, scene, vel, omega, wall_vx):
+    """Particle-wall contacts with overlap > 0: (particle index, geometry, contact type)."""
+    pos = state.pos
+    r = scene.r
+    g = state.group
+    axis_x = state.x[state.system]
+    R = scene.cavity_radius[g]
+    H = scene.lid_height[g]
+    idx_parts, ov_parts, n_parts, type_parts = [], [], [], []
+    # side wall: only particles within r of it need the square root
+    dx = pos[:, 0] - axis_x
+    dz = pos[:, 2]
+    near = np.flatnonzero(dx * dx + dz * dz > (R - r) ** 2)
+    if len(near):
+        ov, nrm = geometry.side_wall(pos[near], axis_x[near], 0.0, R[near], r)
+        hit = ov > 0.0
+        idx = near[hit]
+        idx_parts.append(idx), ov_parts.append(ov[hit]), n_parts.append(nrm[hit])
+        type_parts.append(2 + g[idx])
+    for idx, face in ((np.flatnonzero(pos[:, 1] < r), "floor"),
+                      (np.flatnonzero(pos[:, 1] > H - r), "lid")):
+        if len(idx):
+            ov, nrm = (geometry.floor(pos[idx], r) if face == "floor"
+                       else geometry.lid(pos[idx], H[idx], r))
+            idx_parts.append(idx), ov_parts.append(ov), n_parts.append(nrm)
+            type_parts.append(np.ones(len(idx), np.int64))
+    if not idx_parts:
+        return None
+    idx = np.concatenate(idx_parts)
+    overlap = np.concatenate(ov_parts)
+    normal = np.concatenate(n_parts)
+    rate, v_t = geometry.wall_relative_motion(normal, vel[idx], omega[idx], r, wall_vx[idx])
+    return idx, PairGeometry(overlap, normal, rate, v_t), np.concatenate(type_parts)
+
+
+def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) -> Forces:
+    """Forces, torques, force on the primary systems and energy rates.
+
+    state: :class:`refdem.state.State`; scene: :class:`refdem.state.Scene`;
+    pairs: (P, 2) candidate pairs (i < j, sorted) from the Verlet list.
+    vel, omega, v_primary: velocities to use instead of the state's (the
+    integrator passes predicted velocities); default the state's own.
+    Pure: reads its arguments, returns a new :class:`Forces`.
+    """
+    vel = state.vel if vel is None else vel
+    omega = state.omega if omega is None else omega
+    v_primary = state.v if v_primary is None else v_primary
+    n = state.n_particles
+    S = state.n_systems
+    r = scene.r
+    pos = state.pos
+
+    # particle pairs in contact (Eq. 6)
+    pi, pj = pairs[:, 0], pairs[:, 1]
+    d = pos[pj] - pos[pi]
+    dist2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
+    touching = np.flatnonzero(dist2 < (2.0 * r) ** 2)
+    ci, cj = pi[touching], pj[touching]
+    n_pp = len(ci)
+    geom = pair_geometry(None, None, vel[ci], vel[cj], omega[ci], omega[cj], r, r,
+                         separation=d[touching])
+
+    walls = _wall_contacts(state, scene, vel, omega, v_primary[state.system])
+    if walls is None:
+        wi = np.zeros(0, np.int64)
+        ctype = np.zeros(n_pp, np.int64)
+    else:
+        wi, wall_geom, wall_type = walls
+        geom = PairGeometry(*(np.concatenate([a, b]) for a, b in zip(geom, wall_geom)))
+        ctype = np.concatenate([np.zeros(n_pp, np.int64), wall_type])
+    k = scene.type_k[ctype]
+    mu = 0.0 if (scene.mu_pp == 0.0 and scene.mu_pw == 0.0) else scene.type_mu[ctype]
+    cf = contact_forces(geom, k, scene.type_c[ctype], mu, scene.slip_speed, r,
+                        scene.type_r_j[ctype], scene.no_attraction,
+                        m_t=scene.type_m_t[ctype], dt=scene.dt)
+
+    # sums per particle (Eq. 12): pair contacts act on i (+) and j (-), walls on i;
+    # one bincount over (particle, component) for forces and torques together
+    owner = np.concatenate([ci, cj, wi])
+    FT = np.empty((len(owner), 6))
+    FT[:n_pp, :3] = cf.force[:n_pp]
+    FT[n_pp:2 * n_pp, :3] = -cf.force[:n_pp]
+    FT[2 * n_pp:, :3] = cf.force[n_pp:]
+    FT[:n_pp, 3:] = cf.torque_i[:n_pp]
+    FT[n_pp:2 * n_pp, 3:] = cf.torque_j[:n_pp]
+    FT[2 * n_pp:, 3:] = cf.torque_i[n_pp:]
+    summed = sum_per_particle(owner, FT, n)
+    force = summed[:, :3]
+    torque = summed[:, 3:]
+    force[:, 1] -= scene.m * scene.gravity
+
+    # the grains push the walls with -force; x-component per system (Eq. 3)
+    w_sys = state.system[wi]
+    primary_force = -np.bincount(w_sys, weights=cf.force[n_pp:, 0], minlength=S) * scene.multiplier
+
+    sys_pp = state.system[ci]
+    delta = np.maximum(geom.overlap, 0.0)
+    energy = 0.4 * k * delta * delta * np.sqrt(delta)
+    contact_energy = np.bincount(np.concatenate([sys_pp, w_sys]), weights=energy, minlength=S)
+    return Forces(
+        force=force, torque=torque, primary_force=primary_force,
+        power_damping_pp=np.bincount(sys_pp, weights=cf.power_damping[:n_pp], minlength=S),
+        power_damping_pw=np.bincount(w_sys, weights=cf.power_damping[n_pp:], minlength=S),
+        power_friction_pp=np.bincount(sys_pp, weights=cf.power_friction[:n_pp], minlength=S),
+        power_friction_pw=np.bincount(w_sys, weights=cf.power_friction[n_pp:], minlength=S),
+        contact_energy=contact_energy,
+        max_overlap=float(np.max(geom.overlap, initial=0.0) / r),
+        n_contacts=len(geom.overlap),
+    )

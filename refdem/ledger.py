@@ -1,0 +1,113 @@
+"""Energy ledger of the coupled system.
+
+Per system s, with the grains' quantities multiplied by the scene's
+multiplier (N_U in the reduced model, since each of the N_U cavities holds
+the same grains)::
+
+    E      = 1/2 M v^2 + 1/2 k (x - u)^2                      primary + spring
+           + mult * sum_i [1/2 m v_i^2 + 1/2 I w_i^2 + m g y_i]  grains
+           + mult * sum_contacts (2/5) K delta^(5/2)          elastic contact energy
+    W_in   = int -du/dt [k (x - u) + c (v - du/dt)] dt        work of the support
+             (prescribed model: int -F_grains_on_walls . v dt, the drive's work)
+    D      = int c (v - du/dt)^2 dt                           primary dashpot
+           + mult * int (P_damping + P_friction) dt           grains, split pp / pw
+
+and the balance E(t) - E(0) = W_in - D. The residual E - E0 - W_in + D is
+the integration error; it is reported and tested. Powers are integrated
+with the trapezoidal rule over the steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+LEDGER_TERMS = ("support_work", "dashpot", "damping_pp", "damping_pw", "friction_pp", "friction_pw")
+
+
+def grain_energy(state, scene, forces):
+    """Kinetic, rotational, gravitational and contact energy of the simulated grains (S,), J."""
+    S = state.n_systems
+    v2 = np.einsum("ij,ij->i", state.vel, state.vel)
+    w2 = np.einsum("ij,ij->i", state.omega, state.omega)
+    e = 0.5 * scene.m * v2 + 0.5 * scene.inertia * w2 + scene.m * scene.gravity * state.pos[:, 1]
+    return np.bincount(state.system, weights=e, minlength=S) + forces.contact_energy
+
+
+def primary_energy(state, scene):
+    """1/2 M v^2 + 1/2 k (x - u)^2 (S,), J."""
+    u, _ = scene.support(state.t)
+    return 0.5 * scene.primary_mass * state.v ** 2 + 0.5 * scene.primary_stiffness * (state.x - u) ** 2
+
+
+def powers(state, scene, forces):
+    """Instantaneous powers (W, (S,) each) of the ledger terms, in LEDGER_TERMS order."""
+    u, du = scene.support(state.t)
+    mult = scene.multiplier
+    if scene.prescribed:
+        # the drive moves the walls at v against the grains' force on them
+        support = -forces.primary_force * state.v
+        dashpot = np.zeros_like(state.v)
+    else:
+        support = -du * (scene.primary_stiffness * (state.x - u) + scene.primary_damping * (state.v - du))
+        dashpot = scene.primary_damping * (state.v - du) ** 2
+    return (support, dashpot, mult * forces.power_damping_pp, mult * forces.power_damping_pw,
+            mult * forces.power_friction_pp, mult * forces.power_friction_pw)
+
+
+def total_energy(state, scene, forces):
+    """E of the module docstring, (S,)."""
+    if scene.prescribed:
+        return scene.multiplier * grain_energy(state, scene, forces)
+    return primary_energy(state, scene) + scene.multiplier * grain_energy(state, scene, forces)
+
+
+@dataclass
+class EnergyLedger:
+    """Running energy balance of each system (arrays of shape (S,), J).
+
+    Call :meth:`start` once, then :meth:`advance` after every step.
+    ``residual`` = E - E0 - W_in + D; ``relative_residual`` divides it by the
+    largest of |E0|-free scales: W_in and D accumulated and the energy swing.
+    """
+
+    energy0: np.ndarray | None = None
+    energy: np.ndarray | None = None
+    totals: dict = field(default_factory=dict)
+    _last_powers: tuple | None = None
+
+    def start(self, state, scene, forces):
+        self.energy0 = total_energy(state, scene, forces)
+        self.energy = self.energy0.copy()
+        self.totals = {k: np.zeros(state.n_systems) for k in LEDGER_TERMS}
+        self._last_powers = powers(state, scene, forces)
+
+    def advance(self, state, scene, forces, dt):
+        p = powers(state, scene, forces)
+        for k, a, b in zip(LEDGER_TERMS, self._last_powers, p):
+            self.totals[k] += 0.5 * dt * (a + b)
+        self._last_powers = p
+        self.energy = total_energy(state, scene, forces)
+
+    @property
+    def dissipated(self) -> np.ndarray:
+        return sum(self.totals[k] for k in LEDGER_TERMS[1:])
+
+    @property
+    def residual(self) -> np.ndarray:
+        return self.energy - self.energy0 - self.totals["support_work"] + self.dissipated
+
+    @property
+    def relative_residual(self) -> np.ndarray:
+        scale = np.maximum.reduce([np.abs(self.totals["support_work"]), self.dissipated,
+                                   np.abs(self.energy - self.energy0), np.full_like(self.energy, 1e-300)])
+        return self.residual / scale
+
+    def summary(self) -> dict:
+        """Plain dict of the ledger per system (lists), for printing and saving."""
+        out = {k: v.tolist() for k, v in self.totals.items()}
+        out.update(energy_initial=self.energy0.tolist(), energy_final=self.energy.tolist(),
+                   dissipated=self.dissipated.tolist(), residual=self.residual.tolist(),
+                   relative_residual=self.relative_residual.tolist())
+        return out

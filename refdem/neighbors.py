@@ -1,0 +1,96 @@
+"""Neighbour search: a Verlet list with a skin, and its brute-force oracle.
+
+Candidate pairs are all pairs of particles of the same cavity whose centres
+are closer than ``cutoff + skin`` when the list is built (scipy's cKDTree).
+A pair can only come into contact after the two particles have moved,
+together, by more than ``skin``; so the list stays complete until some
+particle has moved more than skin/2 since the build, and is rebuilt only
+then.
+
+Displacements are measured relative to each particle's cavity axis (the
+positions minus the primary system's displacement): pair distances do not
+change when a whole cavity moves, so a bed that rides with the primary does
+not force rebuilds.
+
+Particles of different cavities (or systems) never interact. The tree is
+built on positions shifted by group * spacing along z, with spacing larger
+than any cavity, so no cross-group pair is found; :func:`brute_force_pairs`
+checks group membership directly.
+
+Pairs are returned as an (n, 2) int array with i < j, sorted by (i, j). The
+sort makes the order of contacts, and so every floating-point sum over them,
+independent of which other systems share the arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def _sorted_pairs(pairs):
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if len(pairs) == 0:
+        return pairs
+    pairs = np.sort(pairs, axis=1)
+    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+    return pairs[order]
+
+
+def brute_force_pairs(pos, group, cutoff):
+    """All pairs (i < j) of the same group with |p_i - p_j| < cutoff, by all-pairs distances.
+
+    O(n^2) memory and time: the oracle of the Verlet list in the tests.
+    """
+    pos = np.asarray(pos, float)
+    group = np.asarray(group)
+    d = pos[:, None, :] - pos[None, :, :]
+    dist2 = np.einsum("ijk,ijk->ij", d, d)
+    close = (dist2 < cutoff * cutoff) & (group[:, None] == group[None, :])
+    i, j = np.nonzero(np.triu(close, k=1))
+    return _sorted_pairs(np.stack([i, j], axis=1))
+
+
+class VerletList:
+    """Verlet neighbour list with a skin.
+
+    cutoff: contact distance (m), 2r for equal spheres.
+    skin: extra distance (m, > 0) kept in the list.
+    group_spacing: z shift (m) between groups for the tree; must exceed the
+        size of a cavity plus cutoff + skin.
+    """
+
+    def __init__(self, cutoff: float, skin: float, group_spacing: float):
+        if not skin > 0:
+            raise ValueError(f"skin = {skin!r} is out of range: must be > 0 (m)")
+        self.cutoff = float(cutoff)
+        self.skin = float(skin)
+        self.group_spacing = float(group_spacing)
+        self.pairs = np.zeros((0, 2), np.int64)
+        self._ref = None
+        self.builds = 0
+
+    def build(self, rel_pos, group):
+        """Rebuild from positions relative to each cavity axis, (n, 3), and group (n,)."""
+        shifted = np.array(rel_pos, dtype=float, copy=True)
+        shifted[:, 2] += np.asarray(group) * self.group_spacing
+        tree = cKDTree(shifted)
+        pairs = tree.query_pairs(self.cutoff + self.skin, output_type="ndarray")
+        self.pairs = _sorted_pairs(pairs)
+        self._ref = np.array(rel_pos, dtype=float, copy=True)
+        self.builds += 1
+        return self.pairs
+
+    def needs_rebuild(self, rel_pos) -> bool:
+        """True if some particle moved more than skin/2 since the last build."""
+        if self._ref is None or len(self._ref) != len(rel_pos):
+            return True
+        d = rel_pos - self._ref
+        return bool(np.max(d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2, initial=0.0)
+                    > (0.5 * self.skin) ** 2)
+
+    def update(self, rel_pos, group):
+        """The current candidate pairs, rebuilding first if needed."""
+        if self.needs_rebuild(rel_pos):
+            self.build(rel_pos, group)
+        return self.pairs

@@ -1,0 +1,352 @@
+"""Run loop of the damper simulator: filling, integration, recorders and guards.
+
+:func:`simulate` runs one :class:`refdem.params.DamperConfig`;
+:func:`simulate_batch` runs several configurations that share a scene
+(particle, contacts, model, gravity, time step) in one set of arrays and
+returns one result per configuration, equal to what each gives alone (the
+contact order, and so every floating-point sum, is independent of the
+batch; tests/test_simulate.py checks it).
+
+Guards stop a run with a :class:`SimulationError` that says what happened,
+when, and which time step would fix it:
+
+* an overlap above MAX_OVERLAP (5 %) of the particle radius;
+* a NaN or infinity in the state;
+* a particle centre outside its cavity;
+* an energy-ledger residual above MAX_ENERGY_RESIDUAL (5 %) of the energy
+  exchanged.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import geometry
+from .contact.timestep import time_step
+from .integrate import INTEGRATORS
+from .ledger import EnergyLedger
+from .neighbors import VerletList
+from .packing import settled_packing
+from .params import DamperConfig
+from .state import State, scene_from_configs
+
+MAX_OVERLAP = 0.05           # of the particle radius
+MAX_ENERGY_RESIDUAL = 0.05   # of the energy exchanged
+GUARD_EVERY = 200            # steps between the NaN / inside / ledger checks
+
+
+class SimulationError(RuntimeError):
+    """A run stopped by a guard; the message says what, when and how to fix it."""
+
+
+def steady_state_start(config: DamperConfig) -> float:
+    """Start (s) of the steady-state window: the documented transient rule.
+
+    numerics.transient if given; otherwise the first half of the run,
+    rounded up to a whole number of excitation periods (the primary
+    system's free decay time 2M/c is ~3 s, but the grains damp it within a
+    few periods; refdem.analysis of issue 4 replaces this by an
+    envelope-based rule).
+    """
+    if config.numerics.transient is not None:
+        if config.numerics.transient >= config.numerics.duration:
+            raise ValueError(f"Numerics.transient = {config.numerics.transient!r} is out of range: "
+                             f"must be < duration = {config.numerics.duration!r} (s)")
+        return config.numerics.transient
+    period = 1.0 / config.excitation.frequency
+    return min(math.ceil(0.5 * config.numerics.duration / period) * period,
+               0.5 * config.numerics.duration + period)
+
+
+@dataclass
+class SimulationResult:
+    """Outcome of one system's run.
+
+    t (T,) record times (s, from the start of shaking); x, u (T,) primary
+    and support displacement (m); primary_force (T,) the grains' x-force on
+    the primary (N, times N_U in the reduced model); snapshots: list of
+    dicts with t, pos (n, 3) relative to the cavity axis, vel, omega;
+    ledger: the energy balance (see refdem.ledger), steady_start (s),
+    rms_x and rms_relative (rms of x and of x - u over t >= steady_start,
+    m); mean_power: mean power dissipated by the grains over the steady
+    window (W, times N_U in the reduced model); dt (s), n_steps, wall_time
+    (s, for the whole batch); config.
+    """
+
+    config: DamperConfig
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    primary_force: np.ndarray
+    snapshots: list = field(default_factory=list)
+    ledger: dict = field(default_factory=dict)
+    steady_start: float = 0.0
+    rms_x: float = float("nan")
+    rms_relative: float = float("nan")
+    mean_power: float = float("nan")
+    dt: float = float("nan")
+    n_steps: int = 0
+    wall_time: float = float("nan")
+    complete: bool = True
+
+    def save(self, path) -> Path:
+        """Write .npz (atomic: a temporary file renamed) with the configuration as JSON."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = {
+            "config": self.config.to_dict(), "ledger": self.ledger,
+            "steady_start": self.steady_start, "rms_x": self.rms_x,
+            "rms_relative": self.rms_relative, "mean_power": self.mean_power, "dt": self.dt,
+            "n_steps": self.n_steps, "wall_time": self.wall_time, "complete": self.complete,
+            "snapshot_times": [s["t"] for s in self.snapshots], "format": "refdem-result-1",
+        }
+        arrays = {"t": self.t, "x": self.x, "u": self.u, "primary_force": self.primary_force}
+        for k, s in enumerate(self.snapshots):
+            for name in ("pos", "vel", "omega"):
+                arrays[f"snapshot{k}_{name}"] = s[name]
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as fh:
+            np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load(cls, path) -> "SimulationResult":
+        """Inverse of :meth:`save`."""
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            snaps = [{"t": t, **{name: data[f"snapshot{k}_{name}"] for name in ("pos", "vel", "omega")}}
+                     for k, t in enumerate(meta["snapshot_times"])]
+            return cls(config=DamperConfig.from_dict(meta["config"]), t=data["t"], x=data["x"],
+                       u=data["u"], primary_force=data["primary_force"], snapshots=snaps,
+                       ledger=meta["ledger"], steady_start=meta["steady_start"],
+                       rms_x=meta["rms_x"], rms_relative=meta["rms_relative"],
+                       mean_power=meta["mean_power"], dt=meta["dt"], n_steps=meta["n_steps"],
+                       wall_time=meta["wall_time"], complete=meta["complete"])
+
+
+class Progress:
+    """A text progress bar on stderr with rate and time left; silent if disabled."""
+
+    def __init__(self, total: float, label: str = "", enabled: bool = True, every: float = 1.0):
+        self.total, self.label, self.enabled, self.every = total, label, enabled, every
+        self.start = time.perf_counter()
+        self.last = -math.inf
+
+    def message(self, text: str, force: bool = False):
+        """A status line, at most once per ``every`` seconds unless ``force``."""
+        now = time.perf_counter()
+        if self.enabled and (force or now - self.last >= self.every):
+            self.last = now
+            print(f"{self.label}{text}", file=sys.stderr, flush=True)
+
+    def update(self, done: float, force: bool = False):
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if not force and now - self.last < self.every:
+            return
+        self.last = now
+        frac = min(max(done / self.total, 0.0), 1.0) if self.total > 0 else 1.0
+        elapsed = now - self.start
+        left = elapsed * (1 - frac) / frac if frac > 0 else float("nan")
+        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
+        print(f"\r{self.label}[{bar}] {100 * frac:5.1f}%  t = {done:.3f}/{self.total:.3f} s  "
+              f"elapsed {elapsed:.0f} s  left {left:.0f} s", end="", file=sys.stderr, flush=True)
+        if frac >= 1.0:
+            print(file=sys.stderr, flush=True)
+
+
+def _check_batch(configs):
+    dts = {c.time_step() for c in configs}
+    if len(dts) != 1:
+        raise ValueError(f"configs of one batch must share the time step; got {sorted(dts)}")
+    for name in ("integrator", "skin", "record_every", "duration"):
+        vals = {getattr(c.numerics, name) for c in configs}
+        if len(vals) != 1:
+            raise ValueError(f"configs of one batch must share numerics.{name}; got {sorted(vals)}")
+    return dts.pop()
+
+
+def initial_state(configs, dt, cache=True, progress=None) -> State:
+    """Settled packings of every cavity of every system, at rest, primary at rest at x = 0."""
+    model = configs[0].numerics.model
+    pos, system, group = [], [], []
+    g = 0
+    for s, cfg in enumerate(configs):
+        n_groups = cfg.cavities.count if model == "full" else 1
+        for c in range(n_groups):
+            p = settled_packing(cfg, cavity_index=c, dt=dt, cache=cache, progress=progress)
+            pos.append(p)
+            system.append(np.full(len(p), s))
+            group.append(np.full(len(p), g))
+            g += 1
+    pos = np.concatenate(pos)
+    n = len(pos)
+    S = len(configs)
+    return State(0.0, pos, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(S), np.zeros(S),
+                 np.concatenate(system).astype(np.int64), np.concatenate(group).astype(np.int64))
+
+
+def _overlap_error(state, scene, forces, step):
+    r, m = scene.r, scene.m
+    delta = forces.max_overlap * r
+    K = max(scene.k_pp, float(np.max(scene.type_k)))
+    v_est = math.sqrt(4.0 * K * delta ** 2.5 / (5.0 * 0.5 * m))
+    dt_fix = time_step(0.5 * m, K, v_est)
+    return SimulationError(
+        f"overlap reached {100 * forces.max_overlap:.2f} % of the particle radius (limit "
+        f"{100 * MAX_OVERLAP:g} %) at t = {state.t:.6g} s (step {step}): an impact at about "
+        f"{v_est:.3g} m/s is not resolved by dt = {scene.dt:.4g} s; use dt <= {dt_fix:.3g} s "
+        f"(numerics.impact_speed >= {v_est:.3g}) or check the configuration")
+
+
+def _guard(state, scene, ledger, step, configs):
+    if not (np.all(np.isfinite(state.pos)) and np.all(np.isfinite(state.vel))
+            and np.all(np.isfinite(state.x)) and np.all(np.isfinite(state.v))):
+        raise SimulationError(f"NaN or infinity in the state at t = {state.t:.6g} s (step {step}); "
+                              f"dt = {scene.dt:.4g} s is probably too large: halve it")
+    rel = state.relative_positions()
+    g = state.group
+    inside = geometry.inside_cavity(rel, 0.0, 0.0, scene.cavity_radius[g], scene.lid_height[g])
+    if not np.all(inside):
+        i = int(np.flatnonzero(~inside)[0])
+        raise SimulationError(
+            f"particle {i} left its cavity at t = {state.t:.6g} s (step {step}), at "
+            f"{rel[i].round(5).tolist()} m relative to the axis; a wall contact was passed through: "
+            f"dt = {scene.dt:.4g} s is too large for the impact speeds reached, halve it")
+    rel_res = ledger.relative_residual
+    exchanged = np.maximum(np.abs(ledger.totals["support_work"]), ledger.dissipated)
+    bad = (np.abs(rel_res) > MAX_ENERGY_RESIDUAL) & (exchanged > 1e-9)
+    if np.any(bad):
+        s = int(np.flatnonzero(bad)[0])
+        raise SimulationError(
+            f"energy balance of system {s} broken at t = {state.t:.6g} s (step {step}): residual "
+            f"{100 * rel_res[s]:.2f} % of the energy exchanged (limit {100 * MAX_ENERGY_RESIDUAL:g} %); "
+            f"dt = {scene.dt:.4g} s is too large: halve it")
+
+
+def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, checkpoint=None,
+                   checkpoint_every=60.0, label="") -> list[SimulationResult]:
+    """Run several configurations sharing a scene in one set of arrays.
+
+    snapshot_times: times (s) at which to store the particles; progress:
+    show a progress bar on stderr; cache: reuse settled packings;
+    checkpoint: optional callable(list of partial results) called every
+    ``checkpoint_every`` seconds of wall time (used to save partial runs).
+    Returns one :class:`SimulationResult` per configuration.
+    """
+    configs = list(configs)
+    if not configs:
+        raise ValueError("configs is empty")
+    dt = _check_batch(configs)
+    num = configs[0].numerics
+    prog = Progress(num.duration, label, enabled=progress)
+    state = initial_state(configs, dt, cache=cache,
+                          progress=(lambda msg: prog.message(msg)) if progress else None)
+    scene = scene_from_configs(configs, dt)
+    integ = INTEGRATORS[num.integrator]
+    r = scene.r
+    spacing = 2.0 * float(np.max(scene.cavity_radius)) + 10.0 * r
+    nl = VerletList(2.0 * r, num.skin * 2.0 * r, spacing)
+    # shaking starts from the settled bed at rest; the primary system starts at rest at
+    # x = 0; in the prescribed model the cavity starts on its trajectory, x = u(0), v = du/dt(0)
+    if scene.prescribed:
+        u0, du0 = scene.support(0.0)
+        shift = np.zeros_like(state.pos)
+        shift[:, 0] = u0[state.system]
+        state = state.replace(x=u0, v=du0, pos=state.pos + shift)
+    forces = integ.init(state, scene, nl)
+    prog.start = time.perf_counter()  # the bar times the shaking, not the settling
+    ledger = EnergyLedger()
+    ledger.start(state, scene, forces)
+    n_steps = int(round(num.duration / dt))
+    every = num.record_every
+    n_rec = n_steps // every + 1
+    S = state.n_systems
+    t_rec = np.empty(n_rec)
+    x_rec = np.empty((S, n_rec))
+    u_rec = np.empty((S, n_rec))
+    f_rec = np.empty((S, n_rec))
+    diss_rec = np.empty((S, n_rec))
+
+    def record(k):
+        u, _ = scene.support(state.t)
+        t_rec[k] = state.t
+        x_rec[:, k] = state.x
+        u_rec[:, k] = u
+        f_rec[:, k] = forces.primary_force
+        diss_rec[:, k] = ledger.dissipated - ledger.totals["dashpot"]
+
+    record(0)
+    snap_times = sorted(float(t) for t in snapshot_times)
+    snaps = [[] for _ in range(S)]
+    wall0 = time.perf_counter()
+    last_ckpt = wall0
+    rec = 1
+
+    def take_snapshot():
+        rel = state.relative_positions()
+        for s in range(S):
+            sel = state.system == s
+            snaps[s].append({"t": state.t, "pos": rel[sel].copy(), "vel": state.vel[sel].copy(),
+                             "omega": state.omega[sel].copy()})
+
+    while snap_times and snap_times[0] <= state.t + 0.5 * dt:
+        take_snapshot()
+        snap_times.pop(0)
+
+    def results(complete, upto):
+        out = []
+        wall = time.perf_counter() - wall0
+        for s, cfg in enumerate(configs):
+            t = t_rec[:upto]
+            start = steady_state_start(cfg)
+            win = t >= start - 0.5 * dt
+            res = SimulationResult(config=cfg, t=t.copy(), x=x_rec[s, :upto].copy(),
+                                   u=u_rec[s, :upto].copy(), primary_force=f_rec[s, :upto].copy(),
+                                   snapshots=snaps[s], steady_start=start, dt=dt,
+                                   n_steps=(upto - 1) * every, wall_time=wall, complete=complete)
+            res.ledger = {k: v[s] for k, v in ledger.summary().items()}
+            if complete and np.count_nonzero(win) > 1:
+                res.rms_x = float(np.sqrt(np.mean(res.x[win] ** 2)))
+                res.rms_relative = float(np.sqrt(np.mean((res.x[win] - res.u[win]) ** 2)))
+                tw = t[win]
+                res.mean_power = float((diss_rec[s, :upto][win][-1] - diss_rec[s, :upto][win][0])
+                                       / (tw[-1] - tw[0]))
+            out.append(res)
+        return out
+
+    for step in range(1, n_steps + 1):
+        state, forces = integ.step(state, forces, scene, nl)
+        ledger.advance(state, scene, forces, dt)
+        if forces.max_overlap > MAX_OVERLAP:
+            raise _overlap_error(state, scene, forces, step)
+        if step % every == 0:
+            record(rec)
+            rec += 1
+        if step % GUARD_EVERY == 0:
+            _guard(state, scene, ledger, step, configs)
+            prog.update(state.t)
+            if checkpoint is not None and time.perf_counter() - last_ckpt > checkpoint_every:
+                checkpoint(results(False, rec))
+                last_ckpt = time.perf_counter()
+        while snap_times and snap_times[0] <= state.t + 0.5 * dt:
+            take_snapshot()
+            snap_times.pop(0)
+    _guard(state, scene, ledger, n_steps, configs)
+    prog.update(state.t, force=True)
+    return results(True, rec)
+
+
+def simulate(config: DamperConfig, **kwargs) -> SimulationResult:
+    """Run one configuration (see :func:`simulate_batch` for the keywords)."""
+    return simulate_batch([config], **kwargs)[0]
