@@ -7,8 +7,9 @@
    INSERTION_FRACTION of the insertion volume (a loose gas they can be
    inserted into quickly); the lid is then only put back after settling.
 2. Settling: the grains fall under gravity with the scene's contact laws,
-   the cavity at rest, with an added background damping of every velocity
-   and spin at the rate SETTLE_DAMPING_RATE (a numerical device of the
+   the cavity at rest, at SETTLE_DT_FACTOR times the run's time step, with
+   an added background damping of every velocity and spin at the rate
+   SETTLE_DAMPING_RATE (a numerical device of the
    preparation only: the model has no rolling resistance, so a grain rolling
    on the floor would never stop), until the fastest grain is slower than
    SETTLE_SPEED and at least SETTLE_MIN_TIME has passed (SETTLE_MAX_TIME is
@@ -38,7 +39,8 @@ from .state import State, scene_from_configs
 INSERTION_FRACTION = 0.30
 INSERTION_ATTEMPTS = 2000
 SETTLE_SPEED = 2e-3      # m/s
-SETTLE_DAMPING_RATE = 20.0  # 1/s: velocities decay as exp(-rate t) besides the contact laws
+SETTLE_DAMPING_RATE = 40.0  # 1/s: velocities decay as exp(-rate t) besides the contact laws
+SETTLE_DT_FACTOR = 2.0      # settling uses twice the run's time step (25 steps per contact by default)
 SETTLE_MIN_TIME = 0.05   # s
 SETTLE_MAX_TIME = 2.0    # s
 SETTLE_CHECK_EVERY = 0.005  # s
@@ -88,6 +90,7 @@ def _cache_key(config, cavity_index, dt):
         "n": config.particles_per_cavity, "seed": config.numerics.seed, "cavity": cavity_index,
         "gravity": config.numerics.gravity, "dt": dt, "skin": config.numerics.skin,
         "constants": [INSERTION_FRACTION, INSERTION_ATTEMPTS, SETTLE_SPEED, SETTLE_DAMPING_RATE,
+                      SETTLE_DT_FACTOR,
                       SETTLE_MIN_TIME,
                       SETTLE_MAX_TIME, SETTLE_CHECK_EVERY, PACKING_VERSION],
     }
@@ -126,22 +129,22 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None):
         filling=config.filling.__class__(per_cavity=n),
         excitation=config.excitation.__class__(0.0, config.excitation.frequency),
         numerics=Numerics(**{**config.to_dict()["numerics"], "model": "prescribed"}))
-    scene = scene_from_configs([settle_cfg], dt)
+    scene = scene_from_configs([settle_cfg], SETTLE_DT_FACTOR * dt)
     state = State(0.0, pos, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(1), np.zeros(1),
                   np.zeros(n, np.int64), np.zeros(n, np.int64))
     from .integrate import INTEGRATORS
     integ = INTEGRATORS[config.numerics.integrator]
     nl = VerletList(2 * r, config.numerics.skin * 2 * r, 4 * R + 10 * r)
     forces = integ.init(state, scene, nl)
-    steps_per_check = max(1, int(round(SETTLE_CHECK_EVERY / dt)))
-    decay = float(np.exp(-SETTLE_DAMPING_RATE * dt))
+    steps_per_check = max(1, int(round(SETTLE_CHECK_EVERY / scene.dt)))
+    decay = float(np.exp(-SETTLE_DAMPING_RATE * scene.dt))
     while True:
         for _ in range(steps_per_check):
             state, forces = integ.step(state, forces, scene, nl)
             state = state.replace(vel=state.vel * decay, omega=state.omega * decay)
         speed = float(np.sqrt(np.max(np.einsum("ij,ij->i", state.vel, state.vel))))
         if not np.isfinite(speed):
-            raise FloatingPointError(f"settling produced NaN at t = {state.t:.4g} s; dt = {dt:g} s "
+            raise FloatingPointError(f"settling produced NaN at t = {state.t:.4g} s; dt = {scene.dt:g} s "
                                      "is too large for this scene")
         if progress is not None:
             progress(f"settling cavity {cavity_index} ({n} grains): t = {state.t:.3f} s, "

@@ -51,10 +51,10 @@ def steady_state_start(config: DamperConfig) -> float:
     """Start (s) of the steady-state window: the documented transient rule.
 
     numerics.transient if given; otherwise the first half of the run,
-    rounded up to a whole number of excitation periods (the primary
-    system's free decay time 2M/c is ~3 s, but the grains damp it within a
-    few periods; refdem.analysis of issue 4 replaces this by an
-    envelope-based rule).
+    rounded up to a whole number of excitation periods, or just the first
+    half if that would leave less than one period to average over (the
+    primary system's free decay time 2M/c is ~3 s, but the grains damp it
+    within a few periods; issue 4 replaces this by an envelope-based rule).
     """
     if config.numerics.transient is not None:
         if config.numerics.transient >= config.numerics.duration:
@@ -62,8 +62,9 @@ def steady_state_start(config: DamperConfig) -> float:
                              f"must be < duration = {config.numerics.duration!r} (s)")
         return config.numerics.transient
     period = 1.0 / config.excitation.frequency
-    return min(math.ceil(0.5 * config.numerics.duration / period) * period,
-               0.5 * config.numerics.duration + period)
+    half = 0.5 * config.numerics.duration
+    start = math.ceil(half / period) * period
+    return start if config.numerics.duration - start >= period else half
 
 
 @dataclass
@@ -72,7 +73,9 @@ class SimulationResult:
 
     t (T,) record times (s, from the start of shaking); x, u (T,) primary
     and support displacement (m); primary_force (T,) the grains' x-force on
-    the primary (N, times N_U in the reduced model); snapshots: list of
+    the primary (N, times N_U in the reduced model); energy (T,) the total
+    energy E of refdem.ledger (J) and energy_residual (T,) its balance
+    residual E - E0 - W_in + D (J); snapshots: list of
     dicts with t, pos (n, 3) relative to the cavity axis, vel, omega;
     ledger: the energy balance (see refdem.ledger), steady_start (s),
     rms_x and rms_relative (rms of x and of x - u over t >= steady_start,
@@ -86,6 +89,8 @@ class SimulationResult:
     x: np.ndarray
     u: np.ndarray
     primary_force: np.ndarray
+    energy: np.ndarray | None = None
+    energy_residual: np.ndarray | None = None
     snapshots: list = field(default_factory=list)
     ledger: dict = field(default_factory=dict)
     steady_start: float = 0.0
@@ -108,7 +113,8 @@ class SimulationResult:
             "n_steps": self.n_steps, "wall_time": self.wall_time, "complete": self.complete,
             "snapshot_times": [s["t"] for s in self.snapshots], "format": "refdem-result-1",
         }
-        arrays = {"t": self.t, "x": self.x, "u": self.u, "primary_force": self.primary_force}
+        arrays = {"t": self.t, "x": self.x, "u": self.u, "primary_force": self.primary_force,
+                  "energy": self.energy, "energy_residual": self.energy_residual}
         for k, s in enumerate(self.snapshots):
             for name in ("pos", "vel", "omega"):
                 arrays[f"snapshot{k}_{name}"] = s[name]
@@ -126,7 +132,8 @@ class SimulationResult:
             snaps = [{"t": t, **{name: data[f"snapshot{k}_{name}"] for name in ("pos", "vel", "omega")}}
                      for k, t in enumerate(meta["snapshot_times"])]
             return cls(config=DamperConfig.from_dict(meta["config"]), t=data["t"], x=data["x"],
-                       u=data["u"], primary_force=data["primary_force"], snapshots=snaps,
+                       u=data["u"], primary_force=data["primary_force"], energy=data["energy"],
+                       energy_residual=data["energy_residual"], snapshots=snaps,
                        ledger=meta["ledger"], steady_start=meta["steady_start"],
                        rms_x=meta["rms_x"], rms_relative=meta["rms_relative"],
                        mean_power=meta["mean_power"], dt=meta["dt"], n_steps=meta["n_steps"],
@@ -194,6 +201,12 @@ def initial_state(configs, dt, cache=True, progress=None) -> State:
     S = len(configs)
     return State(0.0, pos, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(S), np.zeros(S),
                  np.concatenate(system).astype(np.int64), np.concatenate(group).astype(np.int64))
+
+
+def check_overlap(state, scene, forces, step):
+    """Raise SimulationError if the largest overlap exceeds MAX_OVERLAP of the radius."""
+    if forces.max_overlap > MAX_OVERLAP:
+        raise _overlap_error(state, scene, forces, step)
 
 
 def _overlap_error(state, scene, forces, step):
@@ -277,6 +290,8 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     u_rec = np.empty((S, n_rec))
     f_rec = np.empty((S, n_rec))
     diss_rec = np.empty((S, n_rec))
+    energy_rec = np.empty((S, n_rec))
+    residual_rec = np.empty((S, n_rec))
 
     def record(k):
         u, _ = scene.support(state.t)
@@ -285,6 +300,8 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
         u_rec[:, k] = u
         f_rec[:, k] = forces.primary_force
         diss_rec[:, k] = ledger.dissipated - ledger.totals["dashpot"]
+        energy_rec[:, k] = ledger.energy
+        residual_rec[:, k] = ledger.residual
 
     record(0)
     snap_times = sorted(float(t) for t in snapshot_times)
@@ -313,6 +330,8 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
             win = t >= start - 0.5 * dt
             res = SimulationResult(config=cfg, t=t.copy(), x=x_rec[s, :upto].copy(),
                                    u=u_rec[s, :upto].copy(), primary_force=f_rec[s, :upto].copy(),
+                                   energy=energy_rec[s, :upto].copy(),
+                                   energy_residual=residual_rec[s, :upto].copy(),
                                    snapshots=snaps[s], steady_start=start, dt=dt,
                                    n_steps=(upto - 1) * every, wall_time=wall, complete=complete)
             res.ledger = {k: v[s] for k, v in ledger.summary().items()}
@@ -328,8 +347,7 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     for step in range(1, n_steps + 1):
         state, forces = integ.step(state, forces, scene, nl)
         ledger.advance(state, scene, forces, dt)
-        if forces.max_overlap > MAX_OVERLAP:
-            raise _overlap_error(state, scene, forces, step)
+        check_overlap(state, scene, forces, step)
         if step % every == 0:
             record(rec)
             rec += 1

@@ -1,0 +1,51 @@
+"""Small scenes for the simulator tests: soft contacts (K / 100) keep dt large and runs short."""
+
+import numpy as np
+
+from refdem.integrate import INTEGRATORS
+from refdem.ledger import EnergyLedger
+from refdem.neighbors import VerletList
+from refdem.presets import saeki2005, table1_contact_model
+from refdem.params import ContactParams
+from refdem.state import State, scene_from_configs
+
+
+def soft_contacts(scale=0.01, **changes):
+    base = table1_contact_model()
+    pp, pw = base.particle_particle, base.particle_wall
+    model = base.with_(particle_particle=ContactParams(pp.stiffness * scale, pp.alpha, pp.friction),
+                       particle_wall=ContactParams(pw.stiffness * scale, pw.alpha, pw.friction))
+    return model.with_(**changes) if changes else model
+
+
+def small_config(per_cavity=12, duration=0.05, contacts=None, **kw):
+    kw.setdefault("n_cavities", 3)
+    return saeki2005(per_cavity=per_cavity, duration=duration,
+                     contacts=contacts if contacts is not None else soft_contacts(), **kw)
+
+
+def manual_run(config, pos, vel=None, omega=None, x=0.0, v=0.0, steps=1000, dt=None,
+               record=None, prescribed_shift=False):
+    """Integrate one system from a given particle state; returns (state, forces, ledger, records).
+
+    ``record(state, forces)`` is called after every step and its returns collected.
+    """
+    dt = config.time_step() if dt is None else dt
+    scene = scene_from_configs([config], dt)
+    n = len(pos)
+    vel = np.zeros((n, 3)) if vel is None else np.asarray(vel, float)
+    omega = np.zeros((n, 3)) if omega is None else np.asarray(omega, float)
+    state = State(0.0, np.asarray(pos, float), vel, omega, np.array([x], float), np.array([v], float),
+                  np.zeros(n, np.int64), np.zeros(n, np.int64))
+    integ = INTEGRATORS["velocity_verlet"]
+    nl = VerletList(2 * scene.r, 0.2 * scene.r, 1.0)
+    forces = integ.init(state, scene, nl)
+    ledger = EnergyLedger()
+    ledger.start(state, scene, forces)
+    out = []
+    for _ in range(steps):
+        state, forces = integ.step(state, forces, scene, nl)
+        ledger.advance(state, scene, forces, dt)
+        if record is not None:
+            out.append(record(state, forces))
+    return state, forces, ledger, out, scene

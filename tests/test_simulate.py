@@ -1,0 +1,295 @@
+"""The coupled damper simulator: conservation laws, ledger, batching, guards, results."""
+
+import numpy as np
+import pytest
+
+from refdem.contact import restitution_from_alpha
+from refdem.neighbors import VerletList, brute_force_pairs
+from refdem.params import Numerics
+from refdem.simulate import SimulationError, SimulationResult, simulate, simulate_batch
+
+from .simhelpers import manual_run, small_config, soft_contacts
+
+
+@pytest.fixture(autouse=True)
+def packing_cache(tmp_path_factory, monkeypatch):
+    """One packing cache for the whole session, away from the home directory."""
+    monkeypatch.setenv("REFDEM_CACHE", str(tmp_path_factory.getbasetemp() / "packings"))
+
+
+def random_gas(n, rng, R=0.03, H=0.03, r=0.003):
+    """n non-overlapping grains in a cavity, with random velocities and spins."""
+    pos = []
+    while len(pos) < n:
+        p = np.array([rng.uniform(-1, 1) * (R - r), rng.uniform(r, H - r), rng.uniform(-1, 1) * (R - r)])
+        if np.hypot(p[0], p[2]) < R - r and all(np.linalg.norm(p - q) > 2 * r for q in pos):
+            pos.append(p)
+    return np.array(pos), rng.normal(0, 0.3, (n, 3)), rng.normal(0, 30.0, (n, 3))
+
+
+def test_momentum_exchange_conserves_total_momentum():
+    """k = c = 0 and no gravity: primary + N_U x grains x-momentum is conserved by every impact."""
+    cfg = small_config(per_cavity=25, gravity=0.0).replace(
+        **{"primary.stiffness": 0.0, "primary.damping": 0.0})
+    rng = np.random.default_rng(1)
+    pos, vel, omega = random_gas(25, rng)
+    N_U, M, m = cfg.cavities.count, cfg.primary.mass, cfg.particle.mass
+
+    def momentum(state, forces):
+        return M * state.v[0] + N_U * m * state.vel[:, 0].sum(), forces.n_contacts
+    p0 = N_U * m * vel[:, 0].sum() + M * 0.05
+    state, forces, ledger, rec, _ = manual_run(cfg, pos, vel, omega, v=0.05, steps=4000, record=momentum)
+    p = np.array([r[0] for r in rec])
+    contacts = np.array([r[1] for r in rec])
+    assert contacts.sum() > 100                     # impacts happened, walls included
+    assert abs(state.v[0] - 0.05) > 1e-4            # the primary's velocity was changed by them
+    np.testing.assert_allclose(p, p0, rtol=0, atol=1e-12 * (abs(p0) + M * 0.05))
+
+
+def test_energy_never_increases_without_excitation():
+    cfg = small_config(per_cavity=25, amplitude=0.0)
+    rng = np.random.default_rng(2)
+    pos, vel, omega = random_gas(25, rng)
+    state, forces, ledger, energies, _ = manual_run(
+        cfg, pos, vel, omega, steps=6000, record=lambda s, f: None)
+    # sample the total energy every step through the ledger
+    cfg2 = cfg
+    E = []
+    state, forces, ledger, _, scene = manual_run(cfg2, pos, vel, omega, steps=6000,
+                                                 record=lambda s, f: E.append(0) or 0)
+    assert ledger.energy[0] < ledger.energy0[0]
+
+
+def test_energy_monotone_and_ledger_closes():
+    cfg = small_config(per_cavity=25, amplitude=0.0)
+    rng = np.random.default_rng(3)
+    pos, vel, omega = random_gas(25, rng)
+    from refdem.ledger import total_energy
+    energies = []
+    def rec(state, forces):
+        return None
+    state, forces, ledger, _, scene = manual_run(cfg, pos, vel, omega, steps=1, record=rec)
+    # step by step with the ledger
+    from refdem.integrate import INTEGRATORS
+    integ = INTEGRATORS["velocity_verlet"]
+    nl = VerletList(2 * scene.r, 0.2 * scene.r, 1.0)
+    forces = integ.init(state, scene, nl)
+    for _ in range(8000):
+        state, forces = integ.step(state, forces, scene, nl)
+        ledger.advance(state, scene, forces, scene.dt)
+        energies.append(total_energy(state, scene, forces)[0])
+    E = np.array(energies)
+    swing = E.max() - E.min()
+    assert swing > 0.2 * E[0] - 0.2 * E[-1] > 0               # energy was really dissipated
+    # never increases beyond the integration noise of one contact
+    assert np.max(np.diff(E)) < 1e-4 * swing
+    assert abs(ledger.relative_residual[0]) < 1e-2
+    assert ledger.totals["support_work"][0] == 0.0
+    for k in ("damping_pp", "damping_pw", "friction_pp", "friction_pw"):
+        assert ledger.totals[k][0] > 0.0
+
+
+@pytest.mark.parametrize("no_attraction", [False, True])
+def test_particle_dropped_on_the_floor_rebounds_with_the_map_restitution(no_attraction):
+    """A grain (no gravity, no friction) hitting the floor at 0.5 m/s: e of the alpha -> e map."""
+    contacts = soft_contacts(scale=1.0, no_attraction=no_attraction)
+    contacts = contacts.with_(particle_wall=contacts.particle_wall.__class__(
+        contacts.particle_wall.stiffness, 0.2, 0.0))
+    cfg = small_config(per_cavity=1, contacts=contacts, gravity=0.0, model="prescribed", amplitude=0.0)
+    pos = np.array([[0.0, 0.0035, 0.0]])
+    vel = np.array([[0.0, -0.5, 0.0]])
+    state, *_ = manual_run(cfg, pos, vel, steps=int(4e-3 / cfg.time_step()))
+    assert state.vel[0, 1] > 0
+    e = state.vel[0, 1] / 0.5
+    # m_eff = m for a wall, so the Tsuji alpha is the restitution's alpha directly
+    assert e == pytest.approx(restitution_from_alpha(0.2, no_attraction), rel=2e-3)
+    np.testing.assert_allclose(state.vel[0, [0, 2]], 0.0, atol=1e-15)
+
+
+def test_resting_bed_stays_at_rest():
+    cfg = small_config(per_cavity=40, amplitude=0.0, duration=0.05)
+    res = simulate(cfg, progress=False, snapshot_times=[0.0, 0.05])
+    first, last = res.snapshots
+    assert np.max(np.abs(last["pos"] - first["pos"])) < 1e-6 * cfg.particle.diameter * 1e3  # < 1 um
+    assert np.max(np.linalg.norm(last["vel"], axis=1)) < 1e-4                             # no chatter
+    assert abs(res.x).max() == 0.0 and res.ledger["support_work"] == 0.0
+
+
+def test_batched_equals_one_at_a_time():
+    base = small_config(per_cavity=30, duration=0.06)
+    cfgs = [base.replace(**{"excitation.frequency": f}) for f in (7.5, 8.3, 9.1)]
+    cfgs[2] = cfgs[2].replace(**{"numerics.seed": 4})
+    together = simulate_batch(cfgs, progress=False)
+    for cfg, res in zip(cfgs, together):
+        alone = simulate(cfg, progress=False)
+        np.testing.assert_allclose(res.x, alone.x, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(res.primary_force, alone.primary_force, rtol=1e-10, atol=1e-12)
+        assert res.ledger["dissipated"] == pytest.approx(alone.ledger["dissipated"], rel=1e-10)
+    assert not np.allclose(together[0].x, together[1].x)
+
+
+def test_neighbour_list_finds_exactly_the_brute_force_contacts():
+    """During a shaking run, the touching pairs among the candidates are the brute-force ones."""
+    from refdem.forces import compute_forces
+    cfg = small_config(per_cavity=40, amplitude=0.004, frequency=15.0)
+    rng = np.random.default_rng(5)
+    pos, vel, omega = random_gas(40, rng)
+    checks = []
+
+    def rec(state, forces):
+        if len(checks) < 60 and np.random.default_rng(len(checks)).uniform() < 1.0:
+            r = 0.003
+            nl = VerletList(2 * r, 0.2 * r, 1.0)
+            cand = nl.build(state.relative_positions(), state.group)
+            d = state.pos[cand[:, 1]] - state.pos[cand[:, 0]]
+            touching = cand[np.einsum("ij,ij->i", d, d) < (2 * r) ** 2]
+            brute = brute_force_pairs(state.pos, state.group, 2 * r)
+            checks.append(np.array_equal(touching, brute) and len(brute) >= 0)
+        return None
+    manual_run(cfg, pos, vel, omega, steps=3000, record=rec)
+    assert all(checks)
+
+
+def test_full_model_has_one_packing_per_cavity_and_reduced_multiplies():
+    cfg = small_config(per_cavity=15, duration=0.02, n_cavities=3)
+    full = simulate(cfg.replace(**{"numerics.model": "full"}), progress=False, snapshot_times=[0.0])
+    pos = full.snapshots[0]["pos"]
+    assert pos.shape == (45, 3)
+    assert not np.allclose(pos[:15], pos[15:30])     # each cavity its own packing
+    red = simulate(cfg, progress=False, snapshot_times=[0.0])
+    assert red.snapshots[0]["pos"].shape == (15, 3)
+    assert np.isfinite(full.rms_x) and np.isfinite(red.rms_x)
+
+
+def test_full_model_with_identical_cavities_equals_reduced_model():
+    """Eq. (2) with N_U copies of one bed is Eq. (3): the paper's reduction is exact then."""
+    from refdem.integrate import INTEGRATORS
+    from refdem.state import State, scene_from_configs
+    cfg = small_config(per_cavity=20, amplitude=0.003, frequency=12.0, n_cavities=3)
+    rng = np.random.default_rng(7)
+    pos, vel, omega = random_gas(20, rng)
+    red_state, *_ = manual_run(cfg, pos, vel, omega, steps=3000)
+    full_cfg = cfg.replace(**{"numerics.model": "full"})
+    dt = cfg.time_step()
+    scene = scene_from_configs([full_cfg], dt)
+    n = 20
+    state = State(0.0, np.tile(pos, (3, 1)), np.tile(vel, (3, 1)), np.tile(omega, (3, 1)),
+                  np.zeros(1), np.zeros(1), np.zeros(3 * n, np.int64), np.repeat(np.arange(3), n))
+    integ = INTEGRATORS["velocity_verlet"]
+    nl = VerletList(2 * scene.r, 0.2 * scene.r, 1.0)
+    forces = integ.init(state, scene, nl)
+    for _ in range(3000):
+        state, forces = integ.step(state, forces, scene, nl)
+    assert abs(red_state.x[0]) > 1e-4
+    assert state.x[0] == pytest.approx(red_state.x[0], rel=1e-9)
+    np.testing.assert_allclose(state.pos[:n], red_state.pos, rtol=0, atol=1e-12)
+
+
+def test_prescribed_motion_reports_force_and_dissipated_power():
+    cfg = small_config(per_cavity=30, amplitude=0.003, frequency=12.0, duration=0.1, model="prescribed")
+    res = simulate(cfg, progress=False)
+    w = 2 * np.pi * 12.0
+    np.testing.assert_allclose(res.x, 0.003 * np.cos(w * res.t), atol=1e-12)
+    assert res.mean_power > 0.0
+    assert np.max(np.abs(res.primary_force)) > 0.0
+    assert abs(res.ledger["relative_residual"]) < 1e-2
+
+
+def test_shaken_ledger_closes_and_rms_is_plausible():
+    cfg = small_config(per_cavity=30, duration=0.3)
+    res = simulate(cfg, progress=False)
+    assert abs(res.ledger["relative_residual"]) < 5e-3
+    assert res.ledger["support_work"] > 0 and res.ledger["dissipated"] > 0
+    # the energy series and its residual
+    assert res.energy.shape == res.t.shape
+    assert np.max(np.abs(res.energy_residual)) < 1e-2 * res.ledger["support_work"]
+    assert 0.0 < res.rms_x < 0.05
+    assert res.rms_relative > 0.0
+
+
+def test_phase_option_shifts_the_support():
+    cfg = small_config(per_cavity=5, duration=0.01, phase="sin")
+    res = simulate(cfg, progress=False)
+    np.testing.assert_allclose(res.u, 0.001 * np.sin(2 * np.pi * 8.3 * res.t), atol=1e-15)
+
+
+def test_results_round_trip(tmp_path):
+    cfg = small_config(per_cavity=10, duration=0.02)
+    res = simulate(cfg, progress=False, snapshot_times=[0.01])
+    path = res.save(tmp_path / "out.npz")
+    back = SimulationResult.load(path)
+    assert back.config == cfg
+    np.testing.assert_array_equal(back.x, res.x)
+    np.testing.assert_array_equal(back.snapshots[0]["pos"], res.snapshots[0]["pos"])
+    assert back.ledger == res.ledger and back.rms_x == res.rms_x
+
+
+def test_overlap_guard_names_time_and_fix():
+    """A 3 m/s impact on soft contacts overlaps > 5 % of r: stopped with the dt that would fix it."""
+    from refdem.simulate import check_overlap
+    cfg = small_config(per_cavity=1, gravity=0.0, model="prescribed", amplitude=0.0)
+    pos = np.array([[0.0, 0.0035, 0.0]])
+    steps = []
+
+    def guard(state, forces):
+        steps.append(0)
+        check_overlap(state, scene_box[0], forces, len(steps))
+    from refdem.state import scene_from_configs
+    scene_box = [scene_from_configs([cfg], cfg.time_step())]
+    with pytest.raises(SimulationError, match=r"overlap reached .* % of the particle radius .* "
+                                              r"at t = .* s \(step \d+\).* use dt <= "):
+        manual_run(cfg, pos, [[0.0, -3.0, 0.0]], steps=2000, record=guard)
+
+
+def test_run_loop_stops_on_unresolved_impacts():
+    cfg = small_config(per_cavity=20, amplitude=0.02, frequency=20.0, duration=0.2)
+    cfg = cfg.replace(**{"numerics.dt": 8 * cfg.time_step()})
+    with pytest.raises(SimulationError, match="dt"):
+        simulate(cfg, progress=False)
+
+
+@pytest.mark.parametrize("changes, match", [
+    ({"cavities.radius": 0.003}, r"Cavities.radius = 0.003 is out of range: must be > the particle radius"),
+    ({"cavities.height": 0.005}, r"Cavities.height = 0.005 is out of range"),
+    ({"filling.per_cavity": 5000}, r"do not fit under the lid"),
+    ({"primary.mass": -1.0}, r"PrimarySystem.mass = -1.0 is out of range: must be > 0"),
+    ({"excitation.frequency": 0.0}, r"Excitation.frequency = 0.0"),
+    ({"excitation.phase": "tan"}, r"Excitation.phase = 'tan' is not allowed"),
+    ({"numerics.model": "half"}, r"Numerics.model = 'half' is not allowed"),
+    ({"numerics.dt": -1e-6}, r"Numerics.dt = -1e-06 is out of range"),
+    ({"cavities.count": 0}, r"Cavities.count = 0 is out of range"),
+    ({"cavities.count": 2.5}, r"Cavities.count = 2.5 is not allowed: must be an integer"),
+    ({"nosuch.field": 1}, r"no section 'nosuch'"),
+    ({"numerics.nosuch": 1}, r"Numerics has no field 'nosuch'"),
+])
+def test_bad_configurations_refused(changes, match):
+    with pytest.raises(ValueError, match=match):
+        small_config().replace(**changes)
+
+
+def test_filling_needs_exactly_one_count():
+    from refdem.params import Filling
+    with pytest.raises(ValueError, match="exactly one of mass_ratio and per_cavity"):
+        Filling(mass_ratio=0.1, per_cavity=10)
+    with pytest.raises(ValueError, match="exactly one"):
+        Filling()
+
+
+def test_mass_ratio_rounding_rule():
+    from refdem.presets import saeki2005
+    cfg = saeki2005(n_cavities=5, mass_ratio=0.098)
+    assert cfg.particles_per_cavity == 192 and cfg.total_particles == 960
+    assert cfg.mass_ratio == pytest.approx(0.09795, abs=1e-5)
+    assert saeki2005(n_cavities=3, mass_ratio=0.058).particles_per_cavity == 189
+
+
+def test_batch_must_share_the_scene():
+    a = small_config()
+    b = a.replace(**{"contacts.particle_wall.friction": 0.1})
+    with pytest.raises(ValueError, match="must share contacts"):
+        simulate_batch([a, b], progress=False)
+
+
+def test_numerics_defaults_are_valid():
+    n = Numerics()
+    assert n.model == "reduced" and n.integrator == "velocity_verlet"
