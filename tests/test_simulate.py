@@ -46,43 +46,20 @@ def test_momentum_exchange_conserves_total_momentum():
     np.testing.assert_allclose(p, p0, rtol=0, atol=1e-12 * (abs(p0) + M * 0.05))
 
 
-def test_energy_never_increases_without_excitation():
+def test_energy_never_increases_without_excitation_and_the_ledger_closes():
+    """No support motion: the total energy E (primary + N_U x grains) only decreases."""
+    from refdem.ledger import total_energy
+    from refdem.state import scene_from_configs
     cfg = small_config(per_cavity=25, amplitude=0.0)
-    rng = np.random.default_rng(2)
-    pos, vel, omega = random_gas(25, rng)
-    state, forces, ledger, energies, _ = manual_run(
-        cfg, pos, vel, omega, steps=6000, record=lambda s, f: None)
-    # sample the total energy every step through the ledger
-    cfg2 = cfg
-    E = []
-    state, forces, ledger, _, scene = manual_run(cfg2, pos, vel, omega, steps=6000,
-                                                 record=lambda s, f: E.append(0) or 0)
-    assert ledger.energy[0] < ledger.energy0[0]
-
-
-def test_energy_monotone_and_ledger_closes():
-    cfg = small_config(per_cavity=25, amplitude=0.0)
+    scene = scene_from_configs([cfg], cfg.time_step())
     rng = np.random.default_rng(3)
     pos, vel, omega = random_gas(25, rng)
-    from refdem.ledger import total_energy
-    energies = []
-    def rec(state, forces):
-        return None
-    state, forces, ledger, _, scene = manual_run(cfg, pos, vel, omega, steps=1, record=rec)
-    # step by step with the ledger
-    from refdem.integrate import INTEGRATORS
-    integ = INTEGRATORS["velocity_verlet"]
-    nl = VerletList(2 * scene.r, 0.2 * scene.r, 1.0)
-    forces = integ.init(state, scene, nl)
-    for _ in range(8000):
-        state, forces = integ.step(state, forces, scene, nl)
-        ledger.advance(state, scene, forces, scene.dt)
-        energies.append(total_energy(state, scene, forces)[0])
-    E = np.array(energies)
-    swing = E.max() - E.min()
-    assert swing > 0.2 * E[0] - 0.2 * E[-1] > 0               # energy was really dissipated
-    # never increases beyond the integration noise of one contact
-    assert np.max(np.diff(E)) < 1e-4 * swing
+    _, _, ledger, E, _ = manual_run(cfg, pos, vel, omega, steps=8000,
+                                    record=lambda state, forces: total_energy(state, scene, forces)[0])
+    E = np.array(E)
+    assert E[-1] < 0.9 * E[0]                      # energy was really dissipated
+    # never increases, beyond the integration error of a single contact
+    assert np.max(np.diff(E)) < 1e-4 * (E[0] - E[-1])
     assert abs(ledger.relative_residual[0]) < 1e-2
     assert ledger.totals["support_work"][0] == 0.0
     for k in ("damping_pp", "damping_pw", "friction_pp", "friction_pw"):
