@@ -73,22 +73,33 @@ class EnergyLedger:
     """
 
     energy0: np.ndarray | None = None
-    energy: np.ndarray | None = None
     totals: dict = field(default_factory=dict)
     _last_powers: tuple | None = None
+    _now: tuple | None = None
+    _energy: np.ndarray | None = None
 
     def start(self, state, scene, forces):
         self.energy0 = total_energy(state, scene, forces)
-        self.energy = self.energy0.copy()
+        self._energy = self.energy0.copy()
+        self._now = None
         self.totals = {k: np.zeros(state.n_systems) for k in LEDGER_TERMS}
         self._last_powers = powers(state, scene, forces)
 
     def advance(self, state, scene, forces, dt):
+        """Integrate the powers over the step just taken (trapezoidal rule)."""
         p = powers(state, scene, forces)
         for k, a, b in zip(LEDGER_TERMS, self._last_powers, p):
             self.totals[k] += 0.5 * dt * (a + b)
         self._last_powers = p
-        self.energy = total_energy(state, scene, forces)
+        self._now = (state, scene, forces)   # E is evaluated only when asked for
+
+    @property
+    def energy(self) -> np.ndarray:
+        """Total energy E at the last step (S,)."""
+        if self._now is not None:
+            self._energy = total_energy(*self._now)
+            self._now = None
+        return self._energy
 
     @property
     def dissipated(self) -> np.ndarray:

@@ -157,11 +157,19 @@ class Scene:
         return len(self.cavity_radius)
 
     def support(self, t):
-        """Support (or prescribed cavity) motion at time t: (u, du/dt), each (S,)."""
+        """Support (or prescribed cavity) motion at time t: (u, du/dt), each (S,).
+
+        The last result is memoised: the integrator, the ledger and the
+        recorders all ask for the same t within a step.
+        """
+        last = self.__dict__.get("_support_last")
+        if last is not None and last[0] == t:
+            return last[1], last[2]
         phase = self.omega * t
         cos, sin = np.cos(phase), np.sin(phase)
         u = self.amplitude * np.where(self.sin_phase, sin, cos)
         du = self.amplitude * self.omega * np.where(self.sin_phase, cos, -sin)
+        object.__setattr__(self, "_support_last", (t, u, du))
         return u, du
 
     def support_acceleration(self, t):
