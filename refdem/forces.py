@@ -25,7 +25,8 @@ from typing import NamedTuple
 import numpy as np
 
 from . import geometry
-from .contact.laws import PairGeometry, contact_forces, pair_geometry, sum_per_particle
+from .contact.laws import (PairGeometry, contact_forces, contact_kinematics, pair_overlap,
+                           sum_per_particle)
 
 
 class Forces(NamedTuple):
@@ -53,16 +54,15 @@ class Forces(NamedTuple):
     n_contacts: int
 
 
-def _wall_contacts(state, scene, vel, omega, wall_vx):
-    """Particle-wall contacts with overlap > 0: (particle index, geometry, contact type)."""
+def _wall_contacts(state, scene):
+    """Particle-wall contacts with overlap > 0: (particle index, overlap, normal, contact type)."""
     pos = state.pos
     r = scene.r
     g = state.group
     axis_x = state.x[state.system]
     R = scene.cavity_radius[g]
-    H = scene.lid_height[g]
     idx_parts, ov_parts, n_parts, type_parts = [], [], [], []
-    # side wall: only particles within r of it need the square root
+    # side wall (Eq. 8): only particles within r of it need the square root
     dx = pos[:, 0] - axis_x
     dz = pos[:, 2]
     near = np.flatnonzero(dx * dx + dz * dz > (R - r) ** 2)
@@ -72,20 +72,24 @@ def _wall_contacts(state, scene, vel, omega, wall_vx):
         idx = near[hit]
         idx_parts.append(idx), ov_parts.append(ov[hit]), n_parts.append(nrm[hit])
         type_parts.append(2 + g[idx])
-    for idx, face in ((np.flatnonzero(pos[:, 1] < r), "floor"),
-                      (np.flatnonzero(pos[:, 1] > H - r), "lid")):
-        if len(idx):
-            ov, nrm = (geometry.floor(pos[idx], r) if face == "floor"
-                       else geometry.lid(pos[idx], H[idx], r))
-            idx_parts.append(idx), ov_parts.append(ov), n_parts.append(nrm)
-            type_parts.append(np.ones(len(idx), np.int64))
+    # floor and lid (Eq. 7): the lid only for particles that reach it
+    y = pos[:, 1]
+    idx = np.flatnonzero(y < r)
+    if len(idx):
+        ov, nrm = geometry.floor(pos[idx], r)
+        idx_parts.append(idx), ov_parts.append(ov), n_parts.append(nrm)
+        type_parts.append(np.ones(len(idx), np.int64))
+    idx = np.flatnonzero(y > scene.lid_height[g] - r)
+    if len(idx):
+        ov, nrm = geometry.lid(pos[idx], scene.lid_height[g[idx]], r)
+        idx_parts.append(idx), ov_parts.append(ov), n_parts.append(nrm)
+        type_parts.append(np.ones(len(idx), np.int64))
     if not idx_parts:
         return None
-    idx = np.concatenate(idx_parts)
-    overlap = np.concatenate(ov_parts)
-    normal = np.concatenate(n_parts)
-    rate, v_t = geometry.wall_relative_motion(normal, vel[idx], omega[idx], r, wall_vx[idx])
-    return idx, PairGeometry(overlap, normal, rate, v_t), np.concatenate(type_parts)
+    if len(idx_parts) == 1:
+        return idx_parts[0], ov_parts[0], np.asarray(n_parts[0]), type_parts[0]
+    return (np.concatenate(idx_parts), np.concatenate(ov_parts), np.concatenate(n_parts),
+            np.concatenate(type_parts))
 
 
 def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) -> Forces:
@@ -105,31 +109,41 @@ def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) ->
     r = scene.r
     pos = state.pos
 
-    # particle pairs in contact (Eq. 6)
+    # 1. geometry: particle pairs in contact (Eq. 6) ...
     pi, pj = pairs[:, 0], pairs[:, 1]
     d = pos[pj] - pos[pi]
     dist2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
     touching = np.flatnonzero(dist2 < (2.0 * r) ** 2)
     ci, cj = pi[touching], pj[touching]
     n_pp = len(ci)
-    geom = pair_geometry(None, None, vel[ci], vel[cj], omega[ci], omega[cj], r, r,
-                         separation=d[touching])
-
-    walls = _wall_contacts(state, scene, vel, omega, v_primary[state.system])
+    overlap, normal = pair_overlap(d[touching], r, r)
+    v_rel = vel[ci] - vel[cj]
+    spin = r * (omega[ci] + omega[cj])
+    ctype = np.zeros(n_pp, np.int64)
+    # ... and walls (Eqs. 7-8), which move with the primary system along x
+    walls = _wall_contacts(state, scene)
     if walls is None:
         wi = np.zeros(0, np.int64)
-        ctype = np.zeros(n_pp, np.int64)
     else:
-        wi, wall_geom, wall_type = walls
-        geom = PairGeometry(*(np.concatenate([a, b]) for a, b in zip(geom, wall_geom)))
-        ctype = np.concatenate([np.zeros(n_pp, np.int64), wall_type])
+        wi, w_overlap, w_normal, w_type = walls
+        w_vrel = vel[wi]
+        w_vrel[:, 0] -= v_primary[state.system[wi]]
+        overlap = np.concatenate([overlap, w_overlap])
+        normal = np.concatenate([normal, w_normal])
+        v_rel = np.concatenate([v_rel, w_vrel])
+        spin = np.concatenate([spin, r * omega[wi]])
+        ctype = np.concatenate([ctype, w_type])
+    rate, v_t = contact_kinematics(normal, v_rel, spin)
+    geom = PairGeometry(overlap, normal, rate, v_t)
+
+    # 2. the laws, once for every contact (Eqs. 4, 5, 13)
     k = scene.type_k[ctype]
     mu = 0.0 if (scene.mu_pp == 0.0 and scene.mu_pw == 0.0) else scene.type_mu[ctype]
     cf = contact_forces(geom, k, scene.type_c[ctype], mu, scene.slip_speed, r,
                         scene.type_r_j[ctype], scene.no_attraction,
                         m_t=scene.type_m_t[ctype], dt=scene.dt)
 
-    # sums per particle (Eq. 12): pair contacts act on i (+) and j (-), walls on i;
+    # 3. sums per particle (Eq. 12): pair contacts act on i (+) and j (-), walls on i;
     # one bincount over (particle, component) for forces and torques together
     owner = np.concatenate([ci, cj, wi])
     FT = np.empty((len(owner), 6))
@@ -144,12 +158,12 @@ def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) ->
     torque = summed[:, 3:]
     force[:, 1] -= scene.m * scene.gravity
 
-    # the grains push the walls with -force; x-component per system (Eq. 3)
+    # 4. the grains push the walls with -force; x-component per system (Eq. 3)
     w_sys = state.system[wi]
     primary_force = -np.bincount(w_sys, weights=cf.force[n_pp:, 0], minlength=S) * scene.multiplier
 
     sys_pp = state.system[ci]
-    delta = np.maximum(geom.overlap, 0.0)
+    delta = np.maximum(overlap, 0.0)
     energy = 0.4 * k * delta * delta * np.sqrt(delta)
     contact_energy = np.bincount(np.concatenate([sys_pp, w_sys]), weights=energy, minlength=S)
     return Forces(
@@ -159,6 +173,6 @@ def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) ->
         power_friction_pp=np.bincount(sys_pp, weights=cf.power_friction[:n_pp], minlength=S),
         power_friction_pw=np.bincount(w_sys, weights=cf.power_friction[n_pp:], minlength=S),
         contact_energy=contact_energy,
-        max_overlap=float(np.max(geom.overlap, initial=0.0) / r),
-        n_contacts=len(geom.overlap),
+        max_overlap=float(np.max(overlap, initial=0.0) / r),
+        n_contacts=len(overlap),
     )

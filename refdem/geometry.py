@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .contact.laws import cross
+from .contact.laws import contact_kinematics
 
 #: Normal used for a particle exactly on the cavity axis.
 AXIS_FALLBACK_NORMAL = np.array([1.0, 0.0, 0.0])
@@ -75,11 +75,9 @@ def wall_relative_motion(normal, vel, omega, r, wall_velocity_x):
     the wall its velocity is that minus V ex. Returns (overlap_rate (n,),
     positive approaching, tangential_velocity (n, 3)).
     """
-    v_c = vel + cross(r * omega, normal)
-    v_c[:, 0] -= wall_velocity_x
-    rate = v_c[:, 0] * normal[:, 0] + v_c[:, 1] * normal[:, 1] + v_c[:, 2] * normal[:, 2]
-    v_t = v_c - rate[:, None] * normal
-    return rate, v_t
+    v_rel = np.array(vel, dtype=float, copy=True)
+    v_rel[:, 0] -= wall_velocity_x
+    return contact_kinematics(normal, v_rel, r * omega)
 
 
 def inside_cavity(pos, axis_x, axis_z, cavity_radius, lid_height, tolerance=0.0):

@@ -180,18 +180,38 @@ def pair_geometry(pos_i, pos_j, vel_i, vel_j, omega_i, omega_j, r_i, r_j, separa
     pos_j - pos_i when the caller has it already.
     """
     d = np.asarray(pos_j, float) - np.asarray(pos_i, float) if separation is None else separation
+    overlap, normal = pair_overlap(d, r_i, r_j)
+    v_rel = np.asarray(vel_i, float) - np.asarray(vel_j, float)
+    spin = np.atleast_1d(np.asarray(r_i, float))[:, None] * omega_i + \
+        np.atleast_1d(np.asarray(r_j, float))[:, None] * omega_j
+    overlap_rate, v_t = contact_kinematics(normal, v_rel, spin)
+    return PairGeometry(overlap, normal, overlap_rate, v_t)
+
+
+def pair_overlap(separation, r_i, r_j):
+    """Overlap r_i + r_j - |d| (Eq. 6) and unit normal d/|d| of sphere pairs, d = p_j - p_i (n, 3).
+
+    Coincident centres get FALLBACK_NORMAL, so no NaN is produced.
+    """
+    d = separation
     dist = np.sqrt(np.einsum("ij,ij->i", d, d))
     safe = dist > 0.0
     normal = np.where(safe[:, None], d / np.where(safe, dist, 1.0)[:, None], FALLBACK_NORMAL)
-    r_i = np.asarray(r_i, float)
-    r_j = np.asarray(r_j, float)
-    overlap = r_i + r_j - dist
-    v_rel = np.asarray(vel_i, float) - np.asarray(vel_j, float)
-    overlap_rate = np.einsum("ij,ij->i", v_rel, normal)
-    spin = np.atleast_1d(r_i)[:, None] * omega_i + np.atleast_1d(r_j)[:, None] * omega_j
-    v_contact = v_rel + cross(spin, normal)
-    v_t = v_contact - np.einsum("ij,ij->i", v_contact, normal)[:, None] * normal
-    return PairGeometry(overlap, normal, overlap_rate, v_t)
+    return np.asarray(r_i, float) + np.asarray(r_j, float) - dist, normal
+
+
+def contact_kinematics(normal, v_rel, spin):
+    """Overlap rate and tangential velocity of contacts, particle pairs and walls alike.
+
+    ``normal`` (n, 3) unit, from i towards its partner; ``v_rel`` (n, 3) the
+    velocity of i's centre relative to the partner's centre (or to the wall);
+    ``spin`` (n, 3) = r_i w_i + r_j w_j (r_j w_j = 0 for a wall). The contact
+    point velocity of i relative to the partner's is v_c = v_rel + spin x n;
+    returns (overlap_rate = v_c . n, tangential_velocity = v_c - (v_c . n) n).
+    """
+    v_c = v_rel + cross(spin, normal)
+    rate = np.einsum("ij,ij->i", v_c, normal)
+    return rate, v_c - rate[:, None] * normal
 
 
 class ContactForces(NamedTuple):
@@ -237,7 +257,8 @@ def contact_forces(geometry: PairGeometry, k_n, c_n, mu, slip_speed, r_i, r_j,
         slip_speed = stable_slip_speed(f_n, mu, m_t, dt)
     f_t = friction_force(f_n, geometry.tangential_velocity, mu, slip_speed)
     force = force + f_t
-    torque_i = contact_torque(r_i, geometry.normal, f_t)
-    torque_j = contact_torque(r_j, geometry.normal, f_t)
+    n_cross_f = cross(geometry.normal, f_t)          # Eq. (13) without the lever arm
+    torque_i = np.asarray(r_i, float)[..., None] * n_cross_f
+    torque_j = np.asarray(r_j, float)[..., None] * n_cross_f
     power_friction = -np.einsum("ij,ij->i", f_t, geometry.tangential_velocity)
     return ContactForces(f_e, f_d, f_t, force, torque_i, torque_j, power_damping, power_friction)
