@@ -144,16 +144,17 @@ def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) ->
                         m_t=scene.type_m_t[ctype], dt=scene.dt)
 
     # 3. sums per particle (Eq. 12): pair contacts act on i (+) and j (-), walls on i;
-    # one bincount over (particle, component) for forces and torques together
+    # forces and torques of every contact end, component-major so that each
+    # bincount reads contiguous weights
     owner = np.concatenate([ci, cj, wi])
-    FT = np.empty((len(owner), 6))
-    FT[:n_pp, :3] = cf.force[:n_pp]
-    FT[n_pp:2 * n_pp, :3] = -cf.force[:n_pp]
-    FT[2 * n_pp:, :3] = cf.force[n_pp:]
-    FT[:n_pp, 3:] = cf.torque_i[:n_pp]
-    FT[n_pp:2 * n_pp, 3:] = cf.torque_j[:n_pp]
-    FT[2 * n_pp:, 3:] = cf.torque_i[n_pp:]
-    summed = sum_per_particle(owner, FT, n)
+    FT = np.empty((6, len(owner)))
+    FT[:3, :n_pp] = cf.force[:n_pp].T
+    np.negative(cf.force[:n_pp].T, out=FT[:3, n_pp:2 * n_pp])
+    FT[:3, 2 * n_pp:] = cf.force[n_pp:].T
+    FT[3:, :n_pp] = cf.torque_i[:n_pp].T
+    FT[3:, n_pp:2 * n_pp] = cf.torque_j[:n_pp].T
+    FT[3:, 2 * n_pp:] = cf.torque_i[n_pp:].T
+    summed = sum_per_particle(owner, FT.T, n)
     force = summed[:, :3]
     torque = summed[:, 3:]
     force[:, 1] -= scene.m * scene.gravity

@@ -143,16 +143,19 @@ def sum_per_particle(index, values, n_particles):
 
     ``index`` (n,) int gives the particle of each contact; ``values`` is
     (n,) or (n, k). Returns (n_particles,) or (n_particles, k), summed with
-    np.bincount (one call per component, no Python loop over contacts).
+    np.bincount (one call per component, no Python loop over contacts; each
+    bin adds its contacts in array order, so the sums are reproducible).
+    Fastest when each column of ``values`` is contiguous (pass the
+    transpose of a (k, n) array).
     """
     index = np.asarray(index)
     values = np.asarray(values, float)
     if values.ndim == 1:
         return np.bincount(index, weights=values, minlength=n_particles).astype(float, copy=False)
-    k = values.shape[1]
-    flat = (index[:, None] * k + np.arange(k)).ravel()
-    out = np.bincount(flat, weights=values.ravel(), minlength=n_particles * k)
-    return out.astype(float, copy=False).reshape(n_particles, k)
+    out = np.empty((n_particles, values.shape[1]))
+    for c in range(values.shape[1]):
+        out[:, c] = np.bincount(index, weights=values[:, c], minlength=n_particles)
+    return out
 
 
 class PairGeometry(NamedTuple):
