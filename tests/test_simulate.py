@@ -270,3 +270,21 @@ def test_batch_must_share_the_scene():
 def test_numerics_defaults_are_valid():
     n = Numerics()
     assert n.model == "reduced" and n.integrator == "velocity_verlet"
+
+
+def test_on_axis_and_coincident_particles_give_finite_forces():
+    from refdem.forces import compute_forces
+    from refdem.neighbors import VerletList
+    from refdem.state import State, scene_from_configs
+    cfg = small_config(per_cavity=3)
+    scene = scene_from_configs([cfg], cfg.time_step())
+    pos = np.array([[0.0, 0.01, 0.0], [0.0, 0.01, 0.0], [0.0, 0.02, 0.0]])  # on the axis, two coincide
+    state = State(0.0, pos, np.ones((3, 3)), np.ones((3, 3)), np.zeros(1), np.zeros(1),
+                  np.zeros(3, np.int64), np.zeros(3, np.int64))
+    pairs = VerletList(2 * scene.r, 0.2 * scene.r, 1.0).build(pos, state.group)
+    f = compute_forces(state, scene, pairs)
+    for arr in (f.force, f.torque, f.primary_force, f.power_damping_pp, f.power_friction_pp):
+        assert np.all(np.isfinite(arr))
+    # the coincident pair pushes apart along the fallback normal, equal and opposite
+    np.testing.assert_allclose(f.force[0] + f.force[1], 2 * np.array([0, -scene.m * scene.gravity, 0]),
+                               atol=1e-12)
