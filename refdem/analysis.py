@@ -1,0 +1,127 @@
+"""Steady state and rms of the primary system's response.
+
+The paper reports "the rms value of the primary system amplitude" after the
+transient has decayed. refdem decides when the transient is over from the
+run itself and attaches a statistical uncertainty to the rms:
+
+* :func:`period_rms` - the rms of x over each whole excitation period;
+* :func:`envelope_steady_start` - the envelope rule: the transient is over at
+  the first period from which the per-period rms stays within ``tolerance``
+  (relative) of the mean of the periods that follow, for the rest of the
+  run; the first ``min_periods`` periods are always discarded;
+* :func:`steady_rms` - the rms over the steady window, and its standard
+  error from ``n_blocks`` consecutive blocks of whole periods (the
+  block-to-block scatter over sqrt(n_blocks)); a granular bed's response
+  fluctuates from period to period, so this is the honest error bar of a
+  single run.
+
+Linear reference curves: :func:`sdof_rms` is the steady rms of the primary
+system alone (or with the grains as a rigid added mass).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ._validate import check_int, check_range
+
+
+def period_rms(t, x, period, t0=0.0):
+    """Rms of x over each whole period [t0 + k P, t0 + (k+1) P) within the record.
+
+    t (T,) times (s, increasing, uniformly sampled), x (T,) values. Returns
+    (starts (K,), rms (K,)).
+    """
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    period = check_range("period", period, 0.0, lo_open=True, unit="s")
+    k = np.floor((t - t0) / period + 1e-9).astype(np.int64)
+    valid = k >= 0
+    # a period is whole when the samples reach its end, less one sampling interval
+    step = t[1] - t[0] if len(t) > 1 else 0.0
+    n_full = int(np.floor((t[-1] + step - t0) / period + 1e-9)) if len(t) else 0
+    valid &= k < n_full
+    if n_full <= 0 or not np.any(valid):
+        return np.zeros(0), np.zeros(0)
+    sums = np.bincount(k[valid], weights=x[valid] ** 2, minlength=n_full)
+    counts = np.bincount(k[valid], minlength=n_full)
+    ok = counts > 0
+    rms = np.sqrt(sums[ok] / counts[ok])
+    return t0 + period * np.flatnonzero(ok), rms
+
+
+def envelope_steady_start(t, x, period, tolerance=0.05, min_periods=2):
+    """Start (s) of the steady state by the envelope rule (module docstring).
+
+    Returns the start time, or NaN if the run never settles by the rule
+    (the last three periods always count as settled when they agree).
+    """
+    tolerance = check_range("tolerance", tolerance, 0.0, lo_open=True)
+    min_periods = check_int("min_periods", min_periods, 0)
+    starts, rms = period_rms(t, x, period)
+    K = len(rms)
+    if K < min_periods + 3:
+        return float("nan")
+    for k in range(min_periods, K - 2):
+        tail = rms[k:]
+        if np.all(np.abs(tail / tail.mean() - 1.0) <= tolerance):
+            return float(starts[k])
+    return float("nan")
+
+
+class SteadyRms(NamedTuple):
+    """rms over the steady window (m), its standard error (m), the window start (s), blocks used."""
+
+    rms: float
+    stderr: float
+    start: float
+    n_blocks: int
+
+
+def steady_rms(t, x, period, start, n_blocks=5):
+    """Rms of x over whole periods from ``start``, and its block standard error.
+
+    The window [start, end) is cut into ``n_blocks`` blocks of whole periods
+    (fewer if there are fewer periods); stderr = std(block rms, ddof=1) /
+    sqrt(blocks), NaN with a single block. A window shorter than one period
+    gives the plain rms of its samples, with no error estimate.
+    """
+    n_blocks = check_int("n_blocks", n_blocks, 1)
+    starts, rms = period_rms(t, x, period, t0=start)
+    K = len(rms)
+    if K == 0:
+        sel = np.asarray(t) >= start
+        value = float(np.sqrt(np.mean(np.asarray(x)[sel] ** 2))) if np.any(sel) else float("nan")
+        return SteadyRms(value, float("nan"), float(start), 0)
+    ms = rms ** 2
+    total = float(np.sqrt(ms.mean()))
+    b = min(n_blocks, K)
+    blocks = np.array_split(ms, b)
+    block_rms = np.array([np.sqrt(blk.mean()) for blk in blocks])
+    stderr = float(block_rms.std(ddof=1) / np.sqrt(b)) if b > 1 else float("nan")
+    return SteadyRms(total, stderr, float(start), b)
+
+
+def sdof_amplitude(mass, damping, stiffness, amplitude, frequency):
+    """Steady amplitude (m) of M x'' + c(x' - u') + k(x - u) = 0 with u = a cos(wt).
+
+    |X| = a sqrt(k^2 + (c w)^2)/sqrt((k - M w^2)^2 + (c w)^2), w = 2 pi f
+    (f in Hz). Vectorised over frequency.
+    """
+    w = 2.0 * np.pi * np.asarray(frequency, float)
+    return amplitude * np.sqrt(stiffness ** 2 + (damping * w) ** 2) / np.sqrt(
+        (stiffness - mass * w ** 2) ** 2 + (damping * w) ** 2)
+
+
+def sdof_rms(config, frequency=None, rigid_grains=False):
+    """Steady rms of x (m) of the primary system alone, or with the grains as rigid added mass.
+
+    ``config`` a DamperConfig; ``frequency`` (Hz) defaults to the config's.
+    The rms of a harmonic response is its amplitude over sqrt(2).
+    """
+    f = config.excitation.frequency if frequency is None else frequency
+    M = config.primary.mass + (config.total_particles * config.particle.mass if rigid_grains else 0.0)
+    return sdof_amplitude(M, config.primary.damping, config.primary.stiffness,
+                          config.excitation.amplitude, f) / np.sqrt(2.0)

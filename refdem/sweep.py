@@ -1,0 +1,286 @@
+"""Frequency and parameter sweeps: batching, checkpoints, executors.
+
+``sweep(config, frequencies=[...], radius=[0.02, 0.03], seed=[0, 1])`` runs
+the cartesian product of the values given (each keyword a DamperConfig
+field, dotted or by a short name of SHORTCUTS). Points that share a scene
+(see :func:`scene_key`) are integrated together as batched systems of one
+set of arrays (refdem.simulate.simulate_batch); the batching does not change
+the numbers (tests/test_simulate.py, tests/test_sweep.py).
+
+Long runs lose nothing: with ``out=DIR`` every finished point is written at
+once, atomically, to DIR/points/<id>.npz, where <id> is a hash of the
+point's full configuration, and DIR/sweep.json records the sweep's
+definition. Started again with the same arguments, the sweep loads the
+points already done and runs only the others, so an interrupted sweep ends
+with the same result as an uninterrupted one. A checkpoint that cannot be
+read, or whose configuration is not the one its name promises, or a DIR
+holding a different sweep, raises :class:`CheckpointError` naming the file:
+nothing is silently mixed in.
+
+Parallel and distributed: ``executor`` may be any
+concurrent.futures.Executor (a ProcessPoolExecutor for the local cores, or
+``dask.distributed.Client(address).get_executor()`` for a cluster);
+batches are submitted to it and written as they complete.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import itertools
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import Executor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .analysis import envelope_steady_start, steady_rms
+from .params import DamperConfig
+from .simulate import SimulationResult, simulate_batch
+
+#: Short names accepted by sweep() for the fields most often swept.
+SHORTCUTS = {
+    "frequency": "excitation.frequency", "frequencies": "excitation.frequency",
+    "amplitude": "excitation.amplitude", "phase": "excitation.phase",
+    "radius": "cavities.radius", "height": "cavities.height",
+    "n_cavities": "cavities.count", "cavities": "cavities.count",
+    "mass_ratio": "filling.mass_ratio", "per_cavity": "filling.per_cavity",
+    "seed": "numerics.seed", "model": "numerics.model", "duration": "numerics.duration",
+}
+#: Default largest number of systems integrated in one batch.
+MAX_BATCH = 20
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint file or directory that cannot be trusted."""
+
+
+def _field_name(name: str) -> str:
+    return SHORTCUTS.get(name, name)
+
+
+def _as_list(value):
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        return [value]
+    return list(value)
+
+
+def expand(config: DamperConfig, frequencies=None, **overrides):
+    """The sweep's points: a list of (changes dict, DamperConfig), cartesian product.
+
+    The frequency varies fastest. Every configuration is validated here,
+    before anything runs.
+    """
+    axes = [(_field_name(k), _as_list(v)) for k, v in overrides.items()]
+    if frequencies is not None:
+        axes.append(("excitation.frequency", [float(f) for f in _as_list(frequencies)]))
+    names = [a[0] for a in axes]
+    if len(set(names)) != len(names):
+        raise ValueError(f"a field is swept twice: {names}")
+    points = []
+    for values in itertools.product(*(a[1] for a in axes)):
+        changes = dict(zip(names, values))
+        points.append((changes, config.replace(**changes) if changes else config))
+    if not points:
+        raise ValueError("the sweep has no point")
+    return points
+
+
+def scene_key(config: DamperConfig) -> str:
+    """Points with equal keys can share one batch (same particle, contacts, model, dt, ...)."""
+    n = config.numerics
+    data = {"particle": config.to_dict()["particle"], "contacts": config.to_dict()["contacts"],
+            "model": n.model, "gravity": n.gravity, "dt": config.time_step(),
+            "integrator": n.integrator, "skin": n.skin, "record_every": n.record_every,
+            "duration": n.duration}
+    return json.dumps(data, sort_keys=True)
+
+
+def point_id(config: DamperConfig) -> str:
+    """Hash of the whole configuration: the name of the point's checkpoint file."""
+    return hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:20]
+
+
+def plan_batches(configs, max_batch=MAX_BATCH, min_batches=1):
+    """Group point indices by scene, then split into batches of at most max_batch.
+
+    With ``min_batches`` > 1 (parallel workers), large groups are split
+    further so that at least that many batches exist when possible.
+    """
+    groups: dict[str, list[int]] = {}
+    for i, c in enumerate(configs):
+        groups.setdefault(scene_key(c), []).append(i)
+    batches = []
+    n_points = len(configs)
+    target = max(1, min(max_batch, math.ceil(n_points / max(min_batches, 1))))
+    for idx in groups.values():
+        for k in range(0, len(idx), target):
+            batches.append(idx[k:k + target])
+    return batches
+
+
+def _run_batch(configs):
+    """Worker entry point (module level, so that process pools can pickle it)."""
+    return simulate_batch(configs, progress=False)
+
+
+def summarize(result: SimulationResult, n_blocks=5, tolerance=0.05) -> dict:
+    """Steady-state numbers of one point: the envelope-rule window and block errors."""
+    cfg = result.config
+    period = 1.0 / cfg.excitation.frequency
+    start = envelope_steady_start(result.t, result.x, period, tolerance=tolerance)
+    settled = math.isfinite(start)
+    if not settled:
+        start = result.steady_start  # fall back to the fixed rule, and say so
+    sx = steady_rms(result.t, result.x, period, start, n_blocks)
+    sr = steady_rms(result.t, result.x - result.u, period, start, n_blocks)
+    return {
+        "rms_x": sx.rms, "rms_x_stderr": sx.stderr, "rms_relative": sr.rms,
+        "rms_relative_stderr": sr.stderr, "steady_start": sx.start, "settled": settled,
+        "n_blocks": sx.n_blocks, "mean_power": result.mean_power,
+        "energy_relative_residual": result.ledger.get("relative_residual", float("nan")),
+    }
+
+
+@dataclass
+class SweepResult:
+    """The points of a sweep, their results and a table of steady-state numbers."""
+
+    changes: list
+    configs: list
+    results: list
+    rows: list = field(default_factory=list)
+
+    def column(self, name):
+        return np.array([row[name] for row in self.rows])
+
+    def write_csv(self, path) -> Path:
+        path = Path(path)
+        names = list(self.rows[0].keys())
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=names)
+            w.writeheader()
+            for row in self.rows:
+                w.writerow(row)
+        os.replace(tmp, path)
+        return path
+
+    def save(self, path) -> Path:
+        """The table as .npz, with the configurations as JSON metadata."""
+        path = Path(path)
+        meta = {"configs": [c.to_dict() for c in self.configs], "changes": self.changes,
+                "format": "refdem-sweep-1"}
+        arrays = {}
+        for name in self.rows[0]:
+            values = self.column(name)
+            if values.dtype.kind in "fiub":
+                arrays[name] = values
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as fh:
+            np.savez(fh, meta=np.array(json.dumps(meta, default=str)), **arrays)
+        os.replace(tmp, path)
+        return path
+
+
+def _load_point(path: Path, config: DamperConfig) -> SimulationResult:
+    try:
+        res = SimulationResult.load(path)
+    except Exception as exc:  # any unreadable file is reported, never skipped
+        raise CheckpointError(f"checkpoint {path} cannot be read ({type(exc).__name__}: {exc}); "
+                              "delete it to recompute that point") from exc
+    if res.config != config or not res.complete:
+        raise CheckpointError(f"checkpoint {path} holds a different or incomplete run than its "
+                              "name says; delete it to recompute that point")
+    return res
+
+
+def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executor | None = None,
+          max_batch=MAX_BATCH, progress=True, n_blocks=5, **overrides) -> SweepResult:
+    """Run a sweep (see the module docstring); returns a :class:`SweepResult`.
+
+    out: directory for checkpoints, sweep.json, sweep.csv and sweep.npz
+    (None: keep everything in memory). executor: run batches on it (None:
+    in this process). max_batch: largest batch. progress: report on stderr.
+    """
+    points = expand(config, frequencies, **overrides)
+    changes = [p[0] for p in points]
+    configs = [p[1] for p in points]
+    ids = [point_id(c) for c in configs]
+    results: list = [None] * len(configs)
+    out_dir = Path(out) if out is not None else None
+    if out_dir is not None:
+        (out_dir / "points").mkdir(parents=True, exist_ok=True)
+        manifest = {"base": config.to_dict(), "frequencies": None if frequencies is None else
+                    [float(f) for f in _as_list(frequencies)],
+                    "overrides": {k: _as_list(v) for k, v in overrides.items()}, "points": ids}
+        mpath = out_dir / "sweep.json"
+        if mpath.exists():
+            try:
+                old = json.loads(mpath.read_text())
+            except ValueError as exc:
+                raise CheckpointError(f"{mpath} is not valid JSON ({exc})") from exc
+            if old.get("points") != ids:
+                raise CheckpointError(f"{out_dir} holds a different sweep (its sweep.json lists other "
+                                      "points); use another output directory")
+        else:
+            tmp = mpath.with_name("sweep.json.tmp")
+            tmp.write_text(json.dumps(manifest, indent=1, default=str))
+            os.replace(tmp, mpath)
+        for i, (pid, cfg) in enumerate(zip(ids, configs)):
+            path = out_dir / "points" / f"{pid}.npz"
+            if path.exists():
+                results[i] = _load_point(path, cfg)
+    todo = [i for i, r in enumerate(results) if r is None]
+    workers = getattr(executor, "_max_workers", None) or 1
+    batches = [[todo[k] for k in b] for b in
+               plan_batches([configs[i] for i in todo], max_batch, workers if executor else 1)]
+    t_start = time.perf_counter()
+    done_points = len(configs) - len(todo)
+
+    def report():
+        if not progress:
+            return
+        elapsed = time.perf_counter() - t_start
+        new = done_points - (len(configs) - len(todo))
+        left = elapsed / new * (len(configs) - done_points) if new else float("nan")
+        print(f"sweep: {done_points}/{len(configs)} points done, elapsed {elapsed:.0f} s, "
+              f"left ~{left:.0f} s", file=sys.stderr, flush=True)
+
+    def store(batch, batch_results):
+        nonlocal done_points
+        for i, res in zip(batch, batch_results):
+            results[i] = res
+            if out_dir is not None:
+                res.save(out_dir / "points" / f"{ids[i]}.npz")
+            done_points += 1
+        report()
+
+    if progress:
+        print(f"sweep: {len(configs)} points, {len(configs) - len(todo)} already done, "
+              f"{len(batches)} batches to run", file=sys.stderr, flush=True)
+    if executor is None:
+        for batch in batches:
+            store(batch, simulate_batch([configs[i] for i in batch], progress=progress,
+                                        label=f"batch of {len(batch)}: "))
+    else:
+        futures = {executor.submit(_run_batch, [configs[i] for i in batch]): batch
+                   for batch in batches}
+        for fut in as_completed(futures):
+            store(futures[fut], fut.result())
+    rows = []
+    for k, (ch, cfg, res) in enumerate(zip(changes, configs, results)):
+        row = {"point": k, **{name.replace(".", "_"): value for name, value in ch.items()}}
+        row.setdefault("excitation_frequency", cfg.excitation.frequency)
+        row.update(summarize(res, n_blocks=n_blocks))
+        rows.append(row)
+    out_result = SweepResult(changes=changes, configs=configs, results=results, rows=rows)
+    if out_dir is not None:
+        out_result.write_csv(out_dir / "sweep.csv")
+        out_result.save(out_dir / "sweep.npz")
+    return out_result

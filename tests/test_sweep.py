@@ -1,0 +1,148 @@
+"""Sweeps: batching, checkpoints and resume, executors (process pool, Dask LocalCluster)."""
+
+import json
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pytest
+
+from refdem.analysis import envelope_steady_start, period_rms, sdof_amplitude, steady_rms
+from refdem.simulate import simulate
+from refdem.sweep import CheckpointError, expand, plan_batches, point_id, sweep
+
+from .simhelpers import small_config
+
+FREQS = [7.0, 8.5, 10.0]
+
+
+@pytest.fixture(autouse=True)
+def packing_cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("REFDEM_CACHE", str(tmp_path_factory.getbasetemp() / "packings"))
+
+
+@pytest.fixture(scope="module")
+def base():
+    return small_config(per_cavity=10, duration=0.12)
+
+
+@pytest.fixture(scope="module")
+def serial(base, tmp_path_factory):
+    import os
+    os.environ.setdefault("REFDEM_CACHE", str(tmp_path_factory.getbasetemp() / "packings"))
+    return sweep(base, frequencies=FREQS, progress=False)
+
+
+def test_expand_is_a_cartesian_product(base):
+    pts = expand(base, frequencies=[8.0, 9.0], radius=[0.025, 0.03], seed=3)
+    assert len(pts) == 4
+    assert [p[0]["excitation.frequency"] for p in pts] == [8.0, 9.0, 8.0, 9.0]
+    assert {p[1].cavities.radius for p in pts} == {0.025, 0.03}
+    assert all(p[1].numerics.seed == 3 for p in pts)
+    with pytest.raises(ValueError, match="Excitation.frequency = -1.0"):
+        expand(base, frequencies=[8.0, -1.0])
+    with pytest.raises(ValueError, match="swept twice"):
+        expand(base, frequencies=[8.0], frequency=[9.0])
+
+
+def test_batches_group_by_scene(base):
+    cfgs = [p[1] for p in expand(base, frequencies=FREQS, radius=[0.025, 0.03])]
+    batches = plan_batches(cfgs, max_batch=20)
+    assert sorted(sum(batches, [])) == list(range(6))
+    assert len(batches) == 1   # radius changes the wall stiffness but not the scene key's fields
+    soft = [c.replace(**{"contacts.particle_particle.stiffness": 2e5}) for c in cfgs[:2]]
+    assert len(plan_batches(cfgs + soft)) == 2
+    assert all(len(b) <= 2 for b in plan_batches(cfgs, max_batch=2))
+    assert len(plan_batches(cfgs, min_batches=3)) >= 3
+
+
+def test_sweep_equals_points_run_alone(base, serial):
+    for k, f in enumerate(FREQS):
+        alone = simulate(base.replace(**{"excitation.frequency": f}), progress=False)
+        np.testing.assert_allclose(serial.results[k].x, alone.x, rtol=1e-12, atol=1e-15)
+    assert np.all(np.isfinite(serial.column("rms_x")))
+
+
+def test_interrupted_sweep_resumes_to_the_same_result(base, serial, tmp_path, monkeypatch):
+    import refdem.sweep as sw
+    calls = []
+    real = sw.simulate_batch
+
+    def dying(configs, **kw):
+        calls.append(len(configs))
+        if len(calls) == 2:
+            raise KeyboardInterrupt("simulated crash")
+        return real(configs, **kw)
+    monkeypatch.setattr(sw, "simulate_batch", dying)
+    with pytest.raises(KeyboardInterrupt):
+        sweep(base, frequencies=FREQS, out=tmp_path, max_batch=1, progress=False)
+    assert len(list((tmp_path / "points").glob("*.npz"))) == 1     # the first point survived
+    monkeypatch.setattr(sw, "simulate_batch", real)
+    resumed = sweep(base, frequencies=FREQS, out=tmp_path, max_batch=1, progress=False)
+    assert len(calls) == 2    # only the missing points ran
+    for a, b in zip(resumed.results, serial.results):
+        np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(resumed.column("rms_x"), serial.column("rms_x"))
+    assert (tmp_path / "sweep.csv").exists() and (tmp_path / "sweep.npz").exists()
+    with np.load(tmp_path / "sweep.npz") as data:
+        meta = json.loads(str(data["meta"]))
+        assert len(meta["configs"]) == 3
+        np.testing.assert_array_equal(data["rms_x"], serial.column("rms_x"))
+
+
+def test_corrupt_and_mismatched_checkpoints_are_reported(base, tmp_path):
+    sweep(base, frequencies=FREQS[:1], out=tmp_path, progress=False)
+    (path,) = (tmp_path / "points").glob("*.npz")
+    good = path.read_bytes()
+    path.write_bytes(good[: len(good) // 2])
+    with pytest.raises(CheckpointError, match="cannot be read"):
+        sweep(base, frequencies=FREQS[:1], out=tmp_path, progress=False)
+    # a valid result of another configuration under this point's name
+    other = sweep(base, frequencies=[12.0], progress=False).results[0]
+    other.save(path)
+    with pytest.raises(CheckpointError, match="different or incomplete run"):
+        sweep(base, frequencies=FREQS[:1], out=tmp_path, progress=False)
+    with pytest.raises(CheckpointError, match="holds a different sweep"):
+        sweep(base, frequencies=[9.9], out=tmp_path, progress=False)
+
+
+def test_process_pool_equals_serial(base, serial):
+    with ProcessPoolExecutor(2) as ex:
+        par = sweep(base, frequencies=FREQS, executor=ex, progress=False)
+    np.testing.assert_array_equal(par.column("rms_x"), serial.column("rms_x"))
+
+
+def test_dask_local_cluster_equals_serial(base, serial):
+    distributed = pytest.importorskip("dask.distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        par = sweep(base, frequencies=FREQS, executor=client.get_executor(), progress=False)
+    np.testing.assert_array_equal(par.column("rms_x"), serial.column("rms_x"))
+
+
+def test_point_id_depends_on_everything(base):
+    assert point_id(base) == point_id(base.replace())
+    assert point_id(base) != point_id(base.replace(**{"numerics.seed": 1}))
+
+
+def test_steady_state_rules_on_a_known_signal():
+    period = 0.1
+    t = np.arange(0, 5.0, 1e-3)
+    amp = 1.0 + 4.0 * np.exp(-t / 0.3)            # decaying transient towards amplitude 1
+    x = amp * np.cos(2 * np.pi * t / period)
+    starts, rms = period_rms(t, x, period)
+    assert len(rms) == 50
+    start = envelope_steady_start(t, x, period, tolerance=0.01)
+    assert 1.0 < start < 2.5                       # 4 exp(-t/0.3) < ~1 % after ~1.6 s
+    s = steady_rms(t, x, period, start)
+    assert s.rms == pytest.approx(1 / np.sqrt(2), rel=2e-3)
+    assert s.stderr < 1e-3
+    assert np.isnan(envelope_steady_start(t[:300], x[:300], period))
+
+
+def test_sdof_reference():
+    # far below resonance the mass follows the support; at resonance |X| = a sqrt(k^2+(cw)^2)/(cw)
+    assert sdof_amplitude(1.0, 0.1, 100.0, 0.001, 0.01) == pytest.approx(0.001, rel=1e-4)
+    w = 10.0
+    assert sdof_amplitude(1.0, 0.1, 100.0, 0.001, w / (2 * np.pi)) == pytest.approx(
+        0.001 * np.hypot(100.0, 1.0) / 1.0, rel=1e-12)
