@@ -1,0 +1,326 @@
+"""The paper's figures, each reproduced by one call: ``make_figure(name, out_dir)``.
+
+Every figure is a :class:`Figure`: a description, the sweeps that produce
+its data (run with refdem.sweep, so they are batched, checkpointed and
+resumable, and can run on any executor), and a plot. Each has a default
+resolution matching the paper's and a ``quick`` variant that runs in
+minutes on a laptop (fewer points and shorter runs: quick results are for
+checking the pipeline, not for quoting).
+
+Interpretations, where the paper is not explicit, are written in each
+figure's description and in docs/validation.md (e.g. "maximum rms" in
+Figs. 14-15 is taken as the largest rms over a frequency sweep around the
+resonance).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .analysis import sdof_rms
+from .contact import cylinder_stiffness_factor, zeta, zeta_flat
+from .presets import TABLE1_K_PARTICLE_WALL, saeki2005
+from .sweep import sweep
+
+#: Frequencies of the paper's response curves (Hz): around the primary
+#: system's 8.19 Hz, as in Figs. 7-9 and 12-13.
+PAPER_FREQUENCIES = tuple(np.round(np.arange(7.0, 9.61, 0.2), 2))
+QUICK_FREQUENCIES = (7.4, 8.0, 8.6, 9.2)
+#: Cavity radii of Figs. 14-15 (m). With H = 0.03 m the 320 grains of 3
+#: cavities at lambda = 0.098 need R >= ~0.026 m to fit under the lid.
+PAPER_RADII = (0.026, 0.029, 0.032, 0.035, 0.038)
+QUICK_RADII = (0.029, 0.035)
+#: Simulated times (s): default and quick.
+DURATION = 3.0
+QUICK_DURATION = 0.6
+
+
+@dataclass
+class Figure:
+    """One of the paper's figures: what it shows, how to compute it, how to draw it."""
+
+    name: str
+    title: str
+    description: str
+    compute: callable            # (out_dir, quick, executor, progress) -> data dict
+    plot: callable               # (data, path) -> None
+    extra: dict = field(default_factory=dict)
+
+
+def _numerics(quick):
+    return {"duration": QUICK_DURATION if quick else DURATION}
+
+
+def _response_curves(out_dir, quick, executor, progress, curves):
+    """Run one frequency sweep per curve spec (label, saeki2005 kwargs); rms versus f."""
+    freqs = QUICK_FREQUENCIES if quick else PAPER_FREQUENCIES
+    data = {"curves": []}
+    for label, kwargs in curves:
+        cfg = saeki2005(**kwargs, **_numerics(quick))
+        res = sweep(cfg, frequencies=freqs, out=Path(out_dir) / _slug(label), executor=executor,
+                    progress=progress)
+        f_ref = np.linspace(min(freqs) - 0.3, max(freqs) + 0.3, 400)
+        data["curves"].append({
+            "label": label, "frequency": res.column("excitation_frequency").tolist(),
+            "rms_x": res.column("rms_x").tolist(), "rms_x_stderr": res.column("rms_x_stderr").tolist(),
+            "mass_ratio": cfg.mass_ratio, "particles_per_cavity": cfg.particles_per_cavity,
+            "reference_f": f_ref.tolist(),
+            "primary_alone": np.asarray(sdof_rms(cfg, f_ref)).tolist(),
+            "rigid_grains": np.asarray(sdof_rms(cfg, f_ref, rigid_grains=True)).tolist()})
+    return data
+
+
+def _slug(label):
+    return "".join(c if c.isalnum() else "_" for c in label).strip("_")
+
+
+def _plot_response(data, path, title):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    for k, c in enumerate(data["curves"]):
+        color = f"C{k}"
+        ax.errorbar(c["frequency"], 1e3 * np.asarray(c["rms_x"]),
+                    yerr=1e3 * np.nan_to_num(np.asarray(c["rms_x_stderr"], float)),
+                    fmt="o-", color=color, ms=4, capsize=2, label=f"refdem: {c['label']}")
+    c0 = data["curves"][0]
+    ax.plot(c0["reference_f"], 1e3 * np.asarray(c0["primary_alone"]), "k--", lw=1,
+            label="primary system alone")
+    for k, c in enumerate(data["curves"]):
+        ax.plot(c["reference_f"], 1e3 * np.asarray(c["rigid_grains"]), ":", color=f"C{k}", lw=1,
+                label=f"grains as rigid mass ({c['label']})")
+    ax.set_xlabel("frequency f (Hz)")
+    ax.set_ylabel("rms of x (mm)")
+    ax.set_title(title, fontsize=10)
+    ax.set_ylim(0, 1.1e3 * max(max(np.nanmax(c["rms_x"]) for c in data["curves"]),
+                               0.3 * max(np.max(c["primary_alone"]) for c in data["curves"])))
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def _zeta_data(out_dir, quick, executor, progress):
+    r = 0.003
+    R = np.geomspace(0.0035, 0.06, 300)
+    return {"R": R.tolist(), "zeta": zeta(r, R).tolist(), "zeta_flat": float(zeta_flat(r)),
+            "k_cylinder": (TABLE1_K_PARTICLE_WALL * cylinder_stiffness_factor(r, R)).tolist(),
+            "k_flat": TABLE1_K_PARTICLE_WALL}
+
+
+def _plot_fig2(data, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    ax.plot(1e3 * np.asarray(data["R"]), data["zeta"], label="exact Hertz, Eq. (11)")
+    ax.axhline(data["zeta_flat"], color="k", ls="--", lw=1, label="flat wall, sqrt(r/8)")
+    ax.set_xlabel("cavity radius R (mm)")
+    ax.set_ylabel("zeta (m^1/2)")
+    ax.set_title("Fig. 2: zeta versus cavity radius (r = 3 mm)", fontsize=10)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def _plot_fig3(data, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    ax.plot(1e3 * np.asarray(data["R"]), np.asarray(data["k_cylinder"]) / 1e7,
+            label="sphere in cylinder, Eq. (11)")
+    ax.axhline(data["k_flat"] / 1e7, color="k", ls="--", lw=1, label="flat wall, Eq. (10)")
+    ax.set_xlabel("cavity radius R (mm)")
+    ax.set_ylabel("k_n (1e7 N/m^1.5)")
+    ax.set_title("Fig. 3: wall stiffness versus cavity radius (K_pw = 1.3e7, r = 3 mm)",
+                 fontsize=10)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def _time_history(out_dir, quick, executor, progress):
+    cfg = saeki2005(**_numerics(quick))
+    res = sweep(cfg, frequencies=[8.3], out=Path(out_dir) / "run", executor=executor,
+                progress=progress)
+    r = res.results[0]
+    return {"t": r.t.tolist(), "x": r.x.tolist(), "u": r.u.tolist(), "rms_x": res.rows[0]["rms_x"],
+            "steady_start": res.rows[0]["steady_start"],
+            "primary_alone_rms": float(sdof_rms(cfg))}
+
+
+def _plot_fig6(data, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    t = np.asarray(data["t"])
+    x = np.asarray(data["x"])
+    u = np.asarray(data["u"])
+    sel = t >= t[-1] - 4 / 8.3
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    ax.plot(t[sel], 1e3 * x[sel], label=f"x (rms {1e3 * data['rms_x']:.2f} mm)")
+    ax.plot(t[sel], 1e3 * u[sel], "k:", lw=1, label="support u")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("displacement (mm)")
+    ax.set_title("Fig. 6: a = 1 mm, f = 8.3 Hz, 5 cavities, lambda = 0.098", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def _snapshots(mass_ratio):
+    def compute(out_dir, quick, executor, progress):
+        from .simulate import simulate
+        cfg = saeki2005(mass_ratio=mass_ratio, **_numerics(quick))
+        period = 1.0 / cfg.excitation.frequency
+        t_end = cfg.numerics.duration
+        times = [t_end - period + k * period / 4 for k in range(4)]
+        res = simulate(cfg, snapshot_times=times, progress=progress)
+        res.save(Path(out_dir) / "run.npz")
+        return {"R": cfg.cavities.radius, "H": cfg.cavities.height, "r": cfg.particle.radius,
+                "snapshots": [{"t": s["t"], "x": s["pos"][:, 0].tolist(), "y": s["pos"][:, 1].tolist()}
+                              for s in res.snapshots], "mass_ratio": cfg.mass_ratio}
+    return compute
+
+
+def _plot_snapshots(title):
+    def plot(data, path):
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        from matplotlib.patches import Circle
+        snaps = data["snapshots"]
+        fig, axes = plt.subplots(1, len(snaps), figsize=(3 * len(snaps), 2.6), sharey=True)
+        R, H, r = data["R"], data["H"], data["r"]
+        for ax, s in zip(np.atleast_1d(axes), snaps):
+            ax.plot([-R, -R, R, R], [H, 0, 0, H], "k-", lw=1)
+            ax.plot([-R, R], [H, H], "k--", lw=0.5)
+            for x, y in zip(s["x"], s["y"]):
+                ax.add_patch(Circle((x, y), r, fc="C0", ec="k", lw=0.3, alpha=0.8))
+            ax.set_xlim(-1.1 * R, 1.1 * R)
+            ax.set_ylim(-0.05 * H, 1.05 * H)
+            ax.set_aspect("equal")
+            ax.set_title(f"t = {s['t']:.3f} s", fontsize=9)
+            ax.set_xlabel("x (m)")
+        np.atleast_1d(axes)[0].set_ylabel("y (m)")
+        fig.suptitle(title, fontsize=10)
+        fig.tight_layout()
+        fig.savefig(path, dpi=130)
+        plt.close(fig)
+    return plot
+
+
+def _peak_vs_radius(curves):
+    """Largest rms over the frequency sweep, versus cavity radius, per curve."""
+    def compute(out_dir, quick, executor, progress):
+        radii = QUICK_RADII if quick else PAPER_RADII
+        freqs = QUICK_FREQUENCIES if quick else PAPER_FREQUENCIES
+        data = {"curves": []}
+        for label, kwargs in curves:
+            cfg = saeki2005(**kwargs, **_numerics(quick))
+            res = sweep(cfg, frequencies=freqs, out=Path(out_dir) / _slug(label),
+                        executor=executor, progress=progress, radius=list(radii))
+            rms = res.column("rms_x").reshape(len(radii), len(freqs))
+            k = np.nanargmax(rms, axis=1)
+            data["curves"].append({"label": label, "R": list(radii),
+                                   "peak_rms": rms[np.arange(len(radii)), k].tolist(),
+                                   "peak_frequency": np.asarray(freqs)[k].tolist()})
+        return data
+    return compute
+
+
+def _plot_peak(title):
+    def plot(data, path):
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        fig, ax = plt.subplots(figsize=(5.8, 4.2))
+        for c in data["curves"]:
+            ax.plot(1e3 * np.asarray(c["R"]), 1e3 * np.asarray(c["peak_rms"]), "o-", label=c["label"])
+        ax.set_xlabel("cavity radius R (mm)")
+        ax.set_ylabel("maximum rms of x (mm)")
+        ax.set_title(title, fontsize=10)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(path, dpi=130)
+        plt.close(fig)
+    return plot
+
+
+def _response_figure(name, title, curves, description):
+    return Figure(name, title, description,
+                  compute=lambda out, quick, ex, prog: _response_curves(out, quick, ex, prog, curves),
+                  plot=lambda data, path: _plot_response(data, path, title))
+
+
+FIGURES = {
+    "fig2": Figure("fig2", "zeta versus R", "zeta(r, R) of Eq. (11), exact Hertz, r = 3 mm.",
+                   _zeta_data, _plot_fig2),
+    "fig3": Figure("fig3", "stiffness versus R", "Side-wall and flat-wall Hertz constants, "
+                   "K_pw = 1.3e7 N/m^1.5 (Table 1) for the flat wall.", _zeta_data, _plot_fig3),
+    "fig6": Figure("fig6", "time history", "x(t) in the steady state, a = 1 mm, f = 8.3 Hz, "
+                   "5 cavities, lambda = 0.098 (reduced model).", _time_history, _plot_fig6),
+    "fig7": _response_figure("fig7", "Fig. 7: a = 1 mm, 4 cavities, lambda = 0.098",
+                             [("4 cavities, lambda 0.098", dict(n_cavities=4, mass_ratio=0.098))],
+                             "rms of x versus f."),
+    "fig8": _response_figure("fig8", "Fig. 8: a = 1 mm, 5 cavities",
+                             [("lambda 0.058", dict(mass_ratio=0.058)),
+                              ("lambda 0.098", dict(mass_ratio=0.098))], "rms of x versus f."),
+    "fig9": _response_figure("fig9", "Fig. 9: a = 0.5 mm, 5 cavities, lambda = 0.098",
+                             [("a 0.5 mm", dict(amplitude=0.0005))], "rms of x versus f."),
+    "fig10": Figure("fig10", "snapshots, lambda = 0.058", "Grains in one cavity over the last "
+                    "period, side view (x-y), 5 cavities, R = 0.03 m.", _snapshots(0.058),
+                    _plot_snapshots("Fig. 10: lambda = 0.058, R = 0.03 m")),
+    "fig11": Figure("fig11", "snapshots, lambda = 0.098", "As fig10 with lambda = 0.098.",
+                    _snapshots(0.098), _plot_snapshots("Fig. 11: lambda = 0.098, R = 0.03 m")),
+    "fig12": _response_figure("fig12", "Fig. 12: a = 1 mm, 3 cavities, R = 0.03 m",
+                              [("lambda 0.058", dict(n_cavities=3, mass_ratio=0.058)),
+                               ("lambda 0.098", dict(n_cavities=3, mass_ratio=0.098))],
+                              "rms of x versus f."),
+    "fig13": _response_figure("fig13", "Fig. 13: a = 1 mm, 3 cavities, R = 0.038 m",
+                              [("lambda 0.058", dict(n_cavities=3, mass_ratio=0.058, radius=0.038)),
+                               ("lambda 0.098", dict(n_cavities=3, mass_ratio=0.098, radius=0.038))],
+                              "rms of x versus f."),
+    "fig14": Figure("fig14", "peak rms versus R", "Largest rms over the frequency sweep versus R, "
+                    "3 and 5 cavities, both mass ratios.",
+                    _peak_vs_radius([(f"{n} cavities, lambda {lam}", dict(n_cavities=n, mass_ratio=lam))
+                                     for n in (3, 5) for lam in (0.058, 0.098)]),
+                    _plot_peak("Fig. 14: a = 1 mm")),
+    "fig15": Figure("fig15", "peak rms versus R per cavity count", "Largest rms over the frequency "
+                    "sweep versus R for 3, 4 and 5 cavities (the paper's unit numbers), "
+                    "lambda = 0.098.",
+                    _peak_vs_radius([(f"{n} cavities", dict(n_cavities=n, mass_ratio=0.098))
+                                     for n in (3, 4, 5)]),
+                    _plot_peak("Fig. 15: a = 1 mm, lambda = 0.098")),
+}
+
+
+def make_figure(name, out_dir, quick=False, executor=None, progress=True):
+    """Compute (or resume) and draw one figure; writes NAME.png and NAME.json in out_dir."""
+    if name not in FIGURES:
+        raise ValueError(f"figure = {name!r} is not allowed: must be one of {sorted(FIGURES)}")
+    fig = FIGURES[name]
+    out = Path(out_dir) / (name + ("-quick" if quick else ""))
+    out.mkdir(parents=True, exist_ok=True)
+    if progress:
+        print(f"{name}: {fig.title} ({'quick' if quick else 'paper resolution'}) -> {out}",
+              file=sys.stderr, flush=True)
+    data = fig.compute(out, quick, executor, progress)
+    (out / f"{name}.json").write_text(json.dumps(data, default=float))
+    fig.plot(data, out / f"{name}.png")
+    return out / f"{name}.png", data
