@@ -1,0 +1,273 @@
+"""``refdem run`` (the main job), ``refdem bench`` forwarding and refdem.plotting.
+
+Every simulation here is tiny (8 grains in one cavity, 0.02 s of shaking,
+a coarse time step of t_c/10) and the settled packing is cached in a
+directory shared by the module, so each test takes seconds.
+"""
+
+import json
+import math
+import re
+import sys
+import types
+
+import numpy as np
+import pytest
+
+from refdem.cli import main
+from refdem.plotting import linear_response, linear_response_signal
+from refdem.presets import saeki2005
+from refdem.simulate import SimulationError, SimulationResult
+
+TINY = ["--per-cavity", "8", "--duration", "0.02", "--cavities", "1", "--no-progress",
+        "--set", "numerics.steps_per_contact=10"]
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("cache")
+
+
+@pytest.fixture
+def cache(cache_dir, monkeypatch):
+    monkeypatch.setenv("REFDEM_CACHE", str(cache_dir))
+    return cache_dir
+
+
+def _printed_mm(out, label):
+    m = re.search(rf"^\s*{re.escape(label)}\s+([-+0-9.eE]+) mm", out, re.M)
+    assert m, f"no {label!r} line in:\n{out}"
+    return float(m.group(1))
+
+
+def test_run_writes_result_and_plot(tmp_path, cache, capsys):
+    out_dir = tmp_path / "out"
+    argv = ["run", *TINY, "--out", str(out_dir), "--frequency", "9.0",
+            "--set", "contacts.particle_wall.alpha=0.1", "--set", "particle.material.density=1200"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert (out_dir / "run.npz").is_file() and (out_dir / "run.png").stat().st_size > 10_000
+    assert not (out_dir / "run.partial.npz").exists()
+    assert list(cache.glob("packing-*.npz")), "the packing was not cached in $REFDEM_CACHE"
+
+    res = SimulationResult.load(out_dir / "run.npz")
+    expected = saeki2005(n_cavities=1, per_cavity=8, frequency=9.0, duration=0.02,
+                         steps_per_contact=10).replace(
+        **{"contacts.particle_wall.alpha": 0.1, "particle.material.density": 1200.0})
+    assert res.config == expected
+    assert res.complete and len(res.snapshots) == 2
+
+    rms_x, rms_rel = _printed_mm(out, "rms x"), _printed_mm(out, "rms x - u")
+    for v in (rms_x, rms_rel):
+        assert math.isfinite(v) and v > 0
+    assert rms_x == pytest.approx(1e3 * res.rms_x, rel=1e-3)
+    for word in ("particles per cavity", "realised mass ratio", "dt =", "reduced",
+                 "primary system alone", "rigid added mass", "energy balance", "residual",
+                 "friction pp / pw", "normal damping pp / pw"):
+        assert word in out
+
+
+def test_set_reaches_nested_fields(tmp_path, capsys):
+    path = tmp_path / "c.json"
+    assert main(["run", "--set", "excitation.frequency=9.0", "--set",
+                 "contacts.particle_wall.alpha=0.1", "--set", "numerics.model=full",
+                 "--set", "particle.material.density=2500", "--set", "numerics.dt=null",
+                 "--set", "excitation.phase=sin", "--dump-config", str(path)]) == 0
+    data = json.loads(path.read_text())
+    assert data["excitation"]["frequency"] == 9.0
+    assert data["excitation"]["phase"] == "sin"
+    assert data["contacts"]["particle_wall"]["alpha"] == 0.1
+    assert data["contacts"]["particle_particle"]["alpha"] == 0.077  # untouched
+    assert data["numerics"]["model"] == "full"
+    assert data["particle"]["material"]["density"] == 2500
+    assert data["numerics"]["dt"] is None
+
+
+def test_shortcuts_quick_and_precedence(tmp_path):
+    path = tmp_path / "c.json"
+    assert main(["run", "--quick", "--mass-ratio", "0.05", "--amplitude", "0.0005", "--radius",
+                 "0.035", "--height", "0.04", "--model", "prescribed", "--seed", "3",
+                 "--phase", "sin", "--dt", "1e-6", "--no-attraction",
+                 "--set", "numerics.duration=0.5", "--dump-config", str(path)]) == 0
+    data = json.loads(path.read_text())
+    # --quick sets per_cavity = 40 and duration 0.3 s; later options override it
+    assert data["filling"] == {"mass_ratio": 0.05, "per_cavity": None}
+    assert data["numerics"]["duration"] == 0.5
+    assert data["excitation"] == {"amplitude": 0.0005, "frequency": 8.3, "phase": "sin"}
+    assert data["cavities"] == {"count": 5, "radius": 0.035, "height": 0.04}
+    assert data["numerics"]["model"] == "prescribed" and data["numerics"]["seed"] == 3
+    assert data["numerics"]["dt"] == 1e-6 and data["contacts"]["no_attraction"] is True
+    assert main(["run", "--quick", "--dump-config", str(path)]) == 0
+    data = json.loads(path.read_text())
+    assert data["filling"]["per_cavity"] == 40 and data["numerics"]["duration"] == 0.3
+
+
+def test_default_is_the_fig6_case(tmp_path):
+    path = tmp_path / "c.json"
+    assert main(["run", "--dump-config", str(path)]) == 0
+    assert json.loads(path.read_text()) == saeki2005().to_dict()
+
+
+def test_dump_config_and_config_round_trip(tmp_path, capsys):
+    first, second = tmp_path / "a.json", tmp_path / "b.json"
+    assert main(["run", *TINY, "--set", "contacts.particle_particle.friction=0.3",
+                 "--dump-config", str(first)]) == 0
+    assert main(["run", "--config", str(first), "--dump-config", str(second)]) == 0
+    assert json.loads(first.read_text()) == json.loads(second.read_text())
+    # options on top of --config
+    assert main(["run", "--config", str(first), "--seed", "7", "--dump-config", str(second)]) == 0
+    data = json.loads(second.read_text())
+    assert data["numerics"]["seed"] == 7
+    assert data["contacts"]["particle_particle"]["friction"] == 0.3
+    capsys.readouterr()
+    assert main(["run", "--config", str(first), "--dump-config", "-"]) == 0
+    assert json.loads(capsys.readouterr().out) == json.loads(first.read_text())
+
+
+@pytest.mark.parametrize("args, named", [
+    (["--frequency", "-1"], "Excitation.frequency = -1.0"),
+    (["--set", "numerics.model=foo"], "Numerics.model = 'foo'"),
+    (["--set", "nosuch.field=1"], "nosuch"),
+    (["--set", "excitation.nosuch=1"], "nosuch"),
+    (["--set", "contacts.particle_wall.alpha=-1"], "contacts.particle_wall.alpha=-1"),
+    (["--set", "contacts.particle_wall=1"], "contacts.particle_wall"),
+    (["--set", "frequency=9"], "frequency"),
+    (["--set", "excitation.frequency"], "SECTION.FIELD=VALUE"),
+    (["--cavities", "0"], "Cavities.count = 0"),
+    (["--per-cavity", "5000"], "5000 particles per cavity"),
+    (["--set", "numerics.seed=1.5"], "Numerics.seed = 1.5"),
+    (["--set", "numerics.transient=5"], "Numerics.transient = 5.0"),
+    (["--radius", "0.002"], "Cavities.radius = 0.002"),
+    (["--frequency", "abc"], "--frequency"),
+    (["--model", "foo"], "--model"),
+    (["--mass-ratio", "0.1", "--per-cavity", "3"], "--per-cavity"),
+    (["--config", "/nonexistent/config.json"], "/nonexistent/config.json"),
+])
+def test_bad_values_exit_2_with_a_clear_message(args, named, tmp_path, capsys):
+    assert main(["run", *args, "--out", str(tmp_path / "never")]) == 2
+    err = capsys.readouterr().err
+    assert named in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "never").exists()
+
+
+def test_bad_config_file_exits_2(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"primary": {"mass": 1.0}}')
+    assert main(["run", "--config", str(bad)]) == 2
+    assert str(bad) in capsys.readouterr().err
+    bad.write_text("not json")
+    assert main(["run", "--config", str(bad)]) == 2
+    assert str(bad) in capsys.readouterr().err
+
+
+def test_error_line_names_the_range(capsys):
+    assert main(["run", "--frequency", "-1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "must be > 0 (Hz)" in err and "--frequency" in err
+
+
+def test_help_is_useful(capsys):
+    assert main(["run", "--help"]) == 0
+    out = capsys.readouterr().out
+    for word in ("Fig. 6", "run.npz", "run.png", "run.partial.npz", "--set", "--quick",
+                 "examples:", "refdem run --quick", "--dump-config", "--config"):
+        assert word in out
+    assert main([]) == 0
+    assert "bench" in capsys.readouterr().out
+
+
+def test_checkpoint_saves_a_partial_result(tmp_path, cache, monkeypatch, capsys):
+    import refdem.simulate as sim
+    original = sim.simulate
+    seen = []
+    out_dir = tmp_path / "out"
+
+    def spy(config, **kw):
+        cb = kw["checkpoint"]
+
+        def wrapped(partials):
+            cb(partials)
+            part = SimulationResult.load(out_dir / "run.partial.npz")
+            seen.append((part.complete, len(part.t), part.config == config))
+        kw["checkpoint"] = wrapped
+        return original(config, **kw)
+
+    monkeypatch.setattr(sim, "simulate", spy)
+    assert main(["run", *TINY, "--checkpoint-every", "0", "--out", str(out_dir)]) == 0
+    assert seen, "no checkpoint was written"
+    assert all(not complete and same for complete, _, same in seen)
+    assert [n for _, n, _ in seen] == sorted(n for _, n, _ in seen)
+    assert not (out_dir / "run.partial.npz").exists()
+    assert (out_dir / "run.npz").exists()
+
+
+def test_simulation_error_exits_1(tmp_path, cache, monkeypatch, capsys):
+    import refdem.simulate as sim
+
+    def boom(config, **kw):
+        raise SimulationError("overlap reached 6 % of the particle radius; use dt <= 1e-6 s")
+
+    monkeypatch.setattr(sim, "simulate", boom)
+    assert main(["run", *TINY, "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert "simulation stopped" in err and "dt <= 1e-6 s" in err
+
+
+def test_table_subcommand_unchanged(capsys):
+    assert main(["table", "--no-simulate"]) == 0
+    out = capsys.readouterr().out
+    assert "particle-particle" in out and "1.026928" in out
+
+
+def test_bench_forwards_its_arguments(monkeypatch):
+    calls = []
+    fake = types.ModuleType("refdem.bench")
+    fake.main = lambda argv: calls.append(argv) or 0
+    monkeypatch.setitem(sys.modules, "refdem.bench", fake)
+    assert main(["bench", "--quick", "--cases", "q32"]) == 0
+    assert calls == [["--quick", "--cases", "q32"]]
+
+
+def test_bench_missing_is_a_clear_error(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "refdem.bench", None)  # import fails as if absent
+    assert main(["bench"]) == 1
+    assert "refdem.bench" in capsys.readouterr().err
+
+
+# --- the primary-alone reference of refdem.plotting --------------------------
+
+@pytest.mark.parametrize("phase", ["cos", "sin"])
+@pytest.mark.parametrize("added", [0.0, 0.13])
+def test_linear_response_solves_the_sdof_equation(phase, added):
+    cfg = saeki2005(phase=phase)
+    M = cfg.primary.mass + added
+    c, k = cfg.primary.damping, cfg.primary.stiffness
+    a, w = cfg.excitation.amplitude, cfg.excitation.angular_frequency
+    t = np.linspace(0.0, 4.0 / cfg.excitation.frequency, 4001)[:-1]  # four whole periods
+    x = linear_response_signal(cfg, t, added)
+    trig, dtrig, ddtrig = ((np.cos, lambda s: -np.sin(s), lambda s: -np.cos(s)) if phase == "cos"
+                           else (np.sin, np.cos, lambda s: -np.sin(s)))
+    lin = linear_response(cfg, added)
+    arg = w * t + lin["phase"]
+    v = lin["amplitude"] * w * dtrig(arg)
+    acc = lin["amplitude"] * w ** 2 * ddtrig(arg)
+    u, du = a * trig(w * t), a * w * dtrig(w * t)
+    residual = M * acc + c * (v - du) + k * (x - u)
+    assert np.max(np.abs(residual)) < 1e-10 * k * lin["amplitude"]
+    assert lin["rms_x"] == pytest.approx(np.sqrt(np.mean(x ** 2)), rel=1e-9)
+    assert lin["rms_relative"] == pytest.approx(np.sqrt(np.mean((x - u) ** 2)), rel=1e-9)
+    assert lin["amplitude_relative"] == pytest.approx(
+        np.max(np.abs(x - u)), rel=1e-3)
+
+
+def test_linear_response_of_the_paper_primary():
+    cfg = saeki2005()
+    lin = linear_response(cfg)
+    # near resonance (f_n = 8.19 Hz), a = 1 mm gives |X| of about 33 mm
+    assert 0.030 < lin["amplitude"] < 0.036
+    stiff = cfg.replace(**{"primary.stiffness": 1e9})
+    assert linear_response(stiff)["amplitude"] == pytest.approx(cfg.excitation.amplitude, rel=1e-4)
+    with pytest.raises(ValueError, match="added_mass"):
+        linear_response(cfg, -1.0)
