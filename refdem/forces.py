@@ -29,6 +29,12 @@ from .contact.laws import (PairGeometry, contact_forces, contact_kinematics, pai
                            sum_per_particle)
 
 
+def take(a, idx):
+    """a[idx] along the first axis: np.take is several times faster than fancy indexing
+    for (n, 3) row gathers in NumPy 2 (measured in docs/performance.md); same values."""
+    return np.take(a, idx, axis=0)
+
+
 class Forces(NamedTuple):
     """Result of :func:`compute_forces`. N particles, S systems.
 
@@ -59,29 +65,29 @@ def _wall_contacts(state, scene):
     pos = state.pos
     r = scene.r
     g = state.group
-    axis_x = state.x[state.system]
-    R = scene.cavity_radius[g]
+    axis_x = take(state.x, state.system)
+    R = take(scene.cavity_radius, g)
     idx_parts, ov_parts, n_parts, type_parts = [], [], [], []
     # side wall (Eq. 8): only particles within r of it need the square root
     dx = pos[:, 0] - axis_x
     dz = pos[:, 2]
     near = np.flatnonzero(dx * dx + dz * dz > (R - r) ** 2)
     if len(near):
-        ov, nrm = geometry.side_wall(pos[near], axis_x[near], 0.0, R[near], r)
+        ov, nrm = geometry.side_wall(take(pos, near), take(axis_x, near), 0.0, take(R, near), r)
         hit = ov > 0.0
         idx = near[hit]
         idx_parts.append(idx), ov_parts.append(ov[hit]), n_parts.append(nrm[hit])
-        type_parts.append(2 + g[idx])
+        type_parts.append(2 + take(g, idx))
     # floor and lid (Eq. 7): the lid only for particles that reach it
     y = pos[:, 1]
     idx = np.flatnonzero(y < r)
     if len(idx):
-        ov, nrm = geometry.floor(pos[idx], r)
+        ov, nrm = geometry.floor(take(pos, idx), r)
         idx_parts.append(idx), ov_parts.append(ov), n_parts.append(nrm)
         type_parts.append(np.ones(len(idx), np.int64))
     idx = np.flatnonzero(y > scene.lid_height[g] - r)
     if len(idx):
-        ov, nrm = geometry.lid(pos[idx], scene.lid_height[g[idx]], r)
+        ov, nrm = geometry.lid(take(pos, idx), take(scene.lid_height, take(g, idx)), r)
         idx_parts.append(idx), ov_parts.append(ov), n_parts.append(nrm)
         type_parts.append(np.ones(len(idx), np.int64))
     if not idx_parts:
@@ -111,14 +117,14 @@ def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) ->
 
     # 1. geometry: particle pairs in contact (Eq. 6) ...
     pi, pj = pairs[:, 0], pairs[:, 1]
-    d = pos[pj] - pos[pi]
+    d = take(pos, pj) - take(pos, pi)
     dist2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
     touching = np.flatnonzero(dist2 < (2.0 * r) ** 2)
-    ci, cj = pi[touching], pj[touching]
+    ci, cj = take(pi, touching), take(pj, touching)
     n_pp = len(ci)
-    overlap, normal = pair_overlap(d[touching], r, r)
-    v_rel = vel[ci] - vel[cj]
-    spin = r * (omega[ci] + omega[cj])
+    overlap, normal = pair_overlap(take(d, touching), r, r)
+    v_rel = take(vel, ci) - take(vel, cj)
+    spin = r * (take(omega, ci) + take(omega, cj))
     ctype = np.zeros(n_pp, np.int64)
     # ... and walls (Eqs. 7-8), which move with the primary system along x
     walls = _wall_contacts(state, scene)
@@ -126,22 +132,22 @@ def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) ->
         wi = np.zeros(0, np.int64)
     else:
         wi, w_overlap, w_normal, w_type = walls
-        w_vrel = vel[wi]
-        w_vrel[:, 0] -= v_primary[state.system[wi]]
+        w_vrel = take(vel, wi)
+        w_vrel[:, 0] -= take(v_primary, take(state.system, wi))
         overlap = np.concatenate([overlap, w_overlap])
         normal = np.concatenate([normal, w_normal])
         v_rel = np.concatenate([v_rel, w_vrel])
-        spin = np.concatenate([spin, r * omega[wi]])
+        spin = np.concatenate([spin, r * take(omega, wi)])
         ctype = np.concatenate([ctype, w_type])
     rate, v_t = contact_kinematics(normal, v_rel, spin)
     geom = PairGeometry(overlap, normal, rate, v_t)
 
     # 2. the laws, once for every contact (Eqs. 4, 5, 13)
-    k = scene.type_k[ctype]
-    mu = 0.0 if (scene.mu_pp == 0.0 and scene.mu_pw == 0.0) else scene.type_mu[ctype]
-    cf = contact_forces(geom, k, scene.type_c[ctype], mu, scene.slip_speed, r,
-                        scene.type_r_j[ctype], scene.no_attraction,
-                        m_t=scene.type_m_t[ctype], dt=scene.dt)
+    k = take(scene.type_k, ctype)
+    mu = 0.0 if (scene.mu_pp == 0.0 and scene.mu_pw == 0.0) else take(scene.type_mu, ctype)
+    cf = contact_forces(geom, k, take(scene.type_c, ctype), mu, scene.slip_speed, r,
+                        take(scene.type_r_j, ctype), scene.no_attraction,
+                        m_t=take(scene.type_m_t, ctype), dt=scene.dt)
 
     # 3. sums per particle (Eq. 12): pair contacts act on i (+) and j (-), walls on i;
     # forces and torques of every contact end, component-major so that each
@@ -160,10 +166,10 @@ def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) ->
     force[:, 1] -= scene.m * scene.gravity
 
     # 4. the grains push the walls with -force; x-component per system (Eq. 3)
-    w_sys = state.system[wi]
+    w_sys = take(state.system, wi)
     primary_force = -np.bincount(w_sys, weights=cf.force[n_pp:, 0], minlength=S) * scene.multiplier
 
-    sys_pp = state.system[ci]
+    sys_pp = take(state.system, ci)
     delta = np.maximum(overlap, 0.0)
     energy = 0.4 * k * delta * delta * np.sqrt(delta)
     contact_energy = np.bincount(np.concatenate([sys_pp, w_sys]), weights=energy, minlength=S)

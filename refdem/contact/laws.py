@@ -111,7 +111,7 @@ def friction_force(f_n, tangential_velocity, mu, slip_speed):
     """
     f_n = np.maximum(np.asarray(f_n, float), 0.0)
     v_t = np.asarray(tangential_velocity, float)
-    speed = np.sqrt(np.einsum("...i,...i->...", v_t, v_t))
+    speed = np.sqrt(dot(v_t, v_t))
     denom = np.maximum(speed, slip_speed)
     scale = np.divide(np.asarray(mu, float) * f_n, denom,
                       out=np.zeros(np.broadcast(f_n, denom).shape), where=denom > 0.0)
@@ -125,6 +125,11 @@ def contact_torque(radius, normal, f_t):
     unit ``normal`` n towards the contact point and ``f_t`` (N, (n, 3)).
     """
     return np.asarray(radius, float)[..., None] * cross(normal, f_t)
+
+
+def dot(a, b):
+    """Row-wise dot product of (n, 3) arrays (column products: faster than einsum here)."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
 
 def cross(a, b):
@@ -197,7 +202,7 @@ def pair_overlap(separation, r_i, r_j):
     Coincident centres get FALLBACK_NORMAL, so no NaN is produced.
     """
     d = separation
-    dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+    dist = np.sqrt(dot(d, d))
     safe = dist > 0.0
     normal = np.where(safe[:, None], d / np.where(safe, dist, 1.0)[:, None], FALLBACK_NORMAL)
     return np.asarray(r_i, float) + np.asarray(r_j, float) - dist, normal
@@ -213,7 +218,7 @@ def contact_kinematics(normal, v_rel, spin):
     returns (overlap_rate = v_c . n, tangential_velocity = v_c - (v_c . n) n).
     """
     v_c = v_rel + cross(spin, normal)
-    rate = np.einsum("ij,ij->i", v_c, normal)
+    rate = dot(v_c, normal)
     return rate, v_c - rate[:, None] * normal
 
 
@@ -263,5 +268,5 @@ def contact_forces(geometry: PairGeometry, k_n, c_n, mu, slip_speed, r_i, r_j,
     n_cross_f = cross(geometry.normal, f_t)          # Eq. (13) without the lever arm
     torque_i = np.asarray(r_i, float)[..., None] * n_cross_f
     torque_j = np.asarray(r_j, float)[..., None] * n_cross_f
-    power_friction = -np.einsum("ij,ij->i", f_t, geometry.tangential_velocity)
+    power_friction = -dot(f_t, geometry.tangential_velocity)
     return ContactForces(f_e, f_d, f_t, force, torque_i, torque_j, power_damping, power_friction)
