@@ -447,7 +447,7 @@ def cmd_run(args) -> int:
         getattr(args, _dest(f)) is not None for f, _, _ in SHORTCUTS)) else "custom configuration"
     print(f"refdem {__version__} run: multi-unit particle damper after Saeki (2005), {title}")
     print(format_config(config))
-    if args.quick:
+    if args.quick and config.numerics.duration == QUICK["numerics.duration"]:
         print("note: --quick is a smoke test (few grains, a short run): the primary system is still "
               "in its transient, so the rms is not the steady state of the paper")
     print(flush=True)
@@ -519,7 +519,7 @@ Without options this is the paper's Fig. 6 case: support amplitude a = 0.001 m,
 f = 8.3 Hz, 5 cavities of R = H = 0.03 m, mass ratio lambda = 0.098 (192 acrylic
 grains of d = 6 mm per cavity), Table 1 contact laws, reduced model (one cavity
 simulated, its force on the primary times 5), 3 s of shaking. It takes about
-10-20 minutes on 2 cores (--quick: about 1.5 minutes).
+20-25 minutes on 2 cores (--quick: about a minute).
 
 The grains are first settled under gravity (settled packings are cached in
 $REFDEM_CACHE or ~/.cache/refdem), then the support is shaken. A progress bar
@@ -549,7 +549,7 @@ A bad value is refused before anything runs (exit status 2)."""
 RUN_EPILOG = """\
 examples:
   refdem run --quick
-      a smoke test in about 1.5 minutes (40 grains per cavity, 0.3 s)
+      a smoke test in about a minute (40 grains per cavity, 0.3 s)
   refdem run --frequency 9.0 --set contacts.particle_wall.alpha=0.1 --out f9
       the Fig. 6 case at 9 Hz with more particle-wall damping, files in f9/
   refdem run --model full --cavities 4 --dump-config four.json
@@ -571,7 +571,7 @@ def _add_run_args(p):
                           "--set contacts.particle_wall.alpha=0.1 --set particle.material.density=2500")
     cfg.add_argument("--quick", action="store_true",
                      help="a short smoke test: 40 grains per cavity (lambda about 0.02) and 0.3 s "
-                          "of shaking (about 1.5 minutes with settling on 2 cores); other options "
+                          "of shaking (about a minute with settling on 2 cores); other options "
                           "override it")
     filling = cfg.add_mutually_exclusive_group()
     for flag, key, kw in SHORTCUTS:
