@@ -362,7 +362,6 @@ def profile_phases(run: Run, steps: int, repeats: int = 1) -> dict:
     """Per-phase time per step (s) of a run, from wrapped timers: the median over
     ``repeats`` blocks of ``steps`` steps (a shared machine is noisy)."""
     blocks, walls = [], []
-    missing = []
     for _ in range(repeats):
         timer = _PhaseTimer()
         with _phase_timers(run, timer) as missing:

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import re
 import sys
 from dataclasses import fields, is_dataclass
@@ -328,7 +327,6 @@ def format_config(config) -> str:
                  "prescribed": "prescribed (the cavity follows x = u exactly)"}[num.model]
     steps = int(round(num.duration / dt))
     pp, pw = con.particle_particle, con.particle_wall
-    from .simulate import steady_state_start
     lines = [
         "configuration:",
         f"  primary system   M = {p.mass:g} kg, c = {p.damping:g} N s/m, k = {p.stiffness:g} N/m "
@@ -348,9 +346,17 @@ def format_config(config) -> str:
         f"  model            {model_txt}",
         f"  time             dt = {dt:.4g} s ({dt_how}), duration = {num.duration:g} s "
         f"({steps} steps, {num.duration * ex.frequency:.4g} excitation periods), "
-        f"steady window t >= {steady_state_start(config):.4g} s, seed = {num.seed}",
+        f"steady window {_window_rule(config)}, seed = {num.seed}",
     ]
     return "\n".join(lines)
+
+
+def _window_rule(config) -> str:
+    from .simulate import steady_state_start
+    if config.numerics.transient is not None:
+        return f"t >= {config.numerics.transient:.4g} s (numerics.transient)"
+    return (f"by the envelope rule (refdem.analysis.envelope_steady_start; if the run never "
+            f"settles by it, t >= {steady_state_start(config):.4g} s)")
 
 
 def format_result(result) -> str:
@@ -363,10 +369,12 @@ def format_result(result) -> str:
     grains = cfg.mass_ratio * cfg.primary.mass
     alone = linear_response(cfg)
     rigid = linear_response(cfg, grains)
+    how = {True: "steady by the envelope rule", False: "NOT steady by the envelope rule: "
+           "the transient may not be over, run longer (--duration)", None: "numerics.transient"}
     lines = [
         f"steady-state response (window t >= {result.steady_start:.4g} s to {t_end:.4g} s, "
-        f"{n_periods:.3g} periods):",
-        f"  rms x            {_mm(result.rms_x)}",
+        f"{n_periods:.3g} periods; {how[result.settled]}):",
+        f"  rms x            {_mm(result.rms_x)} +- {_mm(result.rms_x_stderr)} (block standard error)",
         f"  rms x - u        {_mm(result.rms_relative)}",
         f"  mean power dissipated by the grains: {result.mean_power:.4g} W",
     ]
@@ -464,11 +472,10 @@ def cmd_run(args) -> int:
         print(f"\nrefdem run: interrupted{kept}", file=sys.stderr)
         return 130
     except SimulationError as exc:
-        kept = f" (the last checkpoint is in {partial})" if partial.exists() else ""
+        if exc.partial:
+            exc.partial[0].save(partial)   # everything recorded up to the stop
+        kept = f" (what was recorded up to the stop is in {partial})" if partial.exists() else ""
         print(f"\nrefdem run: the simulation stopped{kept}: {exc}", file=sys.stderr)
-        return 1
-    except (RuntimeError, FloatingPointError) as exc:
-        print(f"\nrefdem run: preparing the packing failed: {exc}", file=sys.stderr)
         return 1
     except ValueError as exc:
         print(f"\nrefdem run: error: {exc}", file=sys.stderr)

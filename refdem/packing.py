@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import SimulationError
 from .neighbors import VerletList
 from .state import State, scene_from_configs
 
@@ -144,7 +145,7 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None):
             state = state.replace(vel=state.vel * decay, omega=state.omega * decay)
         speed = float(np.sqrt(np.max(np.einsum("ij,ij->i", state.vel, state.vel))))
         if not np.isfinite(speed):
-            raise FloatingPointError(f"settling produced NaN at t = {state.t:.4g} s; dt = {scene.dt:g} s "
+            raise SimulationError(f"settling produced NaN at t = {state.t:.4g} s; dt = {scene.dt:g} s "
                                      "is too large for this scene")
         if progress is not None:
             progress(f"settling cavity {cavity_index} ({n} grains): t = {state.t:.3f} s, "
@@ -152,7 +153,7 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None):
         if state.t >= SETTLE_MIN_TIME and speed < SETTLE_SPEED:
             break
         if state.t > SETTLE_MAX_TIME:
-            raise RuntimeError(f"the bed did not settle within {SETTLE_MAX_TIME} s (max speed "
+            raise SimulationError(f"the bed did not settle within {SETTLE_MAX_TIME} s (max speed "
                                f"{speed:.3g} m/s > {SETTLE_SPEED} m/s)")
     pos = state.pos.copy()
     highest = float(np.max(pos[:, 1])) + r

@@ -348,7 +348,7 @@ class Numerics:
         _field_range(self, "steps_per_contact", 5.0)
         _field_range(self, "duration", 0.0, lo_open=True, unit="s")
         if self.transient is not None:
-            _field_range(self, "transient", 0.0, unit="s")
+            _field_range(self, "transient", 0.0, self.duration, hi_open=True, unit="s")
         check_choice("Numerics.model", self.model, MODELS)
         check_choice("Numerics.integrator", self.integrator, INTEGRATORS)
         object.__setattr__(self, "seed", check_int("Numerics.seed", self.seed, 0))

@@ -30,8 +30,10 @@ from pathlib import Path
 import numpy as np
 
 from . import geometry
+from .errors import SimulationError
 from .contact.timestep import time_step
 from .integrate import INTEGRATORS
+from .analysis import envelope_steady_start, steady_rms
 from .ledger import EnergyLedger
 from .neighbors import VerletList
 from .packing import settled_packing
@@ -43,12 +45,8 @@ MAX_ENERGY_RESIDUAL = 0.05   # of the energy exchanged
 GUARD_EVERY = 200            # steps between the NaN / inside / ledger checks
 
 
-class SimulationError(RuntimeError):
-    """A run stopped by a guard; the message says what, when and how to fix it."""
-
-
 def steady_state_start(config: DamperConfig) -> float:
-    """Start (s) of the steady-state window: the documented transient rule.
+    """Start (s) of the steady window when the envelope rule does not apply.
 
     numerics.transient if given; otherwise the first half of the run,
     rounded up to a whole number of excitation periods, or just the first
@@ -77,9 +75,14 @@ class SimulationResult:
     energy E of refdem.ledger (J) and energy_residual (T,) its balance
     residual E - E0 - W_in + D (J); snapshots: list of
     dicts with t, pos (n, 3) relative to the cavity axis, vel, omega;
-    ledger: the energy balance (see refdem.ledger), steady_start (s),
-    rms_x and rms_relative (rms of x and of x - u over t >= steady_start,
-    m); mean_power: mean power dissipated by the grains over the steady
+    ledger: the energy balance (see refdem.ledger); steady_start (s): the
+    start of the steady window, from the envelope rule of
+    refdem.analysis.envelope_steady_start (``settled`` True), or, when the
+    run never settles by that rule, from :func:`steady_state_start`
+    (``settled`` False; None when numerics.transient fixes the window);
+    rms_x and rms_relative: rms of x and of x - u over whole periods of the
+    window (m), rms_x_stderr its block standard error (m,
+    refdem.analysis.steady_rms); mean_power: mean power dissipated by the grains over the steady
     window (W, times N_U in the reduced model); dt (s), n_steps, wall_time
     (s, for the whole batch); config.
     """
@@ -94,7 +97,9 @@ class SimulationResult:
     snapshots: list = field(default_factory=list)
     ledger: dict = field(default_factory=dict)
     steady_start: float = 0.0
+    settled: bool | None = None
     rms_x: float = float("nan")
+    rms_x_stderr: float = float("nan")
     rms_relative: float = float("nan")
     mean_power: float = float("nan")
     dt: float = float("nan")
@@ -108,7 +113,8 @@ class SimulationResult:
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = {
             "config": self.config.to_dict(), "ledger": self.ledger,
-            "steady_start": self.steady_start, "rms_x": self.rms_x,
+            "steady_start": self.steady_start, "settled": self.settled, "rms_x": self.rms_x,
+            "rms_x_stderr": self.rms_x_stderr,
             "rms_relative": self.rms_relative, "mean_power": self.mean_power, "dt": self.dt,
             "n_steps": self.n_steps, "wall_time": self.wall_time, "complete": self.complete,
             "snapshot_times": [s["t"] for s in self.snapshots], "format": "refdem-result-1",
@@ -135,6 +141,7 @@ class SimulationResult:
                        u=data["u"], primary_force=data["primary_force"], energy=data["energy"],
                        energy_residual=data["energy_residual"], snapshots=snaps,
                        ledger=meta["ledger"], steady_start=meta["steady_start"],
+                       settled=meta["settled"], rms_x_stderr=meta["rms_x_stderr"],
                        rms_x=meta["rms_x"], rms_relative=meta["rms_relative"],
                        mean_power=meta["mean_power"], dt=meta["dt"], n_steps=meta["n_steps"],
                        wall_time=meta["wall_time"], complete=meta["complete"])
@@ -236,14 +243,23 @@ def _guard(state, scene, ledger, step, configs):
             f"particle {i} left its cavity at t = {state.t:.6g} s (step {step}), at "
             f"{rel[i].round(5).tolist()} m relative to the axis; a wall contact was passed through: "
             f"dt = {scene.dt:.4g} s is too large for the impact speeds reached, halve it")
-    rel_res = ledger.relative_residual
-    exchanged = np.maximum(np.abs(ledger.totals["support_work"]), ledger.dissipated)
-    bad = (np.abs(rel_res) > MAX_ENERGY_RESIDUAL) & (exchanged > 1e-9)
+    # residual relative to the energy exchanged, with a floor: the energy of lifting the
+    # grains by one diameter plus the spring energy of the support amplitude, so that the
+    # tiny exchanges of a bed at rest (where friction is booked to within its own size)
+    # do not count as a broken balance
+    n_per_system = np.bincount(state.system, minlength=state.n_systems)
+    floor = (scene.multiplier * n_per_system * scene.m * max(scene.gravity, 1.0) * 2 * scene.r
+             + 0.5 * scene.primary_stiffness * scene.amplitude ** 2)
+    scale = np.maximum.reduce([np.abs(ledger.totals["support_work"]), ledger.dissipated,
+                               np.abs(ledger.energy - ledger.energy0), floor])
+    rel_res = ledger.residual / scale
+    bad = np.abs(rel_res) > MAX_ENERGY_RESIDUAL
     if np.any(bad):
         s = int(np.flatnonzero(bad)[0])
         raise SimulationError(
             f"energy balance of system {s} broken at t = {state.t:.6g} s (step {step}): residual "
-            f"{100 * rel_res[s]:.2f} % of the energy exchanged (limit {100 * MAX_ENERGY_RESIDUAL:g} %); "
+            f"{100 * rel_res[s]:.2f} % of the energy exchanged (limit {100 * MAX_ENERGY_RESIDUAL:g} %, "
+            f"residual {ledger.residual[s]:.3g} J); "
             f"dt = {scene.dt:.4g} s is too large: halve it")
 
 
@@ -326,7 +342,14 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
         wall = time.perf_counter() - wall0
         for s, cfg in enumerate(configs):
             t = t_rec[:upto]
+            period = 1.0 / cfg.excitation.frequency
+            settled = None
             start = steady_state_start(cfg)
+            if complete and cfg.numerics.transient is None:
+                env = envelope_steady_start(t, x_rec[s, :upto], period)
+                settled = bool(np.isfinite(env))
+                if settled:
+                    start = env
             win = t >= start - 0.5 * dt
             res = SimulationResult(config=cfg, t=t.copy(), x=x_rec[s, :upto].copy(),
                                    u=u_rec[s, :upto].copy(), primary_force=f_rec[s, :upto].copy(),
@@ -335,32 +358,38 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
                                    snapshots=snaps[s], steady_start=start, dt=dt,
                                    n_steps=(upto - 1) * every, wall_time=wall, complete=complete)
             res.ledger = {k: v[s] for k, v in ledger.summary().items()}
+            res.settled = settled
             if complete and np.count_nonzero(win) > 1:
-                res.rms_x = float(np.sqrt(np.mean(res.x[win] ** 2)))
-                res.rms_relative = float(np.sqrt(np.mean((res.x[win] - res.u[win]) ** 2)))
+                sx = steady_rms(t, res.x, period, start)
+                res.rms_x, res.rms_x_stderr = sx.rms, sx.stderr
+                res.rms_relative = steady_rms(t, res.x - res.u, period, start).rms
                 tw = t[win]
                 res.mean_power = float((diss_rec[s, :upto][win][-1] - diss_rec[s, :upto][win][0])
                                        / (tw[-1] - tw[0]))
             out.append(res)
         return out
 
-    for step in range(1, n_steps + 1):
-        state, forces = integ.step(state, forces, scene, nl)
-        ledger.advance(state, scene, forces, dt)
-        check_overlap(state, scene, forces, step)
-        if step % every == 0:
-            record(rec)
-            rec += 1
-        if step % GUARD_EVERY == 0:
-            _guard(state, scene, ledger, step, configs)
-            prog.update(state.t)
-            if checkpoint is not None and time.perf_counter() - last_ckpt > checkpoint_every:
-                checkpoint(results(False, rec))
-                last_ckpt = time.perf_counter()
-        while snap_times and snap_times[0] <= state.t + 0.5 * dt:
-            take_snapshot()
-            snap_times.pop(0)
-    _guard(state, scene, ledger, n_steps, configs)
+    try:
+        for step in range(1, n_steps + 1):
+            state, forces = integ.step(state, forces, scene, nl)
+            ledger.advance(state, scene, forces, dt)
+            check_overlap(state, scene, forces, step)
+            if step % every == 0:
+                record(rec)
+                rec += 1
+            if step % GUARD_EVERY == 0:
+                _guard(state, scene, ledger, step, configs)
+                prog.update(state.t)
+                if checkpoint is not None and time.perf_counter() - last_ckpt > checkpoint_every:
+                    checkpoint(results(False, rec))
+                    last_ckpt = time.perf_counter()
+            while snap_times and snap_times[0] <= state.t + 0.5 * dt:
+                take_snapshot()
+                snap_times.pop(0)
+        _guard(state, scene, ledger, n_steps, configs)
+    except SimulationError as exc:
+        exc.partial = results(False, rec)   # what was recorded up to the stop
+        raise
     prog.update(state.t, force=True)
     return results(True, rec)
 

@@ -134,9 +134,9 @@ def summarize(result: SimulationResult, n_blocks=5, tolerance=0.05) -> dict:
     cfg = result.config
     period = 1.0 / cfg.excitation.frequency
     start = envelope_steady_start(result.t, result.x, period, tolerance=tolerance)
-    settled = math.isfinite(start)
-    if not settled:
-        start = result.steady_start  # fall back to the fixed rule, and say so
+    settled = bool(math.isfinite(start))
+    if not settled or cfg.numerics.transient is not None:
+        start = result.steady_start  # the fixed rule (or the user's transient), and say so
     sx = steady_rms(result.t, result.x, period, start, n_blocks)
     sr = steady_rms(result.t, result.x - result.u, period, start, n_blocks)
     return {

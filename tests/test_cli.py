@@ -8,8 +8,8 @@ import pytest
 from refdem.cli import contact_table, main
 
 
-def test_run_prints_table1(capsys):
-    assert main(["run", "--no-simulate"]) == 0
+def test_table_prints_table1(capsys):
+    assert main(["table", "--no-simulate"]) == 0
     out = capsys.readouterr().out
     assert "particle-particle" in out and "particle-cylinder R=0.03" in out
     assert "0.89741" in out            # e of alpha = 0.077 (reduced mass, attraction allowed)

@@ -107,7 +107,6 @@ def test_batched_equals_one_at_a_time():
 
 def test_neighbour_list_finds_exactly_the_brute_force_contacts():
     """During a shaking run, the touching pairs among the candidates are the brute-force ones."""
-    from refdem.forces import compute_forces
     cfg = small_config(per_cavity=40, amplitude=0.004, frequency=15.0)
     rng = np.random.default_rng(5)
     pos, vel, omega = random_gas(40, rng)
