@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .errors import SimulationError
 from .contact import (contact_time, cylinder_stiffness_factor, damping_coefficient,
                       max_overlap_elastic, restitution_from_alpha, time_step, zeta, zeta_flat)
 from .contact.timestep import DEFAULT_IMPACT_SPEED, DEFAULT_STEPS_PER_CONTACT
@@ -601,6 +602,127 @@ def _add_run_args(p):
                      help="excitation periods in the top panel of run.png (default 5)")
 
 
+# ---------------------------------------------------------------------------
+# refdem sweep and refdem figure
+# ---------------------------------------------------------------------------
+
+SWEEP_DESCRIPTION = """\
+Run a sweep: the configuration of `refdem run` (same options) at every
+combination of the swept values. Points sharing a scene are integrated
+together as batched systems. Each finished point is written at once to
+DIR/points/; started again with the same command, the sweep skips what is
+done. Writes DIR/sweep.csv, DIR/sweep.npz (with the configurations as JSON)
+and DIR/sweep.png (rms of x versus frequency, with the primary system alone)."""
+
+SWEEP_EPILOG = """\
+examples:
+  refdem sweep --quick --frequencies 7.5 8 8.5 9 --out sw
+  refdem sweep --frequency-range 7 9.6 0.2 --vary cavities.radius=0.026,0.034 --workers 2
+  refdem sweep --frequencies 8 8.3 --vary seed=0,1,2 --scheduler tcp://10.0.0.5:8786"""
+
+
+def _parse_vary(text, base):
+    if "=" not in text:
+        raise ConfigError(f"--vary {text!r}: expected FIELD=V1,V2,...")
+    key, values = text.split("=", 1)
+    from .sweep import SHORTCUTS as SWEEP_SHORTCUTS
+    key = SWEEP_SHORTCUTS.get(key.strip(), key.strip())
+    parsed = []
+    for v in values.split(","):
+        k, value = parse_set(f"{key}={v.strip()}", base)
+        parsed.append(value)
+    return k, parsed
+
+
+def make_executor(args):
+    """A concurrent.futures executor from --workers / --scheduler, or None (serial)."""
+    if getattr(args, "scheduler", None):
+        try:
+            from dask.distributed import Client
+        except ImportError:
+            raise ConfigError("--scheduler needs Dask: pip install 'refdem[cluster]'") from None
+        return Client(args.scheduler).get_executor()
+    if getattr(args, "workers", 1) and args.workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+        return ProcessPoolExecutor(args.workers)
+    return None
+
+
+def _add_parallel_args(p):
+    g = p.add_argument_group("parallel")
+    g.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="run batches in N local processes (default 1: in this process)")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run batches on a Dask distributed cluster (needs refdem[cluster])")
+    g.add_argument("--max-batch", type=int, default=20, metavar="N",
+                   help="largest number of systems integrated together (default 20)")
+
+
+def cmd_sweep(args) -> int:
+    from .sweep import CheckpointError, sweep
+    try:
+        config = build_config(args)
+        if args.frequency_range:
+            lo, hi, step = args.frequency_range
+            if not (step > 0 and hi >= lo > 0):
+                raise ConfigError(f"--frequency-range {lo} {hi} {step}: need 0 < LO <= HI and STEP > 0")
+            freqs = list(np.round(np.arange(lo, hi + 0.5 * step, step), 10))
+        else:
+            freqs = args.frequencies
+        axes = dict(_parse_vary(v, config) for v in (args.vary or []))
+        from .sweep import expand
+        expand(config, freqs, **axes)        # validate every point before anything runs
+        executor = make_executor(args)
+    except (ConfigError, ValueError) as exc:
+        print(f"refdem sweep: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        result = sweep(config, freqs, out=args.out, executor=executor, max_batch=args.max_batch,
+                       progress=not args.no_progress, **axes)
+    except CheckpointError as exc:
+        print(f"refdem sweep: checkpoint problem: {exc}", file=sys.stderr)
+        return 1
+    except SimulationError as exc:
+        print(f"refdem sweep: a simulation stopped: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"\nrefdem sweep: interrupted; finished points are in {args.out}/points, run the "
+              "same command again to resume", file=sys.stderr)
+        return 130
+    finally:
+        if executor is not None and hasattr(executor, "shutdown"):
+            executor.shutdown()
+    from .plotting import plot_sweep
+    png = plot_sweep(result, Path(args.out) / "sweep.png")
+    cols = [c for c in result.rows[0] if c not in ("point",)]
+    print("  ".join(f"{c:>14}" for c in cols[:6]))
+    for row in result.rows:
+        print("  ".join(f"{row[c]:>14.5g}" if isinstance(row[c], float) else f"{str(row[c]):>14}"
+                        for c in cols[:6]))
+    print(f"wrote {args.out}/sweep.csv, sweep.npz, {png.name} and points/")
+    return 0
+
+
+def cmd_figure(args) -> int:
+    from .figures import FIGURES, make_figure
+    if args.list or not args.name:
+        for name, fig in FIGURES.items():
+            print(f"{name:7} {fig.title}: {fig.description}")
+        return 0
+    try:
+        executor = make_executor(args)
+        png, _ = make_figure(args.name, args.out, quick=args.quick, executor=executor,
+                             progress=not args.no_progress)
+    except (ConfigError, ValueError) as exc:
+        print(f"refdem figure: error: {exc}", file=sys.stderr)
+        return 2
+    except SimulationError as exc:
+        print(f"refdem figure: a simulation stopped: {exc}", file=sys.stderr)
+        return 1
+    print(f"wrote {png} and its data ({png.with_suffix('.json').name}, sweep directories)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="refdem",
@@ -616,6 +738,32 @@ def build_parser() -> argparse.ArgumentParser:
     _add_table_args(p)
     sub.add_parser("bench", help="benchmarks (refdem bench --help for its options)",
                    add_help=False)
+    p = sub.add_parser("sweep", help="frequency and parameter sweeps (batched, resumable, parallel)",
+                       description=SWEEP_DESCRIPTION, epilog=SWEEP_EPILOG,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    _add_run_args(p)
+    p.set_defaults(out="refdem-sweep")
+    g = p.add_argument_group("sweep")
+    fg = g.add_mutually_exclusive_group()
+    fg.add_argument("--frequencies", type=float, nargs="+", metavar="F",
+                    help="excitation frequencies (Hz)")
+    fg.add_argument("--frequency-range", type=float, nargs=3, metavar=("LO", "HI", "STEP"),
+                    help="frequencies LO, LO+STEP, ..., HI (Hz)")
+    g.add_argument("--vary", action="append", metavar="FIELD=V1,V2,...",
+                   help="also sweep a configuration field (repeatable), e.g. "
+                        "--vary cavities.radius=0.026,0.034 or --vary seed=0,1")
+    _add_parallel_args(p)
+    p = sub.add_parser("figure", help="reproduce one of the paper's figures (refdem figure --list)",
+                       description="Compute (or resume) and draw one of the paper's figures: "
+                                   "a PNG and its data in --out. --quick runs in minutes.")
+    p.add_argument("name", nargs="?", help="fig2, fig3, fig6, ..., fig15 (see --list)")
+    p.add_argument("--list", action="store_true", help="list the figures")
+    p.add_argument("--quick", action="store_true",
+                   help="fewer points and 0.6 s runs: checks the pipeline, not for quoting")
+    p.add_argument("--out", default="refdem-figures", metavar="DIR",
+                   help="output directory (default refdem-figures)")
+    p.add_argument("--no-progress", action="store_true")
+    _add_parallel_args(p)
     return parser
 
 
@@ -634,6 +782,10 @@ def main(argv=None) -> int:
         return 0
     if args.command == "run":
         return cmd_run(args)
+    if args.command == "sweep":
+        return cmd_sweep(args)
+    if args.command == "figure":
+        return cmd_figure(args)
     try:
         if args.command == "table":
             print(contact_table(speeds=tuple(args.speeds), radii=tuple(args.radii),

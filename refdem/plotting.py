@@ -160,3 +160,41 @@ def plot_time_history(result, path, periods: float = 5.0, dpi: int = 120) -> Pat
 
     fig.savefig(path, dpi=dpi)
     return path
+
+
+def plot_sweep(result, path, dpi: int = 120) -> Path:
+    """rms of x (mm) versus frequency (Hz) for a SweepResult, one line per other swept value.
+
+    Error bars are the block standard errors; the dashed line is the primary
+    system alone (linear steady state) for the first configuration.
+    """
+    from .analysis import sdof_rms
+    path = Path(path)
+    fig = Figure(figsize=(6.4, 4.4))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    groups: dict = {}
+    for row, ch in zip(result.rows, result.changes):
+        label = ", ".join(f"{k.split('.')[-1]} = {v}" for k, v in ch.items()
+                          if k != "excitation.frequency") or "refdem"
+        groups.setdefault(label, []).append(row)
+    for k, (label, rows) in enumerate(groups.items()):
+        f = np.array([r["excitation_frequency"] for r in rows])
+        y = MM * np.array([r["rms_x"] for r in rows])
+        e = MM * np.nan_to_num(np.array([r["rms_x_stderr"] for r in rows], float))
+        order = np.argsort(f)
+        ax.errorbar(f[order], y[order], yerr=e[order], fmt="o-", ms=4, capsize=2, color=f"C{k}",
+                    label=label)
+    freqs = np.array([r["excitation_frequency"] for r in result.rows])
+    if freqs.max() > freqs.min():
+        f_ref = np.linspace(freqs.min(), freqs.max(), 300)
+        ax.plot(f_ref, MM * np.asarray(sdof_rms(result.configs[0], f_ref)), "k--", lw=1,
+                label="primary system alone")
+    ax.set_xlabel("frequency f (Hz)")
+    ax.set_ylabel("rms of x (mm)")
+    ax.set_title(_title(result.configs[0]), fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    return path

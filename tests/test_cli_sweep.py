@@ -1,0 +1,74 @@
+"""refdem sweep and refdem figure from the command line."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from refdem.cli import main
+
+# soft contacts (K / 100) keep the time step large and the tests fast
+TINY = ["--per-cavity", "6", "--duration", "0.03", "--cavities", "1", "--no-progress",
+        "--set", "contacts.particle_particle.stiffness=1e5",
+        "--set", "contacts.particle_wall.stiffness=1.3e5"]
+
+
+@pytest.fixture(autouse=True)
+def cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("REFDEM_CACHE", str(tmp_path_factory.getbasetemp() / "packings"))
+
+
+def test_sweep_writes_table_and_plot_and_resumes(tmp_path, capsys):
+    out = tmp_path / "sw"
+    args = ["sweep", *TINY, "--frequencies", "8", "9", "--vary", "seed=0,1", "--out", str(out)]
+    assert main(args) == 0
+    rows = list(csv.DictReader(open(out / "sweep.csv")))
+    assert len(rows) == 4
+    assert {r["numerics_seed"] for r in rows} == {"0", "1"}
+    assert all(float(r["rms_x"]) > 0 for r in rows)
+    assert (out / "sweep.png").stat().st_size > 1000
+    assert len(list((out / "points").glob("*.npz"))) == 4
+    first = (out / "sweep.csv").read_text()
+    stamps = {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*.npz")}
+    assert main(args) == 0                        # resumes: nothing to run, same table
+    assert (out / "sweep.csv").read_text() == first
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*.npz")} == stamps
+
+
+def test_sweep_frequency_range_and_bad_input(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["sweep", *TINY, "--frequency-range", "8", "8.5", "0.25", "--out", str(out)]) == 0
+    freqs = [float(r["excitation_frequency"]) for r in csv.DictReader(open(out / "sweep.csv"))]
+    np.testing.assert_allclose(freqs, [8.0, 8.25, 8.5])
+    assert main(["sweep", *TINY, "--frequencies", "8", "-1", "--out", str(tmp_path / "b")]) == 2
+    assert "Excitation.frequency = -1.0 is out of range" in capsys.readouterr().err
+    assert main(["sweep", *TINY, "--frequencies", "8", "--vary", "nosuch=1,2",
+                 "--out", str(tmp_path / "c")]) == 2
+
+
+def test_sweep_on_a_different_sweep_directory_is_refused(tmp_path, capsys):
+    out = tmp_path / "sw"
+    assert main(["sweep", *TINY, "--frequencies", "8", "--out", str(out)]) == 0
+    assert main(["sweep", *TINY, "--frequencies", "9", "--out", str(out)]) == 1
+    assert "holds a different sweep" in capsys.readouterr().err
+
+
+def test_figure_list_and_fig2(tmp_path, capsys):
+    assert main(["figure", "--list"]) == 0
+    listing = capsys.readouterr().out
+    for name in ("fig2", "fig3", "fig6", "fig7", "fig8", "fig9", "fig10", "fig11", "fig12",
+                 "fig13", "fig14", "fig15"):
+        assert name in listing
+    assert main(["figure", "fig2", "--out", str(tmp_path), "--no-progress"]) == 0
+    data = json.loads((tmp_path / "fig2" / "fig2.json").read_text())
+    assert np.all(np.diff(data["zeta"]) < 0)
+    assert (tmp_path / "fig2" / "fig2.png").exists()
+    assert main(["figure", "fig99", "--out", str(tmp_path)]) == 2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["fig6", "fig8", "fig10", "fig14"])
+def test_figure_quick_runs(name, tmp_path):
+    assert main(["figure", name, "--quick", "--out", str(tmp_path), "--no-progress"]) == 0
+    assert (tmp_path / f"{name}-quick" / f"{name}.png").exists()
