@@ -20,7 +20,8 @@
 Everything is deterministic for a given configuration, seed and cavity
 index. Settled packings are cached as .npz files keyed by a hash of
 everything they depend on (particle, contacts, R, H, count, seed, cavity
-index, gravity, time step, and this module's settling constants), in
+index, gravity, time step, this module's settling constants and a hash of
+the source code that settling runs), in
 $REFDEM_CACHE or ~/.cache/refdem; pass ``cache=False`` to skip.
 """
 
@@ -84,6 +85,23 @@ def insertion_height(n, cavity_radius, lid_height, r):
     return max(lid_height, needed)
 
 
+_CODE_HASH = None
+
+
+def code_hash() -> str:
+    """Hash of the source of every module a settled packing depends on: a change of
+    the code (not only of PACKING_VERSION) invalidates the cache."""
+    global _CODE_HASH
+    if _CODE_HASH is None:
+        here = Path(__file__).resolve().parent
+        h = hashlib.sha256()
+        for rel in ("packing.py", "forces.py", "integrate.py", "geometry.py", "state.py",
+                    "neighbors.py", "params.py", "contact/laws.py"):
+            h.update((here / rel).read_bytes())
+        _CODE_HASH = h.hexdigest()[:16]
+    return _CODE_HASH
+
+
 def _cache_key(config, cavity_index, dt):
     data = {
         "particle": config.to_dict()["particle"], "contacts": config.to_dict()["contacts"],
@@ -94,6 +112,7 @@ def _cache_key(config, cavity_index, dt):
                       SETTLE_DT_FACTOR,
                       SETTLE_MIN_TIME,
                       SETTLE_MAX_TIME, SETTLE_CHECK_EVERY, PACKING_VERSION],
+        "code": code_hash(),
     }
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:24]
 

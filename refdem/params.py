@@ -317,8 +317,9 @@ class Numerics:
     impact_speed: the impact speed (m/s, > 0) the rule assumes.
     steps_per_contact: steps per elastic contact time in the rule (>= 5).
     duration: simulated time after settling (s, > 0).
-    transient: time discarded before the steady-state statistics (s, >= 0;
-        None: the rule of refdem.analysis.steady_state_start).
+    transient: time discarded before the steady-state statistics (s, >= 0
+        and < duration; None: the envelope rule of
+        refdem.analysis.envelope_steady_start, see refdem.simulate).
     model: "reduced" (one cavity, force times N_U, Eq. 3), "full" (every
         cavity with its own packing, Eq. 2) or "prescribed" (the cavity
         follows x = a cos(wt) exactly).

@@ -50,9 +50,9 @@ def steady_state_start(config: DamperConfig) -> float:
 
     numerics.transient if given; otherwise the first half of the run,
     rounded up to a whole number of excitation periods, or just the first
-    half if that would leave less than one period to average over (the
-    primary system's free decay time 2M/c is ~3 s, but the grains damp it
-    within a few periods; issue 4 replaces this by an envelope-based rule).
+    half if that would leave less than one period to average over. Used
+    when the envelope rule (refdem.analysis.envelope_steady_start) finds no
+    steady state, and in the prescribed model, where x is imposed.
     """
     if config.numerics.transient is not None:
         if config.numerics.transient >= config.numerics.duration:
@@ -220,13 +220,20 @@ def _overlap_error(state, scene, forces, step):
     r, m = scene.r, scene.m
     delta = forces.max_overlap * r
     K = max(scene.k_pp, float(np.max(scene.type_k)))
+    # the impact speed whose elastic peak overlap is this one (m_eff = m/2, stiffest K)
     v_est = math.sqrt(4.0 * K * delta ** 2.5 / (5.0 * 0.5 * m))
     dt_fix = time_step(0.5 * m, K, v_est)
+    head = (f"overlap reached {100 * forces.max_overlap:.2f} % of the particle radius (limit "
+            f"{100 * MAX_OVERLAP:g} %) at t = {state.t:.6g} s (step {step})")
+    if scene.dt > 1.05 * dt_fix:
+        return SimulationError(
+            f"{head}: an impact at about {v_est:.3g} m/s is not resolved by dt = {scene.dt:.4g} s; "
+            f"use dt <= {dt_fix:.3g} s (numerics.impact_speed >= {v_est:.3g} with 50 steps per "
+            "contact)")
     return SimulationError(
-        f"overlap reached {100 * forces.max_overlap:.2f} % of the particle radius (limit "
-        f"{100 * MAX_OVERLAP:g} %) at t = {state.t:.6g} s (step {step}): an impact at about "
-        f"{v_est:.3g} m/s is not resolved by dt = {scene.dt:.4g} s; use dt <= {dt_fix:.3g} s "
-        f"(numerics.impact_speed >= {v_est:.3g}) or check the configuration")
+        f"{head}: dt = {scene.dt:.4g} s already resolves impacts at {v_est:.3g} m/s, so the "
+        f"overlap is physical: impacts this fast on K = {K:.3g} N/m^1.5 overlap more than the "
+        f"model's small-overlap limit at any dt; use stiffer contacts or a gentler excitation")
 
 
 def _guard(state, scene, ledger, step, configs):
@@ -337,6 +344,8 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
         take_snapshot()
         snap_times.pop(0)
 
+    steps_done = 0
+
     def results(complete, upto):
         out = []
         wall = time.perf_counter() - wall0
@@ -345,7 +354,7 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
             period = 1.0 / cfg.excitation.frequency
             settled = None
             start = steady_state_start(cfg)
-            if complete and cfg.numerics.transient is None:
+            if complete and cfg.numerics.transient is None and cfg.numerics.model != "prescribed":
                 env = envelope_steady_start(t, x_rec[s, :upto], period)
                 settled = bool(np.isfinite(env))
                 if settled:
@@ -356,16 +365,20 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
                                    energy=energy_rec[s, :upto].copy(),
                                    energy_residual=residual_rec[s, :upto].copy(),
                                    snapshots=snaps[s], steady_start=start, dt=dt,
-                                   n_steps=(upto - 1) * every, wall_time=wall, complete=complete)
+                                   n_steps=steps_done, wall_time=wall, complete=complete)
             res.ledger = {k: v[s] for k, v in ledger.summary().items()}
             res.settled = settled
             if complete and np.count_nonzero(win) > 1:
                 sx = steady_rms(t, res.x, period, start)
                 res.rms_x, res.rms_x_stderr = sx.rms, sx.stderr
                 res.rms_relative = steady_rms(t, res.x - res.u, period, start).rms
-                tw = t[win]
-                res.mean_power = float((diss_rec[s, :upto][win][-1] - diss_rec[s, :upto][win][0])
-                                       / (tw[-1] - tw[0]))
+                # mean power over the same whole periods as the rms (or the whole window)
+                n_per = math.floor((t[-1] + every * dt - start) / period + 1e-9)
+                end = start + n_per * period if n_per >= 1 else t[-1]
+                i0 = int(np.argmin(np.abs(t - start)))
+                i1 = int(np.argmin(np.abs(t - end)))
+                if i1 > i0:
+                    res.mean_power = float((diss_rec[s, i1] - diss_rec[s, i0]) / (t[i1] - t[i0]))
             out.append(res)
         return out
 
@@ -373,6 +386,7 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
         for step in range(1, n_steps + 1):
             state, forces = integ.step(state, forces, scene, nl)
             ledger.advance(state, scene, forces, dt)
+            steps_done = step
             check_overlap(state, scene, forces, step)
             if step % every == 0:
                 record(rec)

@@ -87,7 +87,7 @@ def test_resting_bed_stays_at_rest():
     cfg = small_config(per_cavity=40, amplitude=0.0, duration=0.05)
     res = simulate(cfg, progress=False, snapshot_times=[0.0, 0.05])
     first, last = res.snapshots
-    assert np.max(np.abs(last["pos"] - first["pos"])) < 1e-6 * cfg.particle.diameter * 1e3  # < 1 um
+    assert np.max(np.abs(last["pos"] - first["pos"])) < 1e-6                      # < 1 um
     assert np.max(np.linalg.norm(last["vel"], axis=1)) < 1e-4                             # no chatter
     assert abs(res.x).max() == 0.0 and res.ledger["support_work"] == 0.0
 
