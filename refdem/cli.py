@@ -381,6 +381,11 @@ def format_result(result) -> str:
     ]
     if cfg.numerics.model == "prescribed":
         lines.append("  (prescribed model: the cavity follows u, so x = u)")
+    v_est, v_rule = result.impact_speed_estimate, cfg.numerics.impact_speed
+    lines.append(f"  largest overlap {100 * result.max_overlap:.3g} % of r, as from an impact at "
+                 f"{v_est:.3g} m/s (the time-step rule assumed {v_rule:g} m/s"
+                 + ("; WARNING: faster impacts than the rule assumed: raise numerics.impact_speed"
+                    if v_est > v_rule else "") + ")")
     lines += [
         "primary system alone (linear steady state of M x'' + c(x' - u') + k(x - u) = 0):",
         f"  without grains                       rms x = {_mm(alone['rms_x'])}, "

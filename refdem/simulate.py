@@ -83,7 +83,11 @@ class SimulationResult:
     rms_x and rms_relative: rms of x and of x - u over whole periods of the
     window (m), rms_x_stderr its block standard error (m,
     refdem.analysis.steady_rms); mean_power: mean power dissipated by the grains over the steady
-    window (W, times N_U in the reduced model); dt (s), n_steps, wall_time
+    window (W, times N_U in the reduced model); max_overlap: the largest
+    overlap of the run over the particle radius (of the whole batch), and
+    impact_speed_estimate (m/s): the impact speed whose elastic peak overlap
+    that is, to compare with the speed the time-step rule assumed
+    (numerics.impact_speed); dt (s), n_steps, wall_time
     (s, for the whole batch); config.
     """
 
@@ -103,6 +107,8 @@ class SimulationResult:
     rms_relative: float = float("nan")
     mean_power: float = float("nan")
     dt: float = float("nan")
+    max_overlap: float = float("nan")
+    impact_speed_estimate: float = float("nan")
     n_steps: int = 0
     wall_time: float = float("nan")
     complete: bool = True
@@ -117,6 +123,7 @@ class SimulationResult:
             "rms_x_stderr": self.rms_x_stderr,
             "rms_relative": self.rms_relative, "mean_power": self.mean_power, "dt": self.dt,
             "n_steps": self.n_steps, "wall_time": self.wall_time, "complete": self.complete,
+            "max_overlap": self.max_overlap, "impact_speed_estimate": self.impact_speed_estimate,
             "snapshot_times": [s["t"] for s in self.snapshots], "format": "refdem-result-1",
         }
         arrays = {"t": self.t, "x": self.x, "u": self.u, "primary_force": self.primary_force,
@@ -126,7 +133,7 @@ class SimulationResult:
                 arrays[f"snapshot{k}_{name}"] = s[name]
         tmp = path.with_name(path.name + ".tmp")
         with open(tmp, "wb") as fh:
-            np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
+            np.savez(fh, meta=np.array(json.dumps(_strict_json(meta), allow_nan=False)), **arrays)
         os.replace(tmp, path)
         return path
 
@@ -135,6 +142,10 @@ class SimulationResult:
         """Inverse of :meth:`save`."""
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
+            for key in ("rms_x", "rms_x_stderr", "rms_relative", "mean_power", "dt", "wall_time",
+                        "max_overlap", "impact_speed_estimate"):
+                if meta.get(key, 0.0) is None:
+                    meta[key] = float("nan")
             snaps = [{"t": t, **{name: data[f"snapshot{k}_{name}"] for name in ("pos", "vel", "omega")}}
                      for k, t in enumerate(meta["snapshot_times"])]
             return cls(config=DamperConfig.from_dict(meta["config"]), t=data["t"], x=data["x"],
@@ -144,7 +155,20 @@ class SimulationResult:
                        settled=meta["settled"], rms_x_stderr=meta["rms_x_stderr"],
                        rms_x=meta["rms_x"], rms_relative=meta["rms_relative"],
                        mean_power=meta["mean_power"], dt=meta["dt"], n_steps=meta["n_steps"],
-                       wall_time=meta["wall_time"], complete=meta["complete"])
+                       wall_time=meta["wall_time"], complete=meta["complete"],
+                       max_overlap=meta.get("max_overlap", float("nan")),
+                       impact_speed_estimate=meta.get("impact_speed_estimate", float("nan")))
+
+
+def _strict_json(obj):
+    """Replace NaN and infinities by None (null), so the metadata is strict JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_strict_json(v) for v in obj]
+    return obj
 
 
 class Progress:
@@ -345,10 +369,14 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
         snap_times.pop(0)
 
     steps_done = 0
+    peak_overlap = forces.max_overlap
 
     def results(complete, upto):
         out = []
         wall = time.perf_counter() - wall0
+        delta = peak_overlap * scene.r
+        K = max(scene.k_pp, float(np.max(scene.type_k)))
+        v_peak = math.sqrt(4.0 * K * delta ** 2.5 / (5.0 * 0.5 * scene.m))
         for s, cfg in enumerate(configs):
             t = t_rec[:upto]
             period = 1.0 / cfg.excitation.frequency
@@ -365,7 +393,8 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
                                    energy=energy_rec[s, :upto].copy(),
                                    energy_residual=residual_rec[s, :upto].copy(),
                                    snapshots=snaps[s], steady_start=start, dt=dt,
-                                   n_steps=steps_done, wall_time=wall, complete=complete)
+                                   n_steps=steps_done, wall_time=wall, complete=complete,
+                                   max_overlap=peak_overlap, impact_speed_estimate=v_peak)
             res.ledger = {k: v[s] for k, v in ledger.summary().items()}
             res.settled = settled
             if complete and np.count_nonzero(win) > 1:
@@ -387,6 +416,8 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
             state, forces = integ.step(state, forces, scene, nl)
             ledger.advance(state, scene, forces, dt)
             steps_done = step
+            if forces.max_overlap > peak_overlap:
+                peak_overlap = forces.max_overlap
             check_overlap(state, scene, forces, step)
             if step % every == 0:
                 record(rec)

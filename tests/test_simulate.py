@@ -181,6 +181,12 @@ def test_shaken_ledger_closes_and_rms_is_plausible():
     assert np.max(np.abs(res.energy_residual)) < 1e-2 * res.ledger["support_work"]
     assert 0.0 < res.rms_x < 0.05
     assert res.rms_relative > 0.0
+    # the largest overlap and the impact speed it corresponds to (elastic Hertz, m/2, stiffest K)
+    from refdem.contact import max_overlap_elastic
+    assert 0.0 < res.max_overlap < 0.05
+    K = max(cfg.contacts.particle_particle.stiffness, cfg.contacts.particle_wall.stiffness * 1.03)
+    assert max_overlap_elastic(cfg.particle.mass / 2, K, res.impact_speed_estimate) == pytest.approx(
+        res.max_overlap * cfg.particle.radius, rel=0.05)
 
 
 def test_phase_option_shifts_the_support():
@@ -198,6 +204,7 @@ def test_results_round_trip(tmp_path):
     np.testing.assert_array_equal(back.x, res.x)
     np.testing.assert_array_equal(back.snapshots[0]["pos"], res.snapshots[0]["pos"])
     assert back.ledger == res.ledger and back.rms_x == res.rms_x
+    assert back.impact_speed_estimate == res.impact_speed_estimate
 
 
 def test_overlap_guard_names_time_and_fix():
