@@ -110,20 +110,25 @@ def test_neighbour_list_finds_exactly_the_brute_force_contacts():
     cfg = small_config(per_cavity=40, amplitude=0.004, frequency=15.0)
     rng = np.random.default_rng(5)
     pos, vel, omega = random_gas(40, rng)
-    checks = []
-
-    def rec(state, forces):
-        if len(checks) < 60 and np.random.default_rng(len(checks)).uniform() < 1.0:
-            r = 0.003
-            nl = VerletList(2 * r, 0.2 * r, 1.0)
-            cand = nl.build(state.relative_positions(), state.group)
+    checks, n_contacts = [], []
+    r = 0.003
+    # the run's own list (skin 0.2 r, rebuilt when needed) is checked every 50 steps
+    state, forces, ledger, _, scene = manual_run(cfg, pos, vel, omega, steps=1)
+    from refdem.integrate import INTEGRATORS
+    integ = INTEGRATORS["velocity_verlet"]
+    nl = VerletList(2 * r, 0.2 * r, 1.0)
+    forces = integ.init(state, scene, nl)
+    for step in range(3000):
+        state, forces = integ.step(state, forces, scene, nl)
+        if step % 50 == 0:
+            cand = nl.pairs
             d = state.pos[cand[:, 1]] - state.pos[cand[:, 0]]
             touching = cand[np.einsum("ij,ij->i", d, d) < (2 * r) ** 2]
             brute = brute_force_pairs(state.pos, state.group, 2 * r)
-            checks.append(np.array_equal(touching, brute) and len(brute) >= 0)
-        return None
-    manual_run(cfg, pos, vel, omega, steps=3000, record=rec)
+            checks.append(np.array_equal(touching, brute))
+            n_contacts.append(len(brute))
     assert all(checks)
+    assert sum(n_contacts) > 20 and nl.builds > 1      # contacts happened, the list was rebuilt
 
 
 def test_full_model_has_one_packing_per_cavity_and_reduced_multiplies():
