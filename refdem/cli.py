@@ -717,7 +717,7 @@ def cmd_figure(args) -> int:
     try:
         executor = make_executor(args)
         png, _ = make_figure(args.name, args.out, quick=args.quick, executor=executor,
-                             progress=not args.no_progress)
+                             progress=not args.no_progress, max_batch=args.max_batch)
     except (ConfigError, ValueError) as exc:
         print(f"refdem figure: error: {exc}", file=sys.stderr)
         return 2

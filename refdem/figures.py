@@ -47,7 +47,7 @@ class Figure:
     name: str
     title: str
     description: str
-    compute: callable            # (out_dir, quick, executor, progress) -> data dict
+    compute: callable            # (out_dir, quick, sweep keywords, progress) -> data dict
     plot: callable               # (data, path) -> None
     extra: dict = field(default_factory=dict)
 
@@ -56,14 +56,14 @@ def _numerics(quick):
     return {"duration": QUICK_DURATION if quick else DURATION}
 
 
-def _response_curves(out_dir, quick, executor, progress, curves):
+def _response_curves(out_dir, quick, sweep_kw, progress, curves):
     """Run one frequency sweep per curve spec (label, saeki2005 kwargs); rms versus f."""
     freqs = QUICK_FREQUENCIES if quick else PAPER_FREQUENCIES
     data = {"curves": []}
     for label, kwargs in curves:
         cfg = saeki2005(**kwargs, **_numerics(quick))
-        res = sweep(cfg, frequencies=freqs, out=Path(out_dir) / _slug(label), executor=executor,
-                    progress=progress)
+        res = sweep(cfg, frequencies=freqs, out=Path(out_dir) / _slug(label), progress=progress,
+                    **sweep_kw)
         f_ref = np.linspace(min(freqs) - 0.3, max(freqs) + 0.3, 400)
         data["curves"].append({
             "label": label, "frequency": res.column("excitation_frequency").tolist(),
@@ -107,7 +107,7 @@ def _plot_response(data, path, title):
     plt.close(fig)
 
 
-def _zeta_data(out_dir, quick, executor, progress):
+def _zeta_data(out_dir, quick, sweep_kw, progress):
     r = 0.003
     R = np.geomspace(0.0035, 0.06, 300)
     return {"R": R.tolist(), "zeta": zeta(r, R).tolist(), "zeta_flat": float(zeta_flat(r)),
@@ -151,10 +151,9 @@ def _plot_fig3(data, path):
     plt.close(fig)
 
 
-def _time_history(out_dir, quick, executor, progress):
+def _time_history(out_dir, quick, sweep_kw, progress):
     cfg = saeki2005(**_numerics(quick))
-    res = sweep(cfg, frequencies=[8.3], out=Path(out_dir) / "run", executor=executor,
-                progress=progress)
+    res = sweep(cfg, frequencies=[8.3], out=Path(out_dir) / "run", progress=progress, **sweep_kw)
     r = res.results[0]
     return {"t": r.t.tolist(), "x": r.x.tolist(), "u": r.u.tolist(), "rms_x": res.rows[0]["rms_x"],
             "steady_start": res.rows[0]["steady_start"],
@@ -183,7 +182,7 @@ def _plot_fig6(data, path):
 
 
 def _snapshots(mass_ratio):
-    def compute(out_dir, quick, executor, progress):
+    def compute(out_dir, quick, sweep_kw, progress):
         from .simulate import simulate
         cfg = saeki2005(mass_ratio=mass_ratio, **_numerics(quick))
         period = 1.0 / cfg.excitation.frequency
@@ -226,14 +225,14 @@ def _plot_snapshots(title):
 
 def _peak_vs_radius(curves):
     """Largest rms over the frequency sweep, versus cavity radius, per curve."""
-    def compute(out_dir, quick, executor, progress):
+    def compute(out_dir, quick, sweep_kw, progress):
         radii = QUICK_RADII if quick else PAPER_RADII
         freqs = QUICK_FREQUENCIES if quick else PAPER_FREQUENCIES
         data = {"curves": []}
         for label, kwargs in curves:
             cfg = saeki2005(**kwargs, **_numerics(quick))
             res = sweep(cfg, frequencies=freqs, out=Path(out_dir) / _slug(label),
-                        executor=executor, progress=progress, radius=list(radii))
+                        progress=progress, radius=list(radii), **sweep_kw)
             rms = res.column("rms_x").reshape(len(radii), len(freqs))
             k = np.nanargmax(rms, axis=1)
             data["curves"].append({"label": label, "R": list(radii),
@@ -264,7 +263,7 @@ def _plot_peak(title):
 
 def _response_figure(name, title, curves, description):
     return Figure(name, title, description,
-                  compute=lambda out, quick, ex, prog: _response_curves(out, quick, ex, prog, curves),
+                  compute=lambda out, quick, kw, prog: _response_curves(out, quick, kw, prog, curves),
                   plot=lambda data, path: _plot_response(data, path, title))
 
 
@@ -310,8 +309,11 @@ FIGURES = {
 }
 
 
-def make_figure(name, out_dir, quick=False, executor=None, progress=True):
-    """Compute (or resume) and draw one figure; writes NAME.png and NAME.json in out_dir."""
+def make_figure(name, out_dir, quick=False, executor=None, progress=True, max_batch=None):
+    """Compute (or resume) and draw one figure; writes NAME.png and NAME.json in out_dir.
+
+    executor and max_batch are passed to refdem.sweep.sweep.
+    """
     if name not in FIGURES:
         raise ValueError(f"figure = {name!r} is not allowed: must be one of {sorted(FIGURES)}")
     fig = FIGURES[name]
@@ -320,7 +322,10 @@ def make_figure(name, out_dir, quick=False, executor=None, progress=True):
     if progress:
         print(f"{name}: {fig.title} ({'quick' if quick else 'paper resolution'}) -> {out}",
               file=sys.stderr, flush=True)
-    data = fig.compute(out, quick, executor, progress)
+    sweep_kw = {"executor": executor}
+    if max_batch is not None:
+        sweep_kw["max_batch"] = max_batch
+    data = fig.compute(out, quick, sweep_kw, progress)
     (out / f"{name}.json").write_text(json.dumps(data, default=float))
     fig.plot(data, out / f"{name}.png")
     return out / f"{name}.png", data

@@ -128,6 +128,8 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None):
     ``cache=False``. ``progress``: optional callable(message) for reporting.
     """
     from .params import Numerics
+    if progress is False or progress is True:   # a flag instead of a callable: print or not
+        progress = (lambda msg: print(msg, flush=True)) if progress else None
     dt = config.time_step() if dt is None else dt
     key = _cache_key(config, cavity_index, dt)
     path = cache_dir() / f"packing-{key}.npz"

@@ -41,6 +41,7 @@ import numpy as np
 
 from .analysis import envelope_steady_start, steady_rms
 from .params import DamperConfig
+from .errors import SimulationError
 from .simulate import SimulationResult, simulate_batch
 
 #: Short names accepted by sweep() for the fields most often swept.
@@ -102,8 +103,20 @@ def scene_key(config: DamperConfig) -> str:
 
 
 def point_id(config: DamperConfig) -> str:
-    """Hash of the whole configuration: the name of the point's checkpoint file."""
-    return hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:20]
+    """Hash of the whole configuration and of the simulator's code: the name of the
+    point's checkpoint file (a changed simulator never reuses old checkpoints)."""
+    data = {"config": config.to_dict(), "code": simulator_code_hash()}
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def simulator_code_hash() -> str:
+    """Hash of the source of the modules a point's result depends on."""
+    from .packing import code_hash
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha256(code_hash().encode())
+    for rel in ("simulate.py", "ledger.py", "analysis.py", "contact/hertz.py"):
+        h.update((here / rel).read_bytes())
+    return h.hexdigest()[:16]
 
 
 def plan_batches(configs, max_batch=MAX_BATCH, min_batches=1):
@@ -122,6 +135,21 @@ def plan_batches(configs, max_batch=MAX_BATCH, min_batches=1):
         for k in range(0, len(idx), target):
             batches.append(idx[k:k + target])
     return batches
+
+
+def executor_workers(executor) -> int:
+    """How many batches an executor runs at once: a process pool's max_workers, a Dask
+    client's worker count (ClientExecutor), else 1."""
+    n = getattr(executor, "_max_workers", None)
+    if n:
+        return int(n)
+    client = getattr(executor, "_client", None)
+    if client is not None:
+        try:
+            return max(1, len(client.scheduler_info()["workers"]))
+        except Exception:  # an unreachable scheduler: let submit() report it
+            return 1
+    return 1
 
 
 def _run_batch(configs):
@@ -227,7 +255,8 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
                 raise CheckpointError(f"{mpath} is not valid JSON ({exc})") from exc
             if old.get("points") != ids:
                 raise CheckpointError(f"{out_dir} holds a different sweep (its sweep.json lists other "
-                                      "points); use another output directory")
+                                      "points: other values, or results of another version of the "
+                                      "simulator); use another output directory")
         else:
             tmp = mpath.with_name("sweep.json.tmp")
             tmp.write_text(json.dumps(manifest, indent=1, default=str))
@@ -237,7 +266,7 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
             if path.exists():
                 results[i] = _load_point(path, cfg)
     todo = [i for i, r in enumerate(results) if r is None]
-    workers = getattr(executor, "_max_workers", None) or 1
+    workers = executor_workers(executor) if executor is not None else 1
     batches = [[todo[k] for k in b] for b in
                plan_batches([configs[i] for i in todo], max_batch, workers if executor else 1)]
     t_start = time.perf_counter()
@@ -264,15 +293,27 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
     if progress:
         print(f"sweep: {len(configs)} points, {len(configs) - len(todo)} already done, "
               f"{len(batches)} batches to run", file=sys.stderr, flush=True)
+    failures = []   # a failed batch does not stop the others; the sweep reports it at the end
     if executor is None:
         for batch in batches:
-            store(batch, simulate_batch([configs[i] for i in batch], progress=progress,
-                                        label=f"batch of {len(batch)}: "))
+            try:
+                store(batch, simulate_batch([configs[i] for i in batch], progress=progress,
+                                            label=f"batch of {len(batch)}: "))
+            except SimulationError as exc:
+                failures.append((batch, exc))
     else:
         futures = {executor.submit(_run_batch, [configs[i] for i in batch]): batch
                    for batch in batches}
         for fut in as_completed(futures):
-            store(futures[fut], fut.result())
+            try:
+                store(futures[fut], fut.result())
+            except SimulationError as exc:
+                failures.append((futures[fut], exc))
+    if failures:
+        names = "; ".join(f"points {b} ({', '.join(f'{k}={v}' for k, v in changes[b[0]].items())}"
+                          f"{' ...' if len(b) > 1 else ''}): {exc}" for b, exc in failures)
+        raise SimulationError(f"{len(failures)} batch(es) of the sweep stopped, the other points "
+                              f"are {'saved in ' + str(out_dir) if out_dir else 'done'}: {names}")
     rows = []
     for k, (ch, cfg, res) in enumerate(zip(changes, configs, results)):
         row = {"point": k, **{name.replace(".", "_"): value for name, value in ch.items()}}

@@ -146,3 +146,18 @@ def test_sdof_reference():
     w = 10.0
     assert sdof_amplitude(1.0, 0.1, 100.0, 0.001, w / (2 * np.pi)) == pytest.approx(
         0.001 * np.hypot(100.0, 1.0) / 1.0, rel=1e-12)
+
+
+def test_a_failed_batch_does_not_lose_the_others(base, tmp_path, monkeypatch):
+    import refdem.sweep as sw
+    from refdem.errors import SimulationError
+    real = sw.simulate_batch
+
+    def failing_at_8_5(configs, **kw):
+        if any(c.excitation.frequency == 8.5 for c in configs):
+            raise SimulationError("simulated guard stop")
+        return real(configs, **kw)
+    monkeypatch.setattr(sw, "simulate_batch", failing_at_8_5)
+    with pytest.raises(SimulationError, match=r"1 batch\(es\) of the sweep stopped.*simulated guard stop"):
+        sweep(base, frequencies=FREQS, out=tmp_path, max_batch=1, progress=False)
+    assert len(list((tmp_path / "points").glob("*.npz"))) == 2      # 7.0 and 10.0 Hz were saved
