@@ -104,24 +104,55 @@ def steady_rms(t, x, period, start, n_blocks=5):
     return SteadyRms(total, stderr, float(start), b)
 
 
-def sdof_amplitude(mass, damping, stiffness, amplitude, frequency):
-    """Steady amplitude (m) of M x'' + c(x' - u') + k(x - u) = 0 with u = a cos(wt).
+def sdof_transfer(mass, damping, stiffness, frequency):
+    """Complex steady-state ratios X/a and (X - U)/a of the linear primary system.
 
-    |X| = a sqrt(k^2 + (c w)^2)/sqrt((k - M w^2)^2 + (c w)^2), w = 2 pi f
-    (f in Hz). Vectorised over frequency.
+    M x'' + c (x' - u') + k (x - u) = 0 with u = a e^(i w t), w = 2 pi f::
+
+        X / a = (k + i c w) / (k - M w^2 + i c w),   (X - U) / a = M w^2 / (k - M w^2 + i c w)
+
+    mass (kg), damping (N s/m), stiffness (N/m), frequency (Hz, array ok).
     """
     w = 2.0 * np.pi * np.asarray(frequency, float)
-    return amplitude * np.sqrt(stiffness ** 2 + (damping * w) ** 2) / np.sqrt(
-        (stiffness - mass * w ** 2) ** 2 + (damping * w) ** 2)
+    den = (stiffness - mass * w * w) + 1j * damping * w
+    return (stiffness + 1j * damping * w) / den, (mass * w * w) / den
+
+
+def sdof_amplitude(mass, damping, stiffness, amplitude, frequency):
+    """Steady amplitude |X| (m) of the linear primary system (see :func:`sdof_transfer`)."""
+    return amplitude * np.abs(sdof_transfer(mass, damping, stiffness, frequency)[0])
+
+
+def linear_response(config, added_mass: float = 0.0, frequency=None):
+    """Steady state of the linear primary system under the support motion.
+
+    config: a DamperConfig (M, c, k; a, f). added_mass (kg, >= 0): 0 for the
+    primary system without grains; the grains' mass for grains moving
+    rigidly with it. frequency (Hz, array ok) defaults to the config's.
+    The response is x = |X| cos(wt + phi) (sin for the "sin" phase).
+
+    Returns a dict: amplitude |X| (m), phase phi = arg X/a (rad), rms_x =
+    |X|/sqrt(2) (m), amplitude_relative |X - U| (m) and rms_relative (m);
+    floats, or arrays over ``frequency``.
+    """
+    if not added_mass >= 0.0:
+        raise ValueError(f"added_mass = {added_mass!r} is out of range: must be >= 0 (kg)")
+    f = config.excitation.frequency if frequency is None else frequency
+    h, h_rel = sdof_transfer(config.primary.mass + added_mass, config.primary.damping,
+                             config.primary.stiffness, f)
+    a = config.excitation.amplitude
+    out = {"amplitude": a * np.abs(h), "phase": np.angle(h), "amplitude_relative": a * np.abs(h_rel)}
+    out["rms_x"] = out["amplitude"] / np.sqrt(2.0)
+    out["rms_relative"] = out["amplitude_relative"] / np.sqrt(2.0)
+    if np.ndim(f) == 0:
+        out = {k: float(v) for k, v in out.items()}
+    return out
 
 
 def sdof_rms(config, frequency=None, rigid_grains=False):
     """Steady rms of x (m) of the primary system alone, or with the grains as rigid added mass.
 
     ``config`` a DamperConfig; ``frequency`` (Hz) defaults to the config's.
-    The rms of a harmonic response is its amplitude over sqrt(2).
     """
-    f = config.excitation.frequency if frequency is None else frequency
-    M = config.primary.mass + (config.total_particles * config.particle.mass if rigid_grains else 0.0)
-    return sdof_amplitude(M, config.primary.damping, config.primary.stiffness,
-                          config.excitation.amplitude, f) / np.sqrt(2.0)
+    added = config.total_particles * config.particle.mass if rigid_grains else 0.0
+    return linear_response(config, added, frequency)["rms_x"]

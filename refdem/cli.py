@@ -6,7 +6,7 @@
     reduced model) or any configuration given by ``--config``, ``--set`` and
     the shortcut options; prints the configuration, the steady-state rms of
     x and x - u, the rms of the primary system alone for comparison
-    (:func:`refdem.plotting.linear_response`) and the energy balance; writes
+    (:func:`refdem.analysis.linear_response`) and the energy balance; writes
     ``run.npz`` (:meth:`refdem.simulate.SimulationResult.save`) and
     ``run.png`` (:func:`refdem.plotting.plot_time_history`) into ``--out``.
     During the run a partial result is saved every ``--checkpoint-every``
@@ -362,7 +362,7 @@ def _window_rule(config) -> str:
 
 def format_result(result) -> str:
     """The response and energy report printed after the run."""
-    from .plotting import linear_response
+    from .analysis import linear_response
     cfg = result.config
     T = 1.0 / cfg.excitation.frequency
     t_end = float(result.t[-1])

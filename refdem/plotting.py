@@ -8,7 +8,7 @@ interactive session.
 Every function takes a :class:`refdem.simulate.SimulationResult` and an
 output path; times are in s, displacements are plotted in mm.
 
-:func:`linear_response` is the reference the figures (and ``refdem run``)
+:func:`refdem.analysis.linear_response` is the reference the figures (and ``refdem run``)
 compare with: the steady state of the primary system of Eq. (2) without
 grains, or with the grains frozen into a rigid added mass.
 """
@@ -22,41 +22,11 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from .analysis import linear_response
+
 __all__ = ["linear_response", "linear_response_signal", "plot_time_history"]
 
 MM = 1e3  # m -> mm
-
-
-def linear_response(config, added_mass: float = 0.0):
-    """Steady state of the linear primary system alone under the support motion.
-
-    The SDOF system (M + added_mass) x'' + c (x' - u') + k (x - u) = 0 with
-    u = a cos(wt) (or a sin(wt)) has the steady response x = |X| cos(wt + phi)
-    (or sin), with the complex amplitude::
-
-        X / a = (k + i c w) / (k - M' w^2 + i c w),   M' = M + added_mass
-        (X - U) / a = M' w^2 / (k - M' w^2 + i c w)
-
-    config: a DamperConfig (primary M in kg, c in N s/m, k in N/m;
-    excitation a in m, f in Hz). added_mass (kg, >= 0): 0 for the primary
-    system without grains; config.mass_ratio * M for the grains moving
-    rigidly with it (a damper whose grains never leave the walls).
-
-    Returns a dict: amplitude |X| (m), phase phi = arg X/a (rad), rms_x =
-    |X|/sqrt(2) (m), amplitude_relative |X - U| (m) and rms_relative (m).
-    """
-    if not added_mass >= 0.0:
-        raise ValueError(f"added_mass = {added_mass!r} is out of range: must be >= 0 (kg)")
-    M = config.primary.mass + added_mass
-    c, k = config.primary.damping, config.primary.stiffness
-    a = config.excitation.amplitude
-    w = config.excitation.angular_frequency
-    den = complex(k - M * w * w, c * w)
-    h = complex(k, c * w) / den
-    h_rel = (M * w * w) / den
-    amp, amp_rel = a * abs(h), a * abs(h_rel)
-    return {"amplitude": amp, "phase": math.atan2(h.imag, h.real), "rms_x": amp / math.sqrt(2.0),
-            "amplitude_relative": amp_rel, "rms_relative": amp_rel / math.sqrt(2.0)}
 
 
 def linear_response_signal(config, t, added_mass: float = 0.0) -> np.ndarray:

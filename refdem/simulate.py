@@ -240,12 +240,18 @@ def check_overlap(state, scene, forces, step):
         raise _overlap_error(state, scene, forces, step)
 
 
-def _overlap_error(state, scene, forces, step):
-    r, m = scene.r, scene.m
-    delta = forces.max_overlap * r
+def impact_speed_for_overlap(scene, overlap_fraction):
+    """The impact speed (m/s) whose elastic Hertz peak overlap is overlap_fraction * r,
+    for the lightest pair (m_eff = m/2) on the stiffest contact of the scene; the inverse
+    of refdem.contact.max_overlap_elastic. Also returns that K."""
     K = max(scene.k_pp, float(np.max(scene.type_k)))
-    # the impact speed whose elastic peak overlap is this one (m_eff = m/2, stiffest K)
-    v_est = math.sqrt(4.0 * K * delta ** 2.5 / (5.0 * 0.5 * m))
+    delta = overlap_fraction * scene.r
+    return math.sqrt(4.0 * K * delta ** 2.5 / (5.0 * 0.5 * scene.m)), K
+
+
+def _overlap_error(state, scene, forces, step):
+    m = scene.m
+    v_est, K = impact_speed_for_overlap(scene, forces.max_overlap)
     dt_fix = time_step(0.5 * m, K, v_est)
     head = (f"overlap reached {100 * forces.max_overlap:.2f} % of the particle radius (limit "
             f"{100 * MAX_OVERLAP:g} %) at t = {state.t:.6g} s (step {step})")
@@ -374,9 +380,7 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     def results(complete, upto):
         out = []
         wall = time.perf_counter() - wall0
-        delta = peak_overlap * scene.r
-        K = max(scene.k_pp, float(np.max(scene.type_k)))
-        v_peak = math.sqrt(4.0 * K * delta ** 2.5 / (5.0 * 0.5 * scene.m))
+        v_peak, _ = impact_speed_for_overlap(scene, peak_overlap)
         for s, cfg in enumerate(configs):
             t = t_rec[:upto]
             period = 1.0 / cfg.excitation.frequency
