@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import envelope_steady_start, steady_rms
+from .analysis import steady_rms
 from .params import DamperConfig
 from .errors import SimulationError
 from .simulate import SimulationResult, simulate_batch
@@ -157,20 +157,18 @@ def _run_batch(configs):
     return simulate_batch(configs, progress=False)
 
 
-def summarize(result: SimulationResult, n_blocks=5, tolerance=0.05) -> dict:
-    """Steady-state numbers of one point: the envelope-rule window and block errors."""
+def summarize(result: SimulationResult, n_blocks=5) -> dict:
+    """Steady-state numbers of one point, over the window the simulator chose
+    (refdem.simulate: the envelope rule, or its fallback; ``settled`` says which)."""
     cfg = result.config
     period = 1.0 / cfg.excitation.frequency
-    start = envelope_steady_start(result.t, result.x, period, tolerance=tolerance)
-    settled = bool(math.isfinite(start))
-    if not settled or cfg.numerics.transient is not None:
-        start = result.steady_start  # the fixed rule (or the user's transient), and say so
+    start = result.steady_start
     sx = steady_rms(result.t, result.x, period, start, n_blocks)
     sr = steady_rms(result.t, result.x - result.u, period, start, n_blocks)
     return {
         "rms_x": sx.rms, "rms_x_stderr": sx.stderr, "rms_relative": sr.rms,
-        "rms_relative_stderr": sr.stderr, "steady_start": sx.start, "settled": settled,
-        "n_blocks": sx.n_blocks, "mean_power": result.mean_power,
+        "rms_relative_stderr": sr.stderr, "steady_start": start,
+        "settled": result.settled, "n_blocks": sx.n_blocks, "mean_power": result.mean_power,
         "energy_relative_residual": result.ledger.get("relative_residual", float("nan")),
     }
 
