@@ -156,3 +156,32 @@ def sdof_rms(config, frequency=None, rigid_grains=False):
     """
     added = config.total_particles * config.particle.mass if rigid_grains else 0.0
     return linear_response(config, added, frequency)["rms_x"]
+
+
+def bed_activity(result, floor_tolerance=0.05, layer=0.3):
+    """How the grains move in a result's snapshots (the paper's Figs. 10-11 statements).
+
+    For each snapshot: the fraction of grains on the floor (centre below
+    (1 + floor_tolerance) r), and the mean speed of the grains relative to
+    the cavity (the cavity's velocity from the recorded x(t)) for all grains,
+    the top ``layer`` fraction by height and the bottom one. Returns the
+    means over the snapshots (fractions, m/s) and the number of grains.
+    """
+    r = result.config.particle.radius
+    V = np.gradient(result.x, result.t)
+    floor, top, bottom, every = [], [], [], []
+    for s in result.snapshots:
+        y = s["pos"][:, 1]
+        vrel = np.array(s["vel"], dtype=float, copy=True)
+        vrel[:, 0] -= np.interp(s["t"], result.t, V)
+        speed = np.linalg.norm(vrel, axis=1)
+        floor.append(np.mean(y < (1.0 + floor_tolerance) * r))
+        every.append(speed.mean())
+        top.append(speed[y >= np.quantile(y, 1.0 - layer)].mean())
+        bottom.append(speed[y <= np.quantile(y, layer)].mean())
+    if not floor:
+        raise ValueError("result has no snapshots: run with snapshot_times")
+    n = len(result.snapshots[0]["pos"])
+    return {"grains": n, "floor_fraction": float(np.mean(floor)),
+            "floor_grains": float(np.mean(floor) * n), "speed": float(np.mean(every)),
+            "speed_top": float(np.mean(top)), "speed_bottom": float(np.mean(bottom))}

@@ -161,3 +161,13 @@ def test_a_failed_batch_does_not_lose_the_others(base, tmp_path, monkeypatch):
     with pytest.raises(SimulationError, match=r"1 batch\(es\) of the sweep stopped.*simulated guard stop"):
         sweep(base, frequencies=FREQS, out=tmp_path, max_batch=1, progress=False)
     assert len(list((tmp_path / "points").glob("*.npz"))) == 2      # 7.0 and 10.0 Hz were saved
+
+
+def test_bed_activity_of_a_resting_bed(base):
+    from refdem.analysis import bed_activity
+    res = simulate(base.replace(**{"excitation.amplitude": 0.0}), progress=False,
+                   snapshot_times=[0.05, 0.1])
+    act = bed_activity(res)
+    assert act["grains"] == 10
+    assert 0.0 < act["floor_fraction"] <= 1.0
+    assert act["speed"] < 1e-3 and act["speed_top"] < 1e-3
