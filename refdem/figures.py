@@ -75,15 +75,27 @@ def _response_curves(out_dir, quick, sweep_kw, progress, curves):
     return data
 
 
+def _subplots(nrows=1, ncols=1, **kw):
+    """A figure and its axes drawn with the Agg canvas (no pyplot, no global backend change)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure as MplFigure
+    fig = MplFigure(figsize=kw.pop("figsize", None))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, ncols, **kw)
+    return fig, axes
+
+
+def _save(fig, path, dpi=130):
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+
+
 def _slug(label):
     return "".join(c if c.isalnum() else "_" for c in label).strip("_")
 
 
 def _plot_response(data, path, title):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    fig, ax = _subplots(figsize=(6.4, 4.4))
     for k, c in enumerate(data["curves"]):
         color = f"C{k}"
         ax.errorbar(c["frequency"], 1e3 * np.asarray(c["rms_x"]),
@@ -102,9 +114,7 @@ def _plot_response(data, path, title):
                                0.3 * max(np.max(c["primary_alone"]) for c in data["curves"])))
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _zeta_data(out_dir, quick, sweep_kw, progress):
@@ -116,10 +126,7 @@ def _zeta_data(out_dir, quick, sweep_kw, progress):
 
 
 def _plot_fig2(data, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(5.5, 4))
+    fig, ax = _subplots(figsize=(5.5, 4))
     ax.plot(1e3 * np.asarray(data["R"]), data["zeta"], label="exact Hertz, Eq. (11)")
     ax.axhline(data["zeta_flat"], color="k", ls="--", lw=1, label="flat wall, sqrt(r/8)")
     ax.set_xlabel("cavity radius R (mm)")
@@ -127,16 +134,11 @@ def _plot_fig2(data, path):
     ax.set_title("Fig. 2: zeta versus cavity radius (r = 3 mm)", fontsize=10)
     ax.legend()
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _plot_fig3(data, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(5.5, 4))
+    fig, ax = _subplots(figsize=(5.5, 4))
     ax.plot(1e3 * np.asarray(data["R"]), np.asarray(data["k_cylinder"]) / 1e7,
             label="sphere in cylinder, Eq. (11)")
     ax.axhline(data["k_flat"] / 1e7, color="k", ls="--", lw=1, label="flat wall, Eq. (10)")
@@ -146,9 +148,7 @@ def _plot_fig3(data, path):
                  fontsize=10)
     ax.legend()
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _time_history(out_dir, quick, sweep_kw, progress):
@@ -161,14 +161,11 @@ def _time_history(out_dir, quick, sweep_kw, progress):
 
 
 def _plot_fig6(data, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     t = np.asarray(data["t"])
     x = np.asarray(data["x"])
     u = np.asarray(data["u"])
     sel = t >= t[-1] - 4 / 8.3
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = _subplots(figsize=(6.4, 3.6))
     ax.plot(t[sel], 1e3 * x[sel], label=f"x (rms {1e3 * data['rms_x']:.2f} mm)")
     ax.plot(t[sel], 1e3 * u[sel], "k:", lw=1, label="support u")
     ax.set_xlabel("t (s)")
@@ -176,9 +173,7 @@ def _plot_fig6(data, path):
     ax.set_title("Fig. 6: a = 1 mm, f = 8.3 Hz, 5 cavities, lambda = 0.098", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _snapshots(mass_ratio):
@@ -198,12 +193,9 @@ def _snapshots(mass_ratio):
 
 def _plot_snapshots(title):
     def plot(data, path):
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
         from matplotlib.patches import Circle
         snaps = data["snapshots"]
-        fig, axes = plt.subplots(1, len(snaps), figsize=(3 * len(snaps), 2.6), sharey=True)
+        fig, axes = _subplots(1, len(snaps), figsize=(3 * len(snaps), 2.6), sharey=True)
         R, H, r = data["R"], data["H"], data["r"]
         for ax, s in zip(np.atleast_1d(axes), snaps):
             ax.plot([-R, -R, R, R], [H, 0, 0, H], "k-", lw=1)
@@ -217,9 +209,7 @@ def _plot_snapshots(title):
             ax.set_xlabel("x (m)")
         np.atleast_1d(axes)[0].set_ylabel("y (m)")
         fig.suptitle(title, fontsize=10)
-        fig.tight_layout()
-        fig.savefig(path, dpi=130)
-        plt.close(fig)
+        _save(fig, path)
     return plot
 
 
@@ -244,10 +234,7 @@ def _peak_vs_radius(curves):
 
 def _plot_peak(title):
     def plot(data, path):
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-        fig, ax = plt.subplots(figsize=(5.8, 4.2))
+        fig, ax = _subplots(figsize=(5.8, 4.2))
         for c in data["curves"]:
             ax.plot(1e3 * np.asarray(c["R"]), 1e3 * np.asarray(c["peak_rms"]), "o-", label=c["label"])
         ax.set_xlabel("cavity radius R (mm)")
@@ -255,9 +242,7 @@ def _plot_peak(title):
         ax.set_title(title, fontsize=10)
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(path, dpi=130)
-        plt.close(fig)
+        _save(fig, path)
     return plot
 
 
