@@ -495,7 +495,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="refdem bench",
         description="Measure the speed of the damper simulator's time step (particle-steps per "
-                    "second) from settled beds shaken for --warmup steps, as 1 system and as a batch.")
+                    "second) from settled beds shaken for --warmup steps, as 1 system and as a batch. "
+                    "Other studies: " + "; ".join(f"'refdem bench {k}': {v[1]}" for k, v in STUDIES.items()))
     p.add_argument("--cases", nargs="+", metavar="CASE",
                    help="grain counts per cavity (192: Fig. 6 damper, 320: 3 cavities of 320; other "
                         "N: saeki2005(per_cavity=N)) or q32 (tiny); default 192 320 (--quick: q32)")
@@ -619,8 +620,29 @@ def report(result: dict) -> str:
     return "\n".join(out)
 
 
+#: Studies beside the throughput benchmark: ``refdem bench STUDY [options]`` runs
+#: ``refdem.<module>.main(options)``. Each study lives in its own module.
+STUDIES = {
+    "precision": ("bench_precision", "speed against error: integrator x time step x stiffness"),
+    "shortcuts": ("bench_shortcuts", "what each 'model only what a scene needs' shortcut saves and costs"),
+    "lammps": ("bench_lammps", "refdem against LAMMPS (GRANULAR, Hertz + Tsuji) on the same scene"),
+}
+
+
+def _run_study(name, argv) -> int:
+    import importlib
+    module = importlib.import_module(f"{__package__}.{STUDIES[name][0]}")
+    return module.main(argv)
+
+
 def main(argv=None) -> int:
-    """Entry point of ``refdem bench`` and ``python -m refdem.bench``."""
+    """Entry point of ``refdem bench`` and ``python -m refdem.bench``.
+
+    ``refdem bench STUDY ...`` (STUDY one of :data:`STUDIES`) runs that study instead.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in STUDIES:
+        return _run_study(argv[0], argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
