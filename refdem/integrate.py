@@ -20,7 +20,9 @@ motion exactly: x = u(t), v = du/dt.
 An integrator is a pair ``init(state, scene, neighbors) -> forces`` and
 ``step(state, forces, scene, neighbors) -> (state, forces)``; ``neighbors``
 is a :class:`refdem.neighbors.VerletList`, updated inside the step after
-the positions move.
+the positions move. Each takes an optional ``compute`` (default
+:func:`refdem.forces.compute_forces`): the force function, so the same
+integrator runs any backend's forces (refdem.backend).
 """
 
 from __future__ import annotations
@@ -51,13 +53,13 @@ def _accelerations(state, scene, forces, v_primary=None):
     return a, alpha, A
 
 
-def velocity_verlet_init(state, scene, neighbors):
+def velocity_verlet_init(state, scene, neighbors, compute=compute_forces):
     """Forces at the initial state (builds the neighbour list)."""
     pairs = neighbors.update(state.relative_positions(), state.group)
-    return compute_forces(state, scene, pairs)
+    return compute(state, scene, pairs)
 
 
-def velocity_verlet_step(state, forces, scene, neighbors):
+def velocity_verlet_step(state, forces, scene, neighbors, compute=compute_forces):
     """One velocity-Verlet step of the coupled system; returns (state, forces)."""
     dt = scene.dt
     a, alpha, A = _accelerations(state, scene, forces)
@@ -77,7 +79,7 @@ def velocity_verlet_step(state, forces, scene, neighbors):
     om_pred = om_h + half * alpha
     mid = state.replace(t=t_new, pos=pos_new, vel=vel_h, omega=om_h, x=x_new, v=v_h)
     pairs = neighbors.update(mid.relative_positions(), mid.group)
-    new_forces = compute_forces(mid, scene, pairs, vel=vel_pred, omega=om_pred, v_primary=v_pred)
+    new_forces = compute(mid, scene, pairs, vel=vel_pred, omega=om_pred, v_primary=v_pred)
     a_n, alpha_n, A_n = _accelerations(mid, scene, new_forces, v_pred)
     v_new = v_h if scene.prescribed else v_h + half * A_n
     new_state = mid.replace(vel=vel_h + half * a_n, omega=om_h + half * alpha_n, v=v_new)
