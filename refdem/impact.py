@@ -45,6 +45,15 @@ IMPACT_STEPS_PER_CONTACT = 500
 #: An impact that has not ended after this many elastic contact times is an error.
 MAX_CONTACT_TIMES = 200
 
+#: Largest time step binary_impact accepts, as a fraction of the elastic contact
+#: time t_c: at least 10 steps per contact. Up to t_c/10 the restitution stays
+#: within 0.01 of the exact map for every alpha in [0, 1.85] (e down to 0.01) and
+#: both conventions (tests/test_hard_cases.py); beyond, the error grows fast with
+#: alpha, and well before the elastic stability limit 0.496 t_c the result is
+#: garbage (e = 0.5 instead of 0.01 at t_c/5 and alpha = 1.85; e > 1, energy
+#: created, at 0.3-0.45 t_c): docs/hard_cases.md.
+MAX_DT_FRACTION = 0.1
+
 
 @dataclass(frozen=True)
 class ImpactResult:
@@ -91,8 +100,9 @@ def binary_impact(K, m_eff, alpha, v, dt=None, no_attraction=False, *, geometry=
     alpha : Tsuji damping constant (dimensionless), >= 0; c_n = alpha sqrt(m_eff K).
     v : impact (relative normal) speed (m/s), > 0.
     dt : time step (s); default t_c(m_eff, K, v)/steps_per_contact with t_c
-        the elastic Hertz contact time. Must not exceed t_c/2, near the
-        explicit stability limit.
+        the elastic Hertz contact time. Must not exceed MAX_DT_FRACTION t_c
+        = t_c/10 (well below the explicit stability limit near t_c/2, the
+        results are already garbage there).
     no_attraction : clamp the normal force at zero (see refdem.contact.damping).
     geometry : "wall" (sphere on a fixed flat wall) or "pair" (two equal spheres).
     record : keep the time history.
@@ -107,17 +117,20 @@ def binary_impact(K, m_eff, alpha, v, dt=None, no_attraction=False, *, geometry=
     m_eff = check_range("m_eff", m_eff, 0.0, lo_open=True, unit="kg")
     alpha = check_range("alpha", alpha, 0.0)
     v = check_range("v", v, 0.0, lo_open=True, unit="m/s")
-    steps_per_contact = check_range("steps_per_contact", steps_per_contact, 2.0)
+    steps_per_contact = check_range("steps_per_contact", steps_per_contact, 1.0 / MAX_DT_FRACTION)
     t_c = contact_time(m_eff, K, v)
     if dt is None:
         dt = np.asarray(t_c) / steps_per_contact
     else:
         dt = check_range("dt", dt, 0.0, lo_open=True, unit="s")
         ratio = np.asarray(dt) / np.asarray(t_c)
-        if np.any(ratio > 0.5):
+        if np.any(ratio > MAX_DT_FRACTION * (1.0 + 1e-12)):
             worst = float(np.max(ratio))
-            raise ValueError(f"dt = {float(np.max(dt))!r} is out of range: must be <= t_c/2 "
-                             f"(t_c = elastic contact time; this dt is {worst:.3g} t_c)")
+            raise ValueError(f"dt = {float(np.max(dt))!r} is out of range: must be <= t_c/10 "
+                             f"(t_c = elastic contact time; this dt is {worst:.3g} t_c): at "
+                             "fewer than 10 steps per contact the restitution is wrong by more "
+                             "than 0.01, and near t_c/2 the integration creates energy; use a "
+                             "smaller dt or the default (dt=None)")
     shape = np.broadcast_shapes(*(np.shape(a) for a in (K, m_eff, alpha, v, dt)))
     K, m_eff, alpha, v, dt, t_c = (np.broadcast_to(np.asarray(a, float), shape).ravel().copy()
                                    for a in (K, m_eff, alpha, v, dt, t_c))

@@ -96,7 +96,7 @@ def test_tsuji_particle_mass_convention_changes_alpha_by_sqrt2():
     (dict(v=0.0), r"v = 0.0 is out of range: must be > 0"),
     (dict(v=np.inf), r"v = inf is out of range"),
     (dict(dt=-1e-6), r"dt = -1e-06 is out of range"),
-    (dict(dt=1e-3), r"dt = 0.001 is out of range: must be <= t_c/2"),
+    (dict(dt=1e-3), r"dt = 0.001 is out of range: must be <= t_c/10"),
     (dict(geometry="sphere"), r"geometry = 'sphere' is not allowed"),
 ])
 def test_bad_inputs(kwargs, match):
