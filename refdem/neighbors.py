@@ -27,6 +27,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .errors import SimulationError
+
 
 def _sorted_pairs(pairs):
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
@@ -71,7 +73,15 @@ class VerletList:
         self.builds = 0
 
     def build(self, rel_pos, group):
-        """Rebuild from positions relative to each cavity axis, (n, 3), and group (n,)."""
+        """Rebuild from positions relative to each cavity axis, (n, 3), and group (n,).
+
+        Raises SimulationError if a position is not finite or lies farther than
+        half the group spacing from its axis in x or z (the list's own
+        precondition): the integration blew up (a time step beyond the stability
+        limit) or a grain escaped, and a cKDTree of such positions would fail
+        with an unrelated message or find pairs across cavities.
+        """
+        self._check_positions(rel_pos)
         shifted = np.array(rel_pos, dtype=float, copy=True)
         shifted[:, 2] += np.asarray(group) * self.group_spacing
         tree = cKDTree(shifted)
@@ -80,6 +90,22 @@ class VerletList:
         self._ref = np.array(rel_pos, dtype=float, copy=True)
         self.builds += 1
         return self.pairs
+
+    def _check_positions(self, rel_pos):
+        rel_pos = np.asarray(rel_pos, float)
+        if len(rel_pos) == 0:
+            return
+        half = 0.5 * self.group_spacing
+        far = np.maximum(np.abs(rel_pos[:, 0]), np.abs(rel_pos[:, 2]))
+        bad = ~((far < half) & np.isfinite(rel_pos[:, 1]) & (np.abs(rel_pos[:, 1]) < 1e100))
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise SimulationError(
+                f"neighbour-list rebuild: particle {i} is at {rel_pos[i].tolist()} m relative to "
+                f"its cavity axis, not finite or beyond half the group spacing ({half:.3g} m): the "
+                "integration blew up or a grain escaped its cavity; the time step is probably "
+                "beyond the stability limit of the stiffest contact (about t_c/2; refdem's rule "
+                "Numerics.dt = None takes t_c/50): reduce it")
 
     def needs_rebuild(self, rel_pos) -> bool:
         """True if some particle moved more than skin/2 since the last build."""
