@@ -21,6 +21,10 @@
     side-wall stiffness versus cavity radius (the paper's Figs. 2-3).
 ``refdem bench``
     Forwards its arguments to ``refdem.bench.main(argv)``.
+``refdem conformance``
+    Runs the golden cases of :mod:`refdem.conformance` against a backend
+    (``--backend module:attribute``) or regenerates them; forwards its
+    arguments to ``refdem.conformance.cli.main(argv)``.
 """
 
 from __future__ import annotations
@@ -777,6 +781,12 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] == "bench":
         return cmd_bench(argv[1:])
+    if argv and argv[0] == "conformance":
+        from .conformance.cli import main as conformance_main
+        try:
+            return conformance_main(argv[1:])
+        except SystemExit as exc:  # its argparse: --help or a usage error
+            return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
