@@ -215,7 +215,7 @@ MODELS = ("reduced", "full", "prescribed")
 #: Phase of the support motion: u = a cos(wt) (Eq. 2) or a sin(wt) (Section 5).
 PHASES = ("cos", "sin")
 #: Integrators available to the damper simulator.
-INTEGRATORS = ("velocity_verlet",)
+INTEGRATORS = ("velocity_verlet", "symplectic_euler", "gear", "rk4")  # refdem.integrate.INTEGRATORS
 
 
 @dataclass(frozen=True)
@@ -323,7 +323,8 @@ class Numerics:
     model: "reduced" (one cavity, force times N_U, Eq. 3), "full" (every
         cavity with its own packing, Eq. 2) or "prescribed" (the cavity
         follows x = a cos(wt) exactly).
-    integrator: "velocity_verlet".
+    integrator: "velocity_verlet" (default), "symplectic_euler", "gear" or
+        "rk4" (refdem.integrate; docs/performance.md compares them).
     seed: random seed of the filling (int >= 0).
     gravity: g (m/s^2, >= 0), acting along -y.
     skin: Verlet-list skin as a fraction of the particle diameter (> 0).

@@ -29,6 +29,14 @@ class State:
     velocities (m/s) and angular velocities (rad/s). x, v: (S,) primary
     displacement (m) and velocity (m/s). system, group: (N,) int indices
     (constant during a run).
+
+    integrator_state: what an integrator carries from one step to the next
+    beside pos, vel, omega, x and v: None for the one-step methods; the Gear
+    predictor-corrector keeps its higher time derivatives here
+    (refdem.integrate.GearHistory). Private to the integrator: recorders,
+    snapshots, checkpoints and the ledger never read it, :meth:`replace`
+    keeps it, and an integrator that finds None (the first step, or a State
+    built afresh, e.g. from a snapshot) starts it again from the forces.
     """
 
     t: float
@@ -39,6 +47,7 @@ class State:
     v: np.ndarray
     system: np.ndarray
     group: np.ndarray
+    integrator_state: object = None
 
     def replace(self, **changes) -> "State":
         return replace(self, **changes)
