@@ -206,3 +206,13 @@ def test_cli_conformance(tmp_path, capsys):
     assert main(["conformance", "--cases", "no_such_case"]) == 2
     assert main(["conformance", "--list"]) == 0
     assert "impact_floor_5ms" in capsys.readouterr().out
+
+
+def test_step_cases_are_those_of_velocity_verlet():
+    # another integrator computes the same forces but a different step: the force cases
+    # pass, every step, trajectory and impact case fails (they pin the integrator too)
+    rows = check(ReferenceBackend("symplectic_euler"))
+    kinds = {s.name: s.kind for s, _ in load_golden()}
+    failed = failing_cases(rows)
+    assert all(kinds[c] != "forces" for c in failed)
+    assert {c for c in kinds if kinds[c] == "step"} <= set(failed)
