@@ -20,7 +20,12 @@ nothing is silently mixed in.
 Parallel and distributed: ``executor`` may be any
 concurrent.futures.Executor (a ProcessPoolExecutor for the local cores, or
 ``dask.distributed.Client(address).get_executor()`` for a cluster);
-batches are submitted to it and written as they complete.
+batches are submitted to it and written as they complete. While they run,
+each worker writes the simulated time it has reached to
+DIR/points/.running-<k>.json every ``progress_every`` seconds (best effort:
+on a cluster without a shared file system only finished batches show), and
+the sweep prints the progress of every running batch with an estimate of
+the time left.
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import Executor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Executor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -152,9 +157,39 @@ def executor_workers(executor) -> int:
     return 1
 
 
-def _run_batch(configs):
+#: Seconds between a worker's progress files, and between the sweep's progress lines.
+PROGRESS_EVERY = 30.0
+
+
+def _write_progress(path, partial_results):
+    """Write {"t": simulated time reached, "duration": ...} for a running batch, atomically."""
+    try:
+        res = partial_results[0]
+        t = float(res.t[-1]) if len(res.t) else 0.0
+        tmp = Path(path).with_name(Path(path).name + ".tmp")
+        tmp.write_text(json.dumps({"t": t, "duration": res.config.numerics.duration}))
+        os.replace(tmp, path)
+    except (OSError, IndexError, AttributeError):
+        pass  # progress is best effort: never stop a run for it
+
+
+def _read_progress(path) -> float:
+    """Fraction (0-1) of a running batch done, from its progress file; 0 if there is none yet."""
+    try:
+        data = json.loads(Path(path).read_text())
+        return min(max(float(data["t"]) / float(data["duration"]), 0.0), 1.0)
+    except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError):
+        return 0.0
+
+
+def _run_batch(configs, progress_file=None, progress_every=PROGRESS_EVERY):
     """Worker entry point (module level, so that process pools can pickle it)."""
-    return simulate_batch(configs, progress=False)
+    checkpoint = None
+    if progress_file is not None:
+        def checkpoint(partial):
+            _write_progress(progress_file, partial)
+    return simulate_batch(configs, progress=False, checkpoint=checkpoint,
+                          checkpoint_every=progress_every)
 
 
 def summarize(result: SimulationResult, n_blocks=5) -> dict:
@@ -227,12 +262,15 @@ def _load_point(path: Path, config: DamperConfig) -> SimulationResult:
 
 
 def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executor | None = None,
-          max_batch=MAX_BATCH, progress=True, n_blocks=5, **overrides) -> SweepResult:
+          max_batch=MAX_BATCH, progress=True, n_blocks=5, progress_every=PROGRESS_EVERY,
+          **overrides) -> SweepResult:
     """Run a sweep (see the module docstring); returns a :class:`SweepResult`.
 
     out: directory for checkpoints, sweep.json, sweep.csv and sweep.npz
     (None: keep everything in memory). executor: run batches on it (None:
-    in this process). max_batch: largest batch. progress: report on stderr.
+    in this process). max_batch: largest batch. progress: report on stderr
+    (with an executor: every ``progress_every`` seconds, each running
+    batch's progress, read from the files its worker writes in DIR/points).
     """
     points = expand(config, frequencies, **overrides)
     changes = [p[0] for p in points]
@@ -270,14 +308,18 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
     t_start = time.perf_counter()
     done_points = len(configs) - len(todo)
 
-    def report():
+    def report(running=()):
+        """running: (points in the batch, fraction done) of each batch still running."""
         if not progress:
             return
         elapsed = time.perf_counter() - t_start
-        new = done_points - (len(configs) - len(todo))
-        left = elapsed / new * (len(configs) - done_points) if new else float("nan")
-        print(f"sweep: {done_points}/{len(configs)} points done, elapsed {elapsed:.0f} s, "
-              f"left ~{left:.0f} s", file=sys.stderr, flush=True)
+        new = done_points - (len(configs) - len(todo)) + sum(n * f for n, f in running)
+        remaining = len(configs) - done_points - sum(n * f for n, f in running)
+        left = f"{elapsed / new * remaining:.0f} s" if new > 0 else "unknown"
+        now = (", running: " + ", ".join(f"{n} points at {100 * f:.0f} %" for n, f in running)
+               if running else "")
+        print(f"sweep: {done_points}/{len(configs)} points done{now}, elapsed {elapsed:.0f} s, "
+              f"left ~{left}", file=sys.stderr, flush=True)
 
     def store(batch, batch_results):
         nonlocal done_points
@@ -300,13 +342,26 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
             except SimulationError as exc:
                 failures.append((batch, exc))
     else:
-        futures = {executor.submit(_run_batch, [configs[i] for i in batch]): batch
-                   for batch in batches}
-        for fut in as_completed(futures):
-            try:
-                store(futures[fut], fut.result())
-            except SimulationError as exc:
-                failures.append((futures[fut], exc))
+        progress_files = {}
+        futures = {}
+        for k, batch in enumerate(batches):
+            pfile = (out_dir / "points" / f".running-{k}.json") if out_dir is not None else None
+            fut = executor.submit(_run_batch, [configs[i] for i in batch], pfile, progress_every)
+            futures[fut] = batch
+            progress_files[fut] = pfile
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=progress_every, return_when=FIRST_COMPLETED)
+            for fut in done:
+                if progress_files[fut] is not None:
+                    progress_files[fut].unlink(missing_ok=True)
+                try:
+                    store(futures[fut], fut.result())
+                except SimulationError as exc:
+                    failures.append((futures[fut], exc))
+            if not done and out_dir is not None:   # a batch counts as running once it writes
+                report([(len(futures[f]), _read_progress(progress_files[f])) for f in pending
+                        if progress_files[f].exists()])
     if failures:
         names = "; ".join(f"points {b} ({', '.join(f'{k}={v}' for k, v in changes[b[0]].items())}"
                           f"{' ...' if len(b) > 1 else ''}): {exc}" for b, exc in failures)

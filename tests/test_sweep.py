@@ -111,6 +111,28 @@ def test_process_pool_equals_serial(base, serial):
     np.testing.assert_array_equal(par.column("rms_x"), serial.column("rms_x"))
 
 
+def test_process_pool_shows_the_progress_of_running_batches(base, serial, tmp_path, capfd):
+    with ProcessPoolExecutor(2) as ex:
+        par = sweep(base, frequencies=FREQS, executor=ex, out=tmp_path, progress=True,
+                    progress_every=0.02)
+    np.testing.assert_array_equal(par.column("rms_x"), serial.column("rms_x"))
+    err = capfd.readouterr().err
+    running = [line for line in err.splitlines() if "running:" in line]
+    assert running, err
+    assert "points at" in running[-1] and "left ~" in running[-1]
+    assert f"{len(FREQS)}/{len(FREQS)} points done" in err
+    assert not list((tmp_path / "points").glob(".running-*"))   # removed when a batch ends
+
+
+def test_progress_files_are_best_effort(tmp_path):
+    from refdem.sweep import _read_progress, _write_progress
+    assert _read_progress(tmp_path / "missing.json") == 0.0
+    (tmp_path / "bad.json").write_text("{not json")
+    assert _read_progress(tmp_path / "bad.json") == 0.0
+    _write_progress(tmp_path / "p.json", [])          # nothing to report: no file, no error
+    assert not (tmp_path / "p.json").exists()
+
+
 def test_dask_local_cluster_equals_serial(base, serial):
     distributed = pytest.importorskip("dask.distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
