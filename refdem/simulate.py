@@ -252,7 +252,10 @@ def impact_speed_for_overlap(scene, overlap_fraction):
 def _overlap_error(state, scene, forces, step):
     m = scene.m
     v_est, K = impact_speed_for_overlap(scene, forces.max_overlap)
-    dt_fix = time_step(0.5 * m, K, v_est)
+    # the step the run's own rule (DamperConfig.time_step) gives at that speed, so that
+    # following the advice (numerics.impact_speed >= v_est) does satisfy dt <= dt_fix
+    k_wall = max(scene.k_flat, float(np.max(scene.k_side)))
+    dt_fix = min(time_step(0.5 * m, scene.k_pp, v_est), time_step(m, k_wall, v_est))
     head = (f"overlap reached {100 * forces.max_overlap:.2f} % of the particle radius (limit "
             f"{100 * MAX_OVERLAP:g} %) at t = {state.t:.6g} s (step {step})")
     if scene.dt > 1.05 * dt_fix:

@@ -213,9 +213,12 @@ def test_results_round_trip(tmp_path):
 
 
 def test_overlap_guard_names_time_and_fix():
-    """A 3 m/s impact on soft contacts overlaps > 5 % of r: stopped with the dt that would fix it."""
+    """A 3 m/s impact on soft contacts overlaps > 5 % of r. With a step too coarse to resolve
+    the impact that reaches 5 % (10 steps per contact) it is stopped with the dt that would
+    resolve it; at the default rule the overlap is called physical (tests/test_hard_cases.py)."""
     from refdem.simulate import check_overlap
-    cfg = small_config(per_cavity=1, gravity=0.0, model="prescribed", amplitude=0.0)
+    cfg = small_config(per_cavity=1, gravity=0.0, model="prescribed", amplitude=0.0,
+                       steps_per_contact=10.0)
     pos = np.array([[0.0, 0.0035, 0.0]])
     steps = []
 
