@@ -304,13 +304,16 @@ def _guard(state, scene, ledger, step, configs):
 
 
 def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, checkpoint=None,
-                   checkpoint_every=60.0, label="") -> list[SimulationResult]:
+                   checkpoint_every=60.0, label="", initial=None) -> list[SimulationResult]:
     """Run several configurations sharing a scene in one set of arrays.
 
     snapshot_times: times (s) at which to store the particles; progress:
     show a progress bar on stderr; cache: reuse settled packings;
     checkpoint: optional callable(list of partial results) called every
-    ``checkpoint_every`` seconds of wall time (used to save partial runs).
+    ``checkpoint_every`` seconds of wall time (used to save partial runs);
+    initial: optional :class:`State` to start from instead of
+    :func:`initial_state` (the same particles, systems and groups, e.g. one
+    packing settled once and shaken at several time steps or integrators).
     Returns one :class:`SimulationResult` per configuration.
     """
     configs = list(configs)
@@ -319,8 +322,14 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     dt = _check_batch(configs)
     num = configs[0].numerics
     prog = Progress(num.duration, label, enabled=progress)
-    state = initial_state(configs, dt, cache=cache,
-                          progress=(lambda msg: prog.message(msg)) if progress else None)
+    if initial is None:
+        state = initial_state(configs, dt, cache=cache,
+                              progress=(lambda msg: prog.message(msg)) if progress else None)
+    else:
+        state = initial
+        if state.n_systems != len(configs):
+            raise ValueError(f"initial has {state.n_systems} systems but {len(configs)} configs "
+                             "were given")
     scene = scene_from_configs(configs, dt)
     integ = INTEGRATORS[num.integrator]
     r = scene.r
