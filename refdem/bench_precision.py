@@ -25,8 +25,10 @@ t_c grows as K^(-2/5)). For each cell:
 (c) ``rms``: the steady rms of x over [transient, duration] of a small
     damper (``per_cavity`` grains in a cavity of R = ``radius``, reduced
     model, f = ``frequency``) started from the seed-0 settled bed, against
-    (i) the reference of the same stiffness: velocity Verlet at the finest
-    time step (``reference_steps_per_contact``), run for ``seeds`` in one
+    (i) the reference of the same stiffness: velocity Verlet at a fine
+    time step (``reference_steps_per_contact``: t_c/100 in the full study,
+    twice finer than the finest rms cell and half the finest step of (a)
+    and (b), for the hour's budget), run for ``seeds`` in one
     batch, whose seed-to-seed standard deviation is the statistical error
     the dt error is to be compared with; and (ii) the reference at the
     paper's K (the error of softening the contacts). Run only for the
@@ -66,11 +68,11 @@ FULL = dict(
     steps_per_contact=[5, 10, 20, 50, 100, 200],
     rms_steps_per_contact={"velocity_verlet": [5, 10, 20, 50], "symplectic_euler": [5, 10, 20],
                            "gear": [5, 10, 20], "rk4": [5, 10, 20]},
-    reference_steps_per_contact=200,
+    reference_steps_per_contact=100,
     warm_steps_per_contact=50,
     per_cavity=40, n_cavities=20, radius=0.015, height=0.03, frequency=8.0,
-    duration=0.6, transient=0.3,
-    energy_duration=0.01, warm_duration=0.3, repeats=3,
+    duration=0.5, transient=0.25,
+    energy_duration=0.006, warm_duration=0.3, repeats=3,
     seeds=[0, 1, 2], impact_phases=8,
 )
 QUICK = dict(
