@@ -21,6 +21,10 @@
     side-wall stiffness versus cavity radius (the paper's Figs. 2-3).
 ``refdem bench``
     Forwards its arguments to ``refdem.bench.main(argv)``.
+``refdem export-lammps``
+    Writes the LAMMPS input (in.refdem, data.refdem, mapping.md) of the
+    configuration of ``refdem run``'s options in the prescribed model
+    (refdem.lammps.cmd_export).
 ``refdem conformance``
     Runs the golden cases of :mod:`refdem.conformance` against a backend
     (``--backend module:attribute``) or regenerates them; forwards its
@@ -773,6 +777,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output directory (default refdem-figures)")
     p.add_argument("--no-progress", action="store_true")
     _add_parallel_args(p)
+    from .lammps import EXPORT_DESCRIPTION, add_export_args
+    p = sub.add_parser("export-lammps", help="write the LAMMPS input of a scene (prescribed motion)",
+                       description=EXPORT_DESCRIPTION)
+    _add_run_args(p)
+    p.set_defaults(out="refdem-lammps")
+    add_export_args(p)
     return parser
 
 
@@ -801,6 +811,9 @@ def main(argv=None) -> int:
         return cmd_sweep(args)
     if args.command == "figure":
         return cmd_figure(args)
+    if args.command == "export-lammps":
+        from .lammps import cmd_export
+        return cmd_export(args, build_config)
     try:
         if args.command == "table":
             print(contact_table(speeds=tuple(args.speeds), radii=tuple(args.radii),

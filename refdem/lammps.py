@@ -77,21 +77,28 @@ linear_nohistory x_gamma,t mu``: f_t = -min(mu |f_n|, c_t |v_t|) v_t/|v_t|
 with c_t = x_gamma,t eta sqrt(m_eff k_n a), i.e. the same regularised
 Coulomb law with slip speed mu |f_n|/c_t, and no spring. c_t grows as
 delta^(1/4) while refdem's m_t/(2 dt) is constant, so they agree at one
-overlap: x_gamma,t is chosen (:func:`tangential_x_gamma`) so that
-c_t = m_t/(FRICTION_RAMP_FACTOR dt) at the reference overlap delta_ref =
-the elastic peak overlap at numerics.impact_speed (the largest impact the
-time step is sized for), which keeps c_t dt/m_t <= 0.5 up to delta_ref and
-<= 0.71 up to refdem's 5 % overlap guard (stable; refdem's own per-step
-ratio is 0.5). At the smaller overlaps of a resting bed LAMMPS's slip speed
-is larger than refdem's (by (delta_ref/delta)^(1/4), about 3 at
-delta_ref/100): both are tiny next to the grains' speeds, and pure Coulomb
-sliding above them is identical. With a fixed ``contacts.slip_speed`` s,
+overlap delta_ref: x_gamma,t is chosen (:func:`tangential_x_gamma`) so that
+c_t = m_t/(FRICTION_RAMP_FACTOR dt) there. Default delta_ref
+(``friction_reference="weight"``): the static overlap (m g/K)^(2/3) of a
+contact carrying one grain's weight, because in a resting or slowly driven
+bed the regularisation decides how far a grain lags behind the wall that
+carries it (lag speed = force/c_t). Measured on the q32 scene (32 grains,
+first 22 ms of shaking from rest): with delta_ref at the impact overlap
+instead (``"impact"``, 140 times larger, so c_t 3.5 times weaker at rest)
+LAMMPS's kinetic energy trailed refdem's by 14 % after 2 ms; with "weight"
+they agree within 4 % at 2 ms and 1 % from 4 ms on (0.01 % with mu = 0).
+The price: c_t dt/m_t = 0.5 at delta_ref grows as (delta/delta_ref)^(1/4),
+reaching 1 (a one-step stop) at 16 delta_ref and the explicit limit 2 at
+256 delta_ref (an impact at about 1 m/s); beyond it the viscous branch
+alternates in sign, bounded by mu |f_n|, only while such a contact sticks.
+Sliding faster than the slip speeds (about 1e-4 m/s) is pure Coulomb in
+both codes. With a fixed ``contacts.slip_speed`` s,
 c_t = mu K delta_ref^(3/2)/s at delta_ref. Other differences: LAMMPS's
 Coulomb limit uses |f_n| (also while the force is attractive), refdem
 max(f_n, 0); LAMMPS evaluates velocity-dependent forces at the half-step
 velocity of its velocity Verlet, refdem at the predicted full-step velocity
 (both second order for the conservative part; the damping error is
-O(dt), 3e-4 in e at 500 steps per contact).
+O(dt), 8e-5 in e at 500 steps per contact, tests/test_lammps.py).
 
 Rolling and twisting resistance: none in either (LAMMPS's default).
 Gravity: ``fix gravity g vector 0 -1 0``. Integrator: ``fix nve/sphere``
@@ -127,6 +134,8 @@ LAMMPS_BINARIES = ("lmp", "lmp_serial", "lmp_mpi")
 LAMMPS_ENV = "REFDEM_LAMMPS"
 #: Side-wall conventions of :func:`mapping`.
 SIDE_WALL_MODES = ("match", "native")
+#: Overlaps at which the friction regularisations can be matched (reference_overlap).
+FRICTION_REFERENCES = ("weight", "impact")
 
 
 # ---------------------------------------------------------------------------
@@ -222,7 +231,8 @@ class ContactMap:
     LAMMPS hertz k_n (Pa); K_lammps = k_n sqrt(r_eff); m_eff (kg); alpha:
     refdem's alpha; alpha_lammps: the eta LAMMPS must use (reduced mass);
     e_input: what goes into LAMMPS's eta_n slot (None: damping velocity 0);
-    mu; x_gamma_t: tangential linear_nohistory x_gamma,t.
+    mu; x_gamma_t: tangential linear_nohistory x_gamma,t; delta_ref (m): the
+    overlap at which its tangential damping equals refdem's.
     """
 
     name: str
@@ -236,6 +246,7 @@ class ContactMap:
     e_input: float | None
     mu: float
     x_gamma_t: float
+    delta_ref: float
 
     def normal_words(self, no_attraction: bool) -> str:
         """The words after ``pair_coeff * *`` or ``wall/gran/region granular``."""
@@ -271,7 +282,7 @@ class LammpsMapping:
     cavity_radius: float
     height: float
     spacing: float
-    delta_ref: float
+    friction_reference: str
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -296,12 +307,30 @@ def check_exportable(config) -> None:
         raise ValueError("only velocity_verlet has a LAMMPS counterpart (fix nve/sphere)")
 
 
-def mapping(config, side_wall: str = "match") -> LammpsMapping:
+def reference_overlap(config, m_eff, K, friction_reference="weight"):
+    """Overlap (m) at which LAMMPS's tangential damping is matched to refdem's.
+
+    "weight": the static overlap (m g/K)^(2/3) of a contact carrying one
+    grain's weight (the resting bed, where the regularisation decides how
+    well a grain sticks; falls back to "impact" without gravity);
+    "impact": the elastic peak overlap at numerics.impact_speed.
+    """
+    if friction_reference not in FRICTION_REFERENCES:
+        raise ValueError(f"friction_reference = {friction_reference!r} is not allowed: must be "
+                         f"one of {FRICTION_REFERENCES}")
+    g = config.numerics.gravity
+    if friction_reference == "weight" and g > 0:
+        return (config.particle.mass * g / K) ** (2.0 / 3.0)
+    return max_overlap_elastic(m_eff, K, config.numerics.impact_speed)
+
+
+def mapping(config, side_wall: str = "match", friction_reference: str = "weight") -> LammpsMapping:
     """The LAMMPS numbers of a DamperConfig (see the module docstring for each rule).
 
     ``side_wall``: "match" (LAMMPS's side-wall Hertz constant made equal to
     refdem's, default) or "native" (flat-wall k_n with LAMMPS's -2R
-    curvature). Pure.
+    curvature). ``friction_reference``: the overlap at which the friction
+    regularisations are matched (:func:`reference_overlap`). Pure.
     """
     if side_wall not in SIDE_WALL_MODES:
         raise ValueError(f"side_wall = {side_wall!r} is not allowed: must be one of {SIDE_WALL_MODES}")
@@ -311,16 +340,15 @@ def mapping(config, side_wall: str = "match") -> LammpsMapping:
     R = config.cavities.radius
     dt = config.time_step()
     m_pp_damp, m_pw_damp = cm.damping_masses(p)
-    v_ref = config.numerics.impact_speed
 
     def contact(name, params, K, r_eff, m_eff, m_damp, k_n=None):
         alpha_l, e_in = _alpha_and_input(params.alpha, m_damp, m_eff)
         k_n = float(hertz_kn(K, r_eff)) if k_n is None else k_n
         K_l = float(hertz_constant(k_n, r_eff))
-        delta_ref = max_overlap_elastic(m_eff, K_l, v_ref)
+        delta_ref = reference_overlap(config, m_eff, K_l, friction_reference)
         x = tangential_x_gamma(alpha_l, m_eff, K_l, dt, params.friction, delta_ref, cm.slip_speed)
         return ContactMap(name, float(K), r_eff, k_n, K_l, m_eff, params.alpha, alpha_l, e_in,
-                          params.friction, x)
+                          params.friction, x, delta_ref)
 
     pp = contact("particle-particle", cm.particle_particle, cm.particle_particle.stiffness,
                  0.5 * r, 0.5 * m, m_pp_damp)
@@ -336,21 +364,21 @@ def mapping(config, side_wall: str = "match") -> LammpsMapping:
         no_attraction=cm.no_attraction, radius=r, diameter=p.diameter,
         density=p.material.density, mass=m, dt=dt, gravity=config.numerics.gravity,
         skin=config.numerics.skin * p.diameter, cavity_radius=R, height=config.cavities.height,
-        spacing=2.0 * R + 10.0 * r,
-        delta_ref=max_overlap_elastic(0.5 * m, pp.K_lammps, v_ref),
+        spacing=2.0 * R + 10.0 * r, friction_reference=friction_reference,
     )
 
 
 def mapping_table(mp: LammpsMapping) -> str:
     """The mapping as a Markdown table (one row per kind of contact)."""
     head = ("| contact | K refdem (N/m^1.5) | LAMMPS R_eff (m) | LAMMPS k_n (Pa) | K LAMMPS "
-            "| m_eff (kg) | alpha refdem | eta LAMMPS | e given to tsuji | mu | x_gamma,t |")
-    lines = [head, "|" + "---|" * 11]
+            "| m_eff (kg) | alpha refdem | eta LAMMPS | e given to tsuji | mu | x_gamma,t "
+            "| delta_ref (m) |")
+    lines = [head, "|" + "---|" * 12]
     for c in (mp.particle_particle, mp.floor_lid, mp.side):
         e_in = "velocity 0" if c.e_input is None else f"{c.e_input:.6f}"
         lines.append(f"| {c.name} | {c.K:.6g} | {c.r_eff:.6g} | {c.k_n:.6g} | {c.K_lammps:.6g} "
                      f"| {c.m_eff:.5g} | {c.alpha:g} | {c.alpha_lammps:.6g} | {e_in} | {c.mu:g} "
-                     f"| {c.x_gamma_t:.4g} |")
+                     f"| {c.x_gamma_t:.4g} | {c.delta_ref:.3g} |")
     return "\n".join(lines)
 
 
@@ -517,7 +545,7 @@ def _version() -> str:
 
 
 def export(configs, directory, state=None, *, steps: int = 0, side_wall: str = "match",
-           progress=None) -> dict:
+           friction_reference: str = "weight", progress=None) -> dict:
     """Write ``in.refdem``, ``data.refdem`` and ``mapping.md`` for a batch of configs.
 
     ``state`` defaults to :func:`prescribed_initial_state` (settles the beds
@@ -529,7 +557,7 @@ def export(configs, directory, state=None, *, steps: int = 0, side_wall: str = "
         check_exportable(c)
     if state is None:
         state, _ = prescribed_initial_state(configs, progress=progress)
-    mp = mapping(configs[0], side_wall)
+    mp = mapping(configs[0], side_wall, friction_reference)
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     amp = max(c.excitation.amplitude for c in configs)
@@ -758,3 +786,66 @@ def lammps_impact(mp: LammpsMapping, kind: str, speed: float, workdir,
     n = int(3 * steps_per_contact)
     out = run_lammps(impact_script(mp, kind, speed, dt, n, gap=gap), Path(workdir) / kind, binary)
     return impact_from_thermo(thermo_rows(out), kind, mp, speed, dt)
+
+
+# ---------------------------------------------------------------------------
+# refdem export-lammps
+# ---------------------------------------------------------------------------
+
+EXPORT_DESCRIPTION = """\
+Write the LAMMPS input of a refdem scene: in.refdem (pair_style granular,
+fix wall/gran/region granular, moving regions), data.refdem (the settled
+bed of refdem.packing at t = 0) and mapping.md (every converted number).
+The configuration options are those of `refdem run`; the scene is always
+the prescribed cavity motion x = a cos(wt) (numerics.model = prescribed;
+a coupled model is switched to it with a note, as LAMMPS has no primary
+system). Run it with `lmp -in in.refdem` in the output directory."""
+
+
+def add_export_args(p) -> None:
+    """The LAMMPS options of ``refdem export-lammps`` (the configuration ones are refdem run's)."""
+    g = p.add_argument_group("LAMMPS export")
+    g.add_argument("--frequencies", type=float, nargs="+", metavar="F",
+                   help="one system per frequency (Hz), side by side along z in one LAMMPS run "
+                        "(default: the configuration's frequency, one system)")
+    g.add_argument("--steps", type=int, default=0, metavar="N",
+                   help="append 'run N' to the input (default 0: no run command)")
+    g.add_argument("--side-wall", choices=SIDE_WALL_MODES, default="match",
+                   help="match: the side wall's k_n gives refdem's exact Eq. (11) constant "
+                        "(default); native: flat-wall k_n with LAMMPS's own -2R curvature")
+    g.add_argument("--friction-reference", choices=FRICTION_REFERENCES, default="weight",
+                   help="overlap at which LAMMPS's tangential damping equals refdem's friction "
+                        "regularisation (default weight: one grain's static overlap)")
+
+
+def cmd_export(args, build_config) -> int:
+    """``refdem export-lammps``: returns the exit status (0 written, 1 settling failed, 2 bad input)."""
+    import sys
+    from .errors import SimulationError
+    try:
+        config = build_config(args)
+        if args.dump_config:
+            raise ValueError("--dump-config is an option of refdem run, not of export-lammps")
+        if config.numerics.model != "prescribed":
+            print(f"refdem export-lammps: note: numerics.model = {config.numerics.model!r} "
+                  "switched to 'prescribed' (x = a cos(wt) imposed; LAMMPS has no primary system)",
+                  file=sys.stderr)
+            config = config.replace(**{"numerics.model": "prescribed"})
+        freqs = args.frequencies or [config.excitation.frequency]
+        configs = [config.replace(**{"excitation.frequency": float(f)}) for f in freqs]
+        if args.steps < 0:
+            raise ValueError(f"--steps = {args.steps} is out of range: must be >= 0")
+        progress = None if args.no_progress else (lambda msg: print(msg, file=sys.stderr,
+                                                                    flush=True))
+        paths = export(configs, args.out, steps=args.steps, side_wall=args.side_wall,
+                       friction_reference=args.friction_reference, progress=progress)
+    except ValueError as exc:
+        print(f"refdem export-lammps: error: {exc}", file=sys.stderr)
+        return 2
+    except SimulationError as exc:
+        print(f"refdem export-lammps: settling failed: {exc}", file=sys.stderr)
+        return 1
+    print(f"wrote {paths['input']}, {paths['data']} and {paths['mapping']} "
+          f"({len(configs)} system(s), {configs[0].particles_per_cavity} grains each); run with: "
+          f"cd {paths['input'].parent} && lmp -in {paths['input'].name}")
+    return 0
