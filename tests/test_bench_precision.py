@@ -1,0 +1,53 @@
+"""``refdem bench precision --quick``: the JSON it writes, its resume, and that velocity
+Verlet's errors fall with the time step."""
+
+import json
+
+import numpy as np
+
+from refdem import bench_precision as bp
+from refdem.integrate import INTEGRATORS
+
+
+def test_quick_study_structure_convergence_and_resume(tmp_path, capsys):
+    out = tmp_path / "precision.json"
+    assert bp.main(["--quick", "--output", str(out), "--plots", str(tmp_path)]) == 0
+    data = json.loads(out.read_text())
+    s = data["settings"]
+    assert data["format"] == "refdem-bench-precision-1" and s == json.loads(json.dumps(bp.QUICK))
+    assert {"machine", "git", "cells", "summary", "started", "finished"} <= set(data)
+    cells = data["cells"]
+    assert set(bp.INTEGRATOR_NAMES) == set(INTEGRATORS)
+    for scale in s["scales"]:
+        ref = cells[bp.key("reference", scale)]
+        assert len(ref["rms_x"]) == len(s["seeds"]) and ref["seed_std"] >= 0
+        for name in bp.INTEGRATOR_NAMES:
+            for spc in s["steps_per_contact"]:
+                for kind in ("impact", "energy"):
+                    rec = cells[bp.key(kind, scale, name, spc)]
+                    assert rec["status"] in ("ok", "unstable")
+                    if rec["status"] == "unstable":
+                        assert rec["message"]          # refdem's own words
+            for spc in s["rms_steps_per_contact"][name]:
+                rec = cells[bp.key("rms", scale, name, spc)]
+                assert rec["status"] == "ok" or rec["message"]
+        # velocity Verlet: every error falls as the step shrinks
+        vv = [r for r in data["summary"][bp.scale_label(scale)]["rows"]
+              if r["integrator"] == "velocity_verlet"]
+        assert [r["steps_per_contact"] for r in vv] == s["steps_per_contact"]
+        impact = np.array([r["impact_error"] for r in vv])
+        energy = np.array([r["energy_residual"] for r in vv])
+        assert np.all(np.diff(impact) < 0) and impact[-1] < impact[0] / 10, impact
+        assert np.all(np.diff(energy) < 0) and energy[-1] < energy[0] / 2, energy
+        assert all(r["wall_per_step_s"] > 0 for r in vv)
+        rms = [r for r in vv if r.get("rms_status") == "ok"]
+        assert rms and all(0 <= r["rms_error"] < 0.2 for r in rms)
+    for name in ("precision_work.png", "precision_dt.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
+    report = capsys.readouterr().out
+    assert "| velocity_verlet | 5 |" in report
+    # a second run with the same settings resumes: nothing is recomputed
+    before = out.read_text()
+    assert bp.main(["--quick", "--output", str(out)]) == 0
+    again = json.loads(out.read_text())
+    assert again["cells"] == json.loads(before)["cells"]
