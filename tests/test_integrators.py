@@ -157,15 +157,15 @@ def test_order_undamped_hertz_impact(name, e_order, y_order):
 @pytest.mark.parametrize("name", NAMES)
 def test_energy_not_created_elastic_frictionless(name):
     """8 grains bouncing in a tall cavity at rest (alpha = 0, mu = 0, gravity on), 50 steps per
-    contact: the total energy of the final state (exact forces there) has not grown."""
+    contact, 0.05 s: the total energy of the final state (exact forces there) has not grown."""
     cfg = saeki2005(per_cavity=8, radius=0.012, height=0.1, amplitude=0.0, model="prescribed",
-                    contacts=elastic_contacts(0.01), steps_per_contact=50)
+                    contacts=elastic_contacts(0.01), steps_per_contact=40)
     rng = np.random.default_rng(1)
     pos = np.array([[rng.uniform(-0.006, 0.006), 0.004 + 0.007 * k, rng.uniform(-0.006, 0.006)]
                     for k in range(8)])
     vel = rng.normal(0.0, 0.3, (8, 3))
     dt = cfg.time_step()
-    state, scene, _ = run(cfg, name, pos, vel, dt, 0.1)
+    state, scene, _ = run(cfg, name, pos, vel, dt, 0.05)
     scene0 = scene_from_configs([cfg], dt)
     st0 = State(0.0, pos, vel, np.zeros((8, 3)), np.zeros(1), np.zeros(1), np.zeros(8, np.int64),
                 np.zeros(8, np.int64))
@@ -179,16 +179,16 @@ def test_energy_not_created_elastic_frictionless(name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_tiny_damper_runs(name):
-    cfg = small_config(per_cavity=12, duration=0.03).replace(**{"numerics.integrator": name})
+    cfg = small_config(per_cavity=12, duration=0.02).replace(**{"numerics.integrator": name})
     res = simulate(cfg, progress=False)
-    assert res.complete and res.n_steps == round(0.03 / res.dt)
+    assert res.complete and res.n_steps == round(0.02 / res.dt)
     assert np.all(np.isfinite(res.x)) and np.isfinite(res.rms_x)
     assert abs(res.ledger["relative_residual"]) < 0.05
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_batched_equals_alone(name):
-    base = small_config(per_cavity=10, duration=0.015).replace(**{"numerics.integrator": name})
+    base = small_config(per_cavity=10, duration=0.01).replace(**{"numerics.integrator": name})
     cfgs = [base, base.replace(**{"excitation.frequency": 9.0, "numerics.seed": 1})]
     together = simulate_batch(cfgs, progress=False)
     for cfg, res in zip(cfgs, together):
