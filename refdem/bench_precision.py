@@ -302,8 +302,14 @@ class Store:
             except (OSError, ValueError):
                 old = None
             if old and old.get("settings") == settings and old.get("format") == self.data["format"]:
+                # the cells keep the machine and commit they were measured with; each
+                # resume is listed with its own
                 self.data["cells"] = old.get("cells", {})
-                self.data["started"] = old.get("started", self.data.get("started"))
+                for k in ("machine", "git", "started"):
+                    self.data[k] = old.get(k, self.data.get(k))
+                self.data["resumes"] = old.get("resumes", []) + [
+                    {"git": meta.get("git"), "time": meta.get("started"),
+                     "cells_done": len(self.data["cells"])}]
                 _log(f"resuming {self.path}: {len(self.data['cells'])} cells done")
             elif old:
                 _log(f"{self.path} holds other settings: starting afresh")
@@ -537,6 +543,8 @@ QUANTITIES = (("impact_error", "restitution error |e - e_exact|/e"),
 
 def plot(data: dict, out_dir) -> list[Path]:
     """precision_work.png (error vs wall time) and precision_dt.png (error vs t_c/dt)."""
+    from matplotlib.ticker import NullFormatter
+
     from .figures import _save, _subplots
     summ = data.get("summary") or summarise(data)
     out_dir = Path(out_dir)
@@ -576,8 +584,13 @@ def plot(data: dict, out_dir) -> list[Path]:
                     if q == "rms_error_vs_paper_K" and ref.get("error_vs_paper_K"):
                         ax.axhline(ref["error_vs_paper_K"], color="grey", ls="-.", lw=1,
                                    label="reference vs paper's K")
+                if not ax.has_data():
+                    ax.text(0.5, 0.5, "not measured in this run", ha="center", va="center",
+                            transform=ax.transAxes, fontsize=8)
                 ax.set_xscale("log")
                 ax.set_yscale("log")
+                for axis in (ax.xaxis, ax.yaxis):
+                    axis.set_minor_formatter(NullFormatter())
                 ax.grid(alpha=0.3, which="both")
                 ax.set_title(f"{lab}: {qlabel}", fontsize=8)
                 if i == len(QUANTITIES) - 1:
