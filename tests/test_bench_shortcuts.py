@@ -1,0 +1,80 @@
+"""`refdem bench shortcuts --quick`: every shortcut is measured, the exact ones are exact.
+
+No assertion on speed (shared, noisy machines: docs/performance.md reads the
+numbers); the assertions are on what must hold whatever the load: the
+exact shortcuts change no trajectory, the full model's force is the sum of
+the reduced systems' beds, the flat wall's constant is Eq. (10)'s.
+"""
+
+import json
+import math
+
+import pytest
+
+from refdem import bench
+from refdem.contact import cylinder_stiffness_factor
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("refdem-cache")
+    out = tmp_path_factory.mktemp("out") / "shortcuts.json"
+    mp = pytest.MonkeyPatch()
+    mp.setenv("REFDEM_CACHE", str(cache))
+    try:
+        assert bench.main(["shortcuts", "--quick", "--output", str(out)]) == 0
+    finally:
+        mp.undo()
+    return json.loads(out.read_text())
+
+
+def by_name(result):
+    return {s["name"]: s for s in result["shortcuts"]}
+
+
+def test_every_shortcut_is_measured_with_speed_and_error(result):
+    assert result["format"] == "refdem-bench-shortcuts-1"
+    assert "commit" in result["git"] and result["machine"]["nproc"] >= 1
+    s = by_name(result)
+    assert set(s) == {"mu0", "lid", "lid-skip", "side", "reduced", "flat"}
+    for item in s.values():
+        sp = item["speed"]
+        for key in ("median_step_with_s", "median_step_without_s", "gain", "gain_paired_median"):
+            assert math.isfinite(sp[key]) and sp[key] > 0, (item["name"], key)
+        assert sp["gain"] == pytest.approx(sp["median_step_without_s"] / sp["median_step_with_s"])
+    sc = result["scene"]
+    assert sc["cavities"] == 2 and sc["grains_per_cavity"] == 32
+    assert result["error_window"]["exact"]["steps"] == sc["window_steps"] == 200
+
+
+def test_exact_shortcuts_change_no_trajectory(result):
+    s = by_name(result)
+    for name in ("mu0", "lid", "lid-skip", "side"):
+        err = s[name]["error"]
+        assert err["max_position_difference_over_r"] == 0.0, name
+        assert err["primary_force_difference_relative"] == 0.0, name
+
+
+def test_reduced_model_error_is_measured_against_the_full_model(result):
+    err = by_name(result)["reduced"]["error"]
+    scale = result["scene"]["rms_force_scale_n"]
+    assert scale > 0
+    # the full model's force is the sum of the beds' (prescribed motion): to round-off
+    assert err["full_equals_mean_of_reduced_max_abs_n"] < 1e-12 * scale
+    p = err["mean_power_w"]
+    assert p["mean"] > 0 and math.isfinite(p["sd_relative"])
+    assert math.isfinite(err["rms_force_bias_relative"]) and err["rms_force_bias_stderr"] > 0
+    # the reduced model's mean power is N_U times one bed's, and their mean is the full model's
+    ex = result["error_window"]["exact"]
+    assert p["mean"] == pytest.approx(sum(ex["mean_power_w"]) / 2)
+
+
+def test_flat_wall_shortcut_uses_eq_10_and_keeps_the_time_step(result):
+    fl = by_name(result)["flat"]
+    # quick case: R = 0.015 m, r = 0.003 m
+    assert fl["error"]["side_wall_k_ratio"] == pytest.approx(cylinder_stiffness_factor(0.003, 0.015))
+    # the rule's dt is set by the particle-particle contact, so flat walls buy no step
+    assert fl["speed"]["dt_gain"] == pytest.approx(1.0)
+    for key in ("mean_power", "rms_force"):
+        d = fl["error"][key]
+        assert math.isfinite(d["relative_difference_mean"]) and len(d["per_packing"]) == 2
