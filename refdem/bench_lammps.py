@@ -335,9 +335,13 @@ def ratios_of(ref: list[dict], lam: list[dict]) -> dict:
     lam1 = next(l for l in lam if l["systems"] == 1)[key]
     best = max(ref, key=lambda r: r["systems"])
     lam1_cpu = next(l for l in lam if l["systems"] == 1)[cpu]
+    lam_batch = max(lam, key=lambda l: l["systems"])
     return {"per_systems": by_sys, "batched_refdem_over_lammps_1": best[key] / lam1,
             "batched_refdem_over_lammps_1_per_cpu_s": best[cpu] / lam1_cpu,
-            "batched_systems": best["systems"]}
+            "batched_systems": best["systems"],
+            # LAMMPS's batch in one run against 20 separate runs (its x1 rate): below 1 when
+            # the per-cavity wall fixes, each looping over every atom, cost more than they share
+            "lammps_batch_over_single": lam_batch[key] / lam1}
 
 
 def _rate(x):
@@ -392,6 +396,8 @@ def report(result: dict) -> str:
                f"(refdem x{rat['batched_systems']} / LAMMPS x1 = "
                f"{rat['batched_refdem_over_lammps_1']:.3f}; per CPU-second "
                f"{rat['batched_refdem_over_lammps_1_per_cpu_s']:.3f})")
+    out.append(f"LAMMPS x{rat['batched_systems']} in one run / LAMMPS x1 throughput = "
+               f"{rat['lammps_batch_over_single']:.3f} (separate runs would keep the x1 rate)")
     for p in result["plausibility"]:
         r, l = p["refdem"], p["lammps"]
         out.append(f"plausibility x{p['systems']} at t = {r['t_s'] * 1e3:.2f} ms: kinetic energy "

@@ -249,3 +249,28 @@ def test_exported_scene_without_friction_follows_refdem(tmp_path, monkeypatch):
         ke = 0.5 * scene.m * float(np.sum(run.state.vel ** 2))
         assert rows[k, 0] == k * every
         assert rows[k, 3] == pytest.approx(ke, rel=1e-3)
+
+
+@needs_lammps
+def test_bench_lammps_quick(tmp_path, monkeypatch, capsys):
+    """``refdem bench lammps --quick`` runs both codes and writes well-formed JSON (no speed assertion)."""
+    import json
+    from refdem import bench
+    monkeypatch.setenv("REFDEM_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "lammps.json"
+    assert bench.main(["lammps", "--quick", "--output", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["format"] == "refdem-bench-lammps-1"
+    assert [(r["code"], r["systems"]) for r in data["runs"]] == [
+        ("refdem", 1), ("refdem", 4), ("LAMMPS", 1), ("LAMMPS", 4)]
+    for r in data["runs"]:
+        assert r["particles"] == 32 * r["systems"] and len(r["block_times_s"]) == 2
+        assert all(t > 0 for t in r["block_times_s"])
+    assert set(data["ratios"]["per_systems"]) == {"1", "4"}
+    assert isinstance(data["aim_met"], bool)
+    for row in data["impact_check"]:
+        assert abs(row["restitution_lammps"] - row["restitution_refdem"]) < E_TOL
+    for p in data["plausibility"]:  # same simulated time; kinetic energies of the same order
+        assert p["lammps"]["t_s"] == pytest.approx(p["refdem"]["t_s"], rel=1e-6)
+        assert 0.5 < p["lammps"]["kinetic_energy_J"] / p["refdem"]["kinetic_energy_J"] < 2.0
+    assert "aim" in capsys.readouterr().out
