@@ -38,7 +38,7 @@ from .ledger import EnergyLedger
 from .neighbors import VerletList
 from .packing import settled_packing
 from .params import DamperConfig
-from .state import State, scene_from_configs
+from .state import State, check_same_batch, scene_from_configs
 
 MAX_OVERLAP = 0.05           # of the particle radius
 MAX_ENERGY_RESIDUAL = 0.05   # of the energy exchanged
@@ -204,14 +204,9 @@ class Progress:
 
 
 def _check_batch(configs):
-    dts = {c.time_step() for c in configs}
-    if len(dts) != 1:
-        raise ValueError(f"configs of one batch must share the time step; got {sorted(dts)}")
-    for name in ("integrator", "skin", "record_every", "duration"):
-        vals = {getattr(c.numerics, name) for c in configs}
-        if len(vals) != 1:
-            raise ValueError(f"configs of one batch must share numerics.{name}; got {sorted(vals)}")
-    return dts.pop()
+    """The batch's time step, after checking that the configurations can share one set of arrays."""
+    check_same_batch(configs)
+    return configs[0].time_step()
 
 
 def initial_state(configs, dt, cache=True, progress=None) -> State:

@@ -187,22 +187,45 @@ class Scene:
         return -self.omega ** 2 * u
 
 
+#: What the configurations of one batch (one set of arrays) must share, as
+#: (name, value of a DamperConfig). The first four make the Scene's shared
+#: constants (SCENE_FIELDS); the others the run loop's. The one definition
+#: serves scene_from_configs, refdem.simulate.simulate_batch and the sweep's
+#: batching (refdem.sweep.scene_key).
+BATCH_FIELDS = (
+    ("particle", lambda c: c.particle),
+    ("contacts", lambda c: c.contacts),
+    ("numerics.model", lambda c: c.numerics.model),
+    ("numerics.gravity", lambda c: c.numerics.gravity),
+    ("time step", lambda c: c.time_step()),
+    ("numerics.integrator", lambda c: c.numerics.integrator),
+    ("numerics.skin", lambda c: c.numerics.skin),
+    ("numerics.record_every", lambda c: c.numerics.record_every),
+    ("numerics.duration", lambda c: c.numerics.duration),
+)
+SCENE_FIELDS = BATCH_FIELDS[:4]
+
+
+def check_same_batch(configs, fields=BATCH_FIELDS):
+    """Raise ValueError naming the first of ``fields`` on which the configurations differ."""
+    first = configs[0]
+    for name, value in fields:
+        ref = value(first)
+        for c in configs[1:]:
+            if value(c) != ref:
+                raise ValueError(f"configs of one batch must share {name}; got {value(c)!r} "
+                                 f"and {ref!r}")
+
+
 def scene_from_configs(configs, dt: float) -> Scene:
     """Build the Scene of a batch of DamperConfigs that share particle, contacts and model.
 
     One group per system in the reduced and prescribed models; N_U groups
-    per system in the full model.
+    per system in the full model. The configurations must agree on
+    :data:`SCENE_FIELDS` (ValueError naming the field otherwise).
     """
     first = configs[0]
-    for c in configs[1:]:
-        for name in ("particle", "contacts"):
-            if getattr(c, name) != getattr(first, name):
-                raise ValueError(f"configs of one batch must share {name}; got {getattr(c, name)!r} "
-                                 f"and {getattr(first, name)!r}")
-        if c.numerics.model != first.numerics.model:
-            raise ValueError("configs of one batch must share numerics.model")
-        if c.numerics.gravity != first.numerics.gravity:
-            raise ValueError("configs of one batch must share numerics.gravity")
+    check_same_batch(configs, SCENE_FIELDS)
     p = first.particle
     cm = first.contacts
     model = first.numerics.model

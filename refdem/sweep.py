@@ -39,7 +39,7 @@ import os
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, Executor, wait
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +48,7 @@ from .analysis import steady_rms
 from .params import DamperConfig
 from .errors import SimulationError
 from .simulate import SimulationResult, simulate_batch
+from .state import BATCH_FIELDS
 
 #: Short names accepted by sweep() for the fields most often swept.
 SHORTCUTS = {
@@ -98,13 +99,13 @@ def expand(config: DamperConfig, frequencies=None, **overrides):
 
 
 def scene_key(config: DamperConfig) -> str:
-    """Points with equal keys can share one batch (same particle, contacts, model, dt, ...)."""
-    n = config.numerics
-    data = {"particle": config.to_dict()["particle"], "contacts": config.to_dict()["contacts"],
-            "model": n.model, "gravity": n.gravity, "dt": config.time_step(),
-            "integrator": n.integrator, "skin": n.skin, "record_every": n.record_every,
-            "duration": n.duration}
-    return json.dumps(data, sort_keys=True)
+    """Points with equal keys can share one batch: the values of refdem.state.BATCH_FIELDS
+    (particle, contacts, model, gravity, time step, integrator, skin, record_every,
+    duration), the same rule simulate_batch enforces."""
+    def plain(v):
+        return v.to_dict() if hasattr(v, "to_dict") else asdict(v) if is_dataclass(v) else v
+    return json.dumps({name: plain(value(config)) for name, value in BATCH_FIELDS},
+                      sort_keys=True, default=str)
 
 
 def point_id(config: DamperConfig) -> str:
