@@ -326,8 +326,9 @@ def test_near_zero_slip_stops_without_chatter_and_rolls(slip):
 def test_pyramid_held_by_friction_and_collapses_without():
     """Three grains on the floor, 0.5 mm apart, a fourth on top of them: with mu = 0.52
     friction holds the pyramid: the top grain sinks by < 60 um in 0.1 s (soft contacts,
-    measured 41 um: the creep of the regularised Coulomb law, proportional to dt); with
-    mu = 0 it collapses (sinks > 1 mm).
+    measured 41 um, 36 um at half dt: elastic compression plus the slip of the regularised
+    Coulomb law while the load builds up and its creep afterwards); with mu = 0 it
+    collapses (sinks 4.1 mm).
     Total energy never increases in either."""
     from refdem.ledger import total_energy as E_tot
     gap = 5e-4
