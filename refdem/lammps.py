@@ -89,7 +89,7 @@ LAMMPS's kinetic energy trailed refdem's by 14 % after 2 ms; with "weight"
 they agree within 4 % at 2 ms and 1 % from 4 ms on (0.01 % with mu = 0).
 The price: c_t dt/m_t = 0.5 at delta_ref grows as (delta/delta_ref)^(1/4),
 reaching 1 (a one-step stop) at 16 delta_ref and the explicit limit 2 at
-256 delta_ref (an impact at about 1 m/s); beyond it the viscous branch
+256 delta_ref (an impact at about 2 m/s); beyond it the viscous branch
 alternates in sign, bounded by mu |f_n|, only while such a contact sticks.
 Sliding faster than the slip speeds (about 1e-4 m/s) is pure Coulomb in
 both codes. With a fixed ``contacts.slip_speed`` s,
