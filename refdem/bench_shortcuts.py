@@ -27,15 +27,13 @@ N_U). From the shaken state, the speed of each variant is then timed over
 
 Shortcuts (refdem/forces.py, refdem/contact/laws.py):
 
-* ``mu0``: with mu = 0 the law skips the friction and torque work
-  (contact_forces returns zeros). Without: mu = 1e-30, which runs the
-  friction path with forces 30 orders below the normal ones. Error: the
-  difference of the trajectories (should be 0 to round-off).
-  Also timed: the candidate ``mu0-lean`` (compute_forces_mu0_lean), which
-  with mu = 0 also skips what the law's shortcut leaves: the spin gathers
-  and the cross product of the slip velocity, the m_t gather and the three
-  torque scatter sums. The mu = 0 runs start from the shaken bed with its
-  spins set to 0.
+* ``mu0``: with mu = 0 compute_forces evaluates the normal law only: no
+  spin gathers, no slip velocity (cross product), no m_t gather, no
+  friction, no torque scatter sums (contact_forces returns zeros). Without:
+  mu = 1e-30, which runs the friction path with forces 30 orders below the
+  normal ones. Error: the difference of the trajectories (should be 0 to
+  round-off). The mu = 0 runs start from the shaken bed with its spins set
+  to 0.
 * ``lid``: the lid is evaluated only for grains within r of it
   (y > H - r). Without: the lid geometry for every grain, keeping overlap
   > 0 (the same contacts). Also timed: the candidate ``lid-skip``, which
@@ -293,70 +291,6 @@ def walls_variant(**kw):
     return walls
 
 
-def compute_forces_mu0_lean(state, scene, pairs, vel=None, omega=None, v_primary=None):
-    """Candidate (not in forces.py): refdem.forces.compute_forces for mu = 0 without the work
-    that mu = 0 makes useless: no spin gathers, no tangential velocity (the overlap rate is
-    v_rel . n, the spin term being normal to n), no m_t gather, no torque scatter sums
-    (torques are exactly 0). Bitwise the same forces while every spin is 0, which mu = 0
-    keeps once it holds. Measured against production to see whether it is worth having."""
-    from .contact.laws import PairGeometry, contact_forces, dot, pair_overlap, sum_per_particle
-    take = forces_module.take
-    if not (scene.mu_pp == 0.0 and scene.mu_pw == 0.0):
-        raise ValueError("compute_forces_mu0_lean needs mu = 0")
-    vel = state.vel if vel is None else vel
-    v_primary = state.v if v_primary is None else v_primary
-    n = state.n_particles
-    S = state.n_systems
-    r = scene.r
-    pos = state.pos
-    pi, pj = pairs[:, 0], pairs[:, 1]
-    d = take(pos, pj) - take(pos, pi)
-    dist2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
-    touching = np.flatnonzero(dist2 < (2.0 * r) ** 2)
-    ci, cj = take(pi, touching), take(pj, touching)
-    n_pp = len(ci)
-    overlap, normal = pair_overlap(take(d, touching), r, r)
-    v_rel = take(vel, ci) - take(vel, cj)
-    ctype = np.zeros(n_pp, np.int64)
-    walls = forces_module._wall_contacts(state, scene)
-    if walls is None:
-        wi = np.zeros(0, np.int64)
-    else:
-        wi, w_overlap, w_normal, w_type = walls
-        w_vrel = take(vel, wi)
-        w_vrel[:, 0] -= take(v_primary, take(state.system, wi))
-        overlap = np.concatenate([overlap, w_overlap])
-        normal = np.concatenate([normal, w_normal])
-        v_rel = np.concatenate([v_rel, w_vrel])
-        ctype = np.concatenate([ctype, w_type])
-    rate = dot(v_rel, normal)
-    geom = PairGeometry(overlap, normal, rate, None)
-    k = take(scene.type_k, ctype)
-    cf = contact_forces(geom, k, take(scene.type_c, ctype), 0.0, scene.slip_speed, r, 0.0,
-                        scene.no_attraction)
-    owner = np.concatenate([ci, cj, wi])
-    F = np.empty((3, len(owner)))
-    F[:, :n_pp] = cf.force[:n_pp].T
-    np.negative(cf.force[:n_pp].T, out=F[:, n_pp:2 * n_pp])
-    F[:, 2 * n_pp:] = cf.force[n_pp:].T
-    force = sum_per_particle(owner, F.T, n)
-    force[:, 1] -= scene.m * scene.gravity
-    w_sys = take(state.system, wi)
-    primary_force = -np.bincount(w_sys, weights=cf.force[n_pp:, 0], minlength=S) * scene.multiplier
-    sys_pp = take(state.system, ci)
-    delta = np.maximum(overlap, 0.0)
-    energy = 0.4 * k * delta * delta * np.sqrt(delta)
-    contact_energy = np.bincount(np.concatenate([sys_pp, w_sys]), weights=energy, minlength=S)
-    zeros = np.zeros(S)
-    return forces_module.Forces(
-        force=force, torque=np.zeros((n, 3)), primary_force=primary_force,
-        power_damping_pp=np.bincount(sys_pp, weights=cf.power_damping[:n_pp], minlength=S),
-        power_damping_pw=np.bincount(w_sys, weights=cf.power_damping[n_pp:], minlength=S),
-        power_friction_pp=zeros, power_friction_pw=zeros.copy(),
-        contact_energy=contact_energy,
-        max_overlap=float(np.max(overlap, initial=0.0) / r), n_contacts=len(overlap))
-
-
 # ---------------------------------------------------------------------------
 # Statistics
 # ---------------------------------------------------------------------------
@@ -461,8 +395,6 @@ def study(settings: dict, log=None) -> dict:
         "mu0": make_runner("mu = 0 (friction skipped)", [mu0_cfg] * N_U, None, state=spinless),
         "mu-tiny": make_runner(f"mu = {TINY_MU:g} (friction path run)", [tiny_cfg] * N_U, None,
                                state=spinless),
-        "mu0-lean": make_runner("mu = 0, lean forces (candidate)", [mu0_cfg] * N_U, None,
-                                state=spinless, compute=compute_forces_mu0_lean),
         "reduced-1": make_runner("reduced, 1 system", [exact], None, state=system_state(shaken, 0)),
         # the full model's scene (N_U groups in one system, multiplier 1) with the cavities
         # on the prescribed motion
@@ -486,15 +418,11 @@ def study(settings: dict, log=None) -> dict:
     F_scale = float(np.mean(st_exact["rms_force_n"]))
     zeta_setup = _setup_time(exact), _setup_time(flat)
     shortcuts = [
-        {"name": "mu0", "what": "mu = 0: friction and torque work skipped by the law",
+        {"name": "mu0", "what": "mu = 0: the normal law only (no spins, slip velocity, "
+                                "friction or torque sums)",
          "speed": speed(runs["mu0"], runs["mu-tiny"]),
          "error": {"kind": "trajectory difference, mu = 0 vs mu = 1e-30 over the timed blocks",
                    **trajectory_difference(runs["mu0"], runs["mu-tiny"])}},
-        {"name": "mu0-lean", "what": "candidate: with mu = 0 also no spin, slip velocity, m_t "
-                                     "gather or torque sums (not in forces.py)",
-         "speed": speed(runs["mu0-lean"], runs["mu0"]),
-         "error": {"kind": "trajectory difference against production at mu = 0",
-                   **trajectory_difference(runs["mu0-lean"], runs["mu0"])}},
         {"name": "lid", "what": "lid evaluated only for grains with y > H - r",
          "speed": speed(runs["production"], runs["lid-all"]),
          "error": {"kind": "trajectory difference against the lid for every grain",

@@ -14,8 +14,11 @@ refdem.contact.laws for every contact at once:
    x-force of the grains on the walls of each primary system (Eq. 3).
 
 Model only what a scene needs: the lid and the side wall are only evaluated
-for particles that touch them, and with mu = 0 the friction and torque work
-is skipped by the law.
+for particles that touch them; with mu = 0 (both contact kinds) only the
+normal law is evaluated: no spin gathers, no tangential velocity (the
+overlap rate is v_rel . n, the spin term (w x n) . n being zero), no
+tangential masses, no friction, and no torque sums (torques are exactly 0).
+The gains are measured by ``refdem bench shortcuts`` (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import geometry
-from .contact.laws import (PairGeometry, contact_forces, contact_kinematics, pair_overlap,
+from .contact.laws import (PairGeometry, contact_forces, contact_kinematics, dot, pair_overlap,
                            sum_per_particle)
 
 
@@ -114,6 +117,7 @@ def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) ->
     S = state.n_systems
     r = scene.r
     pos = state.pos
+    frictionless = scene.mu_pp == 0.0 and scene.mu_pw == 0.0
 
     # 1. geometry: particle pairs in contact (Eq. 6) ...
     pi, pj = pairs[:, 0], pairs[:, 1]
@@ -124,7 +128,7 @@ def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) ->
     n_pp = len(ci)
     overlap, normal = pair_overlap(take(d, touching), r, r)
     v_rel = take(vel, ci) - take(vel, cj)
-    spin = r * (take(omega, ci) + take(omega, cj))
+    spin = None if frictionless else r * (take(omega, ci) + take(omega, cj))
     ctype = np.zeros(n_pp, np.int64)
     # ... and walls (Eqs. 7-8), which move with the primary system along x
     walls = _wall_contacts(state, scene)
@@ -137,32 +141,40 @@ def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) ->
         overlap = np.concatenate([overlap, w_overlap])
         normal = np.concatenate([normal, w_normal])
         v_rel = np.concatenate([v_rel, w_vrel])
-        spin = np.concatenate([spin, r * take(omega, wi)])
+        if not frictionless:
+            spin = np.concatenate([spin, r * take(omega, wi)])
         ctype = np.concatenate([ctype, w_type])
-    rate, v_t = contact_kinematics(normal, v_rel, spin)
+    if frictionless:   # mu = 0: the normal law only; (w x n) . n = 0
+        rate, v_t = dot(v_rel, normal), None
+    else:
+        rate, v_t = contact_kinematics(normal, v_rel, spin)
     geom = PairGeometry(overlap, normal, rate, v_t)
 
     # 2. the laws, once for every contact (Eqs. 4, 5, 13)
     k = take(scene.type_k, ctype)
-    mu = 0.0 if (scene.mu_pp == 0.0 and scene.mu_pw == 0.0) else take(scene.type_mu, ctype)
-    cf = contact_forces(geom, k, take(scene.type_c, ctype), mu, scene.slip_speed, r,
-                        take(scene.type_r_j, ctype), scene.no_attraction,
-                        m_t=take(scene.type_m_t, ctype), dt=scene.dt)
+    if frictionless:
+        cf = contact_forces(geom, k, take(scene.type_c, ctype), 0.0, scene.slip_speed, r, 0.0,
+                            scene.no_attraction)
+    else:
+        cf = contact_forces(geom, k, take(scene.type_c, ctype), take(scene.type_mu, ctype),
+                            scene.slip_speed, r, take(scene.type_r_j, ctype), scene.no_attraction,
+                            m_t=take(scene.type_m_t, ctype), dt=scene.dt)
 
     # 3. sums per particle (Eq. 12): pair contacts act on i (+) and j (-), walls on i;
     # forces and torques of every contact end, component-major so that each
     # bincount reads contiguous weights
     owner = np.concatenate([ci, cj, wi])
-    FT = np.empty((6, len(owner)))
+    FT = np.empty((3 if frictionless else 6, len(owner)))
     FT[:3, :n_pp] = cf.force[:n_pp].T
     np.negative(cf.force[:n_pp].T, out=FT[:3, n_pp:2 * n_pp])
     FT[:3, 2 * n_pp:] = cf.force[n_pp:].T
-    FT[3:, :n_pp] = cf.torque_i[:n_pp].T
-    FT[3:, n_pp:2 * n_pp] = cf.torque_j[:n_pp].T
-    FT[3:, 2 * n_pp:] = cf.torque_i[n_pp:].T
+    if not frictionless:
+        FT[3:, :n_pp] = cf.torque_i[:n_pp].T
+        FT[3:, n_pp:2 * n_pp] = cf.torque_j[:n_pp].T
+        FT[3:, 2 * n_pp:] = cf.torque_i[n_pp:].T
     summed = sum_per_particle(owner, FT.T, n)
     force = summed[:, :3]
-    torque = summed[:, 3:]
+    torque = np.zeros((n, 3)) if frictionless else summed[:, 3:]
     force[:, 1] -= scene.m * scene.gravity
 
     # 4. the grains push the walls with -force; x-component per system (Eq. 3)

@@ -36,7 +36,7 @@ def test_every_shortcut_is_measured_with_speed_and_error(result):
     assert result["format"] == "refdem-bench-shortcuts-1"
     assert "commit" in result["git"] and result["machine"]["nproc"] >= 1
     s = by_name(result)
-    assert set(s) == {"mu0", "mu0-lean", "lid", "lid-skip", "side", "reduced", "flat"}
+    assert set(s) == {"mu0", "lid", "lid-skip", "side", "reduced", "flat"}
     for item in s.values():
         sp = item["speed"]
         for key in ("median_step_with_s", "median_step_without_s", "gain", "gain_paired_median"):
@@ -49,7 +49,7 @@ def test_every_shortcut_is_measured_with_speed_and_error(result):
 
 def test_exact_shortcuts_change_no_trajectory(result):
     s = by_name(result)
-    for name in ("mu0", "mu0-lean", "lid", "lid-skip", "side"):
+    for name in ("mu0", "lid", "lid-skip", "side"):
         err = s[name]["error"]
         assert err["max_position_difference_over_r"] == 0.0, name
         assert err["primary_force_difference_relative"] == 0.0, name
