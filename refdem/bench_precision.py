@@ -20,8 +20,14 @@ t_c grows as K^(-2/5)). For each cell:
 (b) ``energy``: the energy-ledger residual (relative to the energy
     exchanged, refdem.ledger) of a short damper run started from a shaken
     bed (the seed-0 bed after ``warm_duration`` s of velocity Verlet at the
-    default time step), run ``repeats`` times: its wall time per step
-    (median of the repeats) is the cost of the cell;
+    default time step), run ``repeats`` times (the median wall time per
+    step of the repeats is kept as ``cell_wall_per_step_s``);
+``timing``: the cost of a step of each integrator, measured apart in
+    interleaved blocks of bare steps from the shaken bed (TIMING_BLOCKS),
+    so that every integrator sees the same load of a shared machine; the
+    cost of a cell is that median time per step over the cell's dt (wall
+    seconds per simulated second), and the ratios are medians of per-block
+    ratios;
 (c) ``rms``: the steady rms of x over [transient, duration] of a small
     damper (``per_cavity`` grains in a cavity of R = ``radius``, reduced
     model, f = ``frequency``) started from the seed-0 settled bed, against
@@ -83,10 +89,21 @@ QUICK = dict(
     reference_steps_per_contact=40,
     warm_steps_per_contact=20,
     per_cavity=12, n_cavities=20, radius=0.012, height=0.03, frequency=8.0,
-    duration=0.1, transient=0.05,
+    duration=0.08, transient=0.04,
     energy_duration=0.01, warm_duration=0.05, repeats=1,
     seeds=[0, 1], impact_phases=4,
 )
+
+
+#: The cost of a step, measured apart from the error cells: from the shaken bed, blocks
+#: of TIMING_STEPS bare steps (no ledger, guards or recorders, as in ``refdem bench``) of
+#: every integrator at TIMING_STEPS_PER_CONTACT, interleaved (block 1 of each integrator,
+#: then block 2, ...) so that on a shared machine the integrators see the same load;
+#: TIMING_BLOCKS blocks, after TIMING_WARMUP steps.
+TIMING_BLOCKS = 7
+TIMING_STEPS = 150
+TIMING_WARMUP = 30
+TIMING_STEPS_PER_CONTACT = 50
 
 
 def _log(msg):
@@ -285,6 +302,45 @@ def reference_cell(s: dict, scale: float, beds) -> dict:
             "relative_residual": [abs(float(r.ledger["relative_residual"])) for r in res]}
 
 
+def timing_cell(s: dict, scale: float, shaken) -> dict:
+    """Wall time per step of every integrator, interleaved blocks (see TIMING_BLOCKS)."""
+    from .integrate import INTEGRATORS
+    from .neighbors import VerletList
+    from .state import scene_from_configs
+    runs = {}
+    for name in INTEGRATOR_NAMES:
+        cfg = damper_config(s, scale, name, TIMING_STEPS_PER_CONTACT)
+        scene = scene_from_configs([cfg], cfg.time_step())
+        r = scene.r
+        nl = VerletList(2 * r, cfg.numerics.skin * 2 * r, 2 * cfg.cavities.radius + 10 * r)
+        integ = INTEGRATORS[name]
+        state = shaken
+        forces = integ.init(state, scene, nl)
+        for _ in range(TIMING_WARMUP):
+            state, forces = integ.step(state, forces, scene, nl)
+        runs[name] = [integ, scene, nl, state, forces, []]
+    for _ in range(TIMING_BLOCKS):
+        for name in INTEGRATOR_NAMES:
+            run = runs[name]
+            integ, scene, nl, state, forces, blocks = run
+            t0 = time.perf_counter()
+            for _ in range(TIMING_STEPS):
+                state, forces = integ.step(state, forces, scene, nl)
+            blocks.append((time.perf_counter() - t0) / TIMING_STEPS)
+            run[3], run[4] = state, forces
+    vv = np.array(runs["velocity_verlet"][5])
+    out = {"status": "ok", "steps_per_contact": TIMING_STEPS_PER_CONTACT, "blocks": TIMING_BLOCKS,
+           "steps_per_block": TIMING_STEPS, "integrators": {}}
+    for name in INTEGRATOR_NAMES:
+        b = np.array(runs[name][5])
+        out["integrators"][name] = {"wall_per_step_s": float(np.median(b)),
+                                    "wall_per_step_min_s": float(b.min()),
+                                    "wall_per_step_max_s": float(b.max()),
+                                    "ratio_to_vv": float(np.median(b / vv)),
+                                    "blocks_s": b.tolist()}
+    return out
+
+
 # ---------------------------------------------------------------------------
 # The study
 # ---------------------------------------------------------------------------
@@ -355,7 +411,7 @@ def run_study(s: dict, output=None, log=_log) -> dict:
             "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     store = Store(output, s, meta)
     t_start = time.perf_counter()
-    total = len(s["scales"]) * (len(INTEGRATOR_NAMES) * 2 * len(s["steps_per_contact"]) + 1
+    total = len(s["scales"]) * (len(INTEGRATOR_NAMES) * 2 * len(s["steps_per_contact"]) + 2
                                 + sum(len(v) for v in s["rms_steps_per_contact"].values()))
     done = [0]
 
@@ -412,6 +468,13 @@ def run_study(s: dict, output=None, log=_log) -> dict:
                                  "steps_per_contact": spc},
                      status_or(lambda r: f"residual {r['relative_residual']:.3g}, "
                                          f"{1e3 * r['wall_per_step_s']:.3f} ms/step"))
+        k = key("timing", scale)
+        if not store.has(k) and shaken is None:
+            log(f"  shaking the seed-0 bed for {s['warm_duration']} s")
+            shaken = shaken_bed(s, scale, seed0_bed())
+        cell(k, lambda: timing_cell(s, scale, shaken),
+             lambda r: ", ".join(f"{n} {1e3 * v['wall_per_step_s']:.3f} ms/step (x{v['ratio_to_vv']:.2f})"
+                                 for n, v in r["integrators"].items()))
         cell(key("reference", scale), lambda: reference_cell(s, scale, get_beds()),
              lambda r: f"rms {1e3 * r['seed_mean']:.4g} mm +- {1e3 * r['seed_std']:.2g} "
                        f"(seeds {[round(1e3 * v, 4) for v in r['rms_x']]})")
@@ -444,6 +507,7 @@ def summarise(data: dict) -> dict:
         ref = cells.get(key("reference", scale))
         vv_default = cells.get(key("energy", scale, "velocity_verlet", 50))
         default[lab] = vv_default["wall_per_step_s"] if vv_default and vv_default["status"] == "ok" else None
+        timing = cells.get(key("timing", scale))
         rows = []
         for integ in INTEGRATOR_NAMES:
             for spc in s["steps_per_contact"]:
@@ -463,6 +527,17 @@ def summarise(data: dict) -> dict:
                 if row["wall_per_simulated_s"] and default[lab]:
                     vv_dt = cells[key("energy", scale, "velocity_verlet", 50)]["dt"]
                     row["wall_ratio_to_default"] = row["wall_per_simulated_s"] / (default[lab] / vv_dt)
+                if timing and row["dt"]:
+                    # the interleaved timing: the cost the plots and ratios use
+                    tm = timing["integrators"][integ]
+                    row["cell_wall_per_step_s"] = row["wall_per_step_s"]
+                    row["wall_per_step_s"] = tm["wall_per_step_s"]
+                    row["wall_per_simulated_s"] = tm["wall_per_step_s"] / row["dt"]
+                    vv_tm = timing["integrators"]["velocity_verlet"]["wall_per_step_s"]
+                    vv_dt = (cells.get(key("energy", scale, "velocity_verlet", 50)) or {}).get("dt")
+                    row["wall_ratio_to_vv_same_dt"] = tm["ratio_to_vv"]
+                    if vv_dt:
+                        row["wall_ratio_to_default"] = row["wall_per_simulated_s"] / (vv_tm / vv_dt)
                 if rm is not None:
                     row["rms_status"] = rm["status"]
                     row["rms_message"] = rm.get("message")
@@ -477,6 +552,10 @@ def summarise(data: dict) -> dict:
                                                            / paper_ref["rms_x"][0])
                 rows.append(row)
         entry = {"rows": rows}
+        if timing:
+            entry["timing"] = {n: {k: v[k] for k in ("wall_per_step_s", "wall_per_step_min_s",
+                                                      "wall_per_step_max_s", "ratio_to_vv")}
+                               for n, v in timing["integrators"].items()}
         if ref:
             entry["reference"] = {k: ref[k] for k in ("rms_x", "seed_mean", "seed_std",
                                                       "relative_seed_std", "dt", "steps_per_contact",
@@ -505,6 +584,13 @@ def report(data: dict) -> str:
                                          f"{100 * ref['error_vs_paper_K']:.2g} %"
                                          if ref.get("error_vs_paper_K") else "")
                                       if ref else ""))
+        tm = entry.get("timing")
+        if tm:
+            lines.append("")
+            lines.append(f"Cost per step (interleaved blocks at t_c/{TIMING_STEPS_PER_CONTACT}, median, "
+                         "ratio to velocity Verlet): " + "; ".join(
+                             f"{n} {1e3 * v['wall_per_step_s']:.3f} ms (x{v['ratio_to_vv']:.2f})"
+                             for n, v in tm.items()))
         lines.append("")
         lines.append("| integrator | t_c/dt | restitution error | energy residual | ms/step | "
                      "wall s per simulated s | x VV same dt | x default | rms error | "
@@ -609,7 +695,7 @@ def build_parser():
                                 description="Speed against error: integrator x time step x stiffness "
                                             "(restitution, energy residual, steady rms, wall time).")
     p.add_argument("--quick", action="store_true",
-                   help="K/100 only, 4 time steps, 12 grains, 0.1 s runs, 2 seeds (under a minute)")
+                   help="K/100 only, 4 time steps, 12 grains, 0.08 s runs, 2 seeds (under a minute)")
     p.add_argument("--output", metavar="F.json", help="results JSON (written after every cell; "
                    "a rerun with the same settings resumes it)")
     p.add_argument("--plots", metavar="DIR", help="write precision_work.png and precision_dt.png here")

@@ -19,6 +19,10 @@ def test_quick_study_structure_convergence_and_resume(tmp_path, capsys):
     cells = data["cells"]
     assert set(bp.INTEGRATOR_NAMES) == set(INTEGRATORS)
     for scale in s["scales"]:
+        timing = cells[bp.key("timing", scale)]["integrators"]
+        assert set(timing) == set(INTEGRATORS)
+        assert timing["velocity_verlet"]["ratio_to_vv"] == 1.0
+        assert timing["rk4"]["ratio_to_vv"] > 2.0          # 4 force evaluations against 1
         ref = cells[bp.key("reference", scale)]
         assert len(ref["rms_x"]) == len(s["seeds"]) and ref["seed_std"] >= 0
         for name in bp.INTEGRATOR_NAMES:
