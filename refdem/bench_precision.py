@@ -289,10 +289,14 @@ def rms_cell(s: dict, scale: float, integrator: str, spc, bed) -> dict:
 
 def reference_cell(s: dict, scale: float, beds) -> dict:
     """Velocity Verlet at the finest dt for every seed, in one batch."""
+    from .errors import SimulationError
     from .simulate import simulate_batch
     spc = s["reference_steps_per_contact"]
     cfgs = [damper_config(s, scale, "velocity_verlet", spc, seed=k) for k in s["seeds"]]
-    res = simulate_batch(cfgs, progress=False, initial=beds)
+    try:
+        res = simulate_batch(cfgs, progress=False, initial=beds)
+    except SimulationError as exc:   # e.g. contacts too soft for the scene's impacts
+        return {**_stopped(exc), "dt": cfgs[0].time_step(), "steps_per_contact": spc}
     rms = [r.rms_x for r in res]
     return {"status": "ok", "dt": res[0].dt, "steps_per_contact": spc, "seeds": s["seeds"],
             "rms_x": rms, "rms_x_stderr": [r.rms_x_stderr for r in res],
@@ -476,8 +480,8 @@ def run_study(s: dict, output=None, log=_log) -> dict:
              lambda r: ", ".join(f"{n} {1e3 * v['wall_per_step_s']:.3f} ms/step (x{v['ratio_to_vv']:.2f})"
                                  for n, v in r["integrators"].items()))
         cell(key("reference", scale), lambda: reference_cell(s, scale, get_beds()),
-             lambda r: f"rms {1e3 * r['seed_mean']:.4g} mm +- {1e3 * r['seed_std']:.2g} "
-                       f"(seeds {[round(1e3 * v, 4) for v in r['rms_x']]})")
+             status_or(lambda r: f"rms {1e3 * r['seed_mean']:.4g} mm +- {1e3 * r['seed_std']:.2g} "
+                                 f"(seeds {[round(1e3 * v, 4) for v in r['rms_x']]})"))
         for integ in INTEGRATOR_NAMES:
             for spc in s["rms_steps_per_contact"][integ]:
                 cell(key("rms", scale, integ, spc),
@@ -499,12 +503,15 @@ def summarise(data: dict) -> dict:
     """Per stiffness and integrator, rows over steps per contact: every error and cost."""
     s = data["settings"]
     cells = data["cells"]
-    paper_ref = cells.get(key("reference", 1.0)) if 1.0 in s["scales"] else None
+    def ok(rec):
+        return rec if rec and rec.get("status") == "ok" else None
+    paper_ref = ok(cells.get(key("reference", 1.0))) if 1.0 in s["scales"] else None
     default = {}
     out = {}
     for scale in s["scales"]:
         lab = scale_label(scale)
-        ref = cells.get(key("reference", scale))
+        ref_rec = cells.get(key("reference", scale))
+        ref = ok(ref_rec)
         vv_default = cells.get(key("energy", scale, "velocity_verlet", 50))
         default[lab] = vv_default["wall_per_step_s"] if vv_default and vv_default["status"] == "ok" else None
         timing = cells.get(key("timing", scale))
@@ -552,6 +559,8 @@ def summarise(data: dict) -> dict:
                                                            / paper_ref["rms_x"][0])
                 rows.append(row)
         entry = {"rows": rows}
+        if ref_rec and not ref:
+            entry["reference_stopped"] = ref_rec.get("message")
         if timing:
             entry["timing"] = {n: {k: v[k] for k in ("wall_per_step_s", "wall_per_step_min_s",
                                                       "wall_per_step_max_s", "ratio_to_vv")}
@@ -577,6 +586,8 @@ def report(data: dict) -> str:
     lines = []
     for lab, entry in summ.items():
         ref = entry.get("reference")
+        if entry.get("reference_stopped"):
+            lines.append(f"**{lab}**: reference run stopped: {entry['reference_stopped']}")
         lines.append(f"**{lab}**" + (f": reference rms {1e3 * ref['seed_mean']:.4g} mm over seeds "
                                       f"{[round(1e3 * v, 4) for v in ref['rms_x']]}, seed-to-seed "
                                       f"std {100 * ref['relative_seed_std']:.2g} %"
