@@ -682,7 +682,7 @@ def plot(data: dict, out_dir) -> list[Path]:
                         ax.axhline(ref["error_vs_paper_K"], color="grey", ls="-.", lw=1,
                                    label="reference vs paper's K")
                 if not ax.has_data():
-                    ax.text(0.5, 0.5, "not measured in this run", ha="center", va="center",
+                    ax.text(0.5, 0.5, "no finished run (see the table)", ha="center", va="center",
                             transform=ax.transAxes, fontsize=8)
                 ax.set_xscale("log")
                 ax.set_yscale("log")
