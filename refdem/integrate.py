@@ -101,8 +101,9 @@ def _evaluate(state, scene, neighbors, compute, **velocities):
     return compute(state, scene, pairs, **velocities)
 
 
-def forces_init(state, scene, neighbors, compute=compute_forces):
+def forces_init(state, scene, neighbors, compute=None):
     """Forces at the initial state (builds the neighbour list); the init of every method."""
+    compute = compute_forces if compute is None else compute  # looked up at call time
     return _evaluate(state, scene, neighbors, compute)
 
 
@@ -110,17 +111,19 @@ def forces_init(state, scene, neighbors, compute=compute_forces):
 # Velocity Verlet
 # ---------------------------------------------------------------------------
 
-def velocity_verlet_init(state, scene, neighbors, compute=compute_forces):
+def velocity_verlet_init(state, scene, neighbors, compute=None):
     """Forces at the initial state (builds the neighbour list)."""
+    compute = compute_forces if compute is None else compute  # looked up at call time
     return forces_init(state, scene, neighbors, compute)
 
 
-def velocity_verlet_step(state, forces, scene, neighbors, compute=compute_forces):
+def velocity_verlet_step(state, forces, scene, neighbors, compute=None):
     """One velocity-Verlet step of the coupled system; returns (state, forces).
 
     Module docstring for the equations: 2nd order, 1 force evaluation per
     step, the velocity-dependent forces at the predicted velocity.
     """
+    compute = compute_forces if compute is None else compute  # looked up at call time
     dt = scene.dt
     a, alpha, A = _accelerations(state, scene, forces)
     half = 0.5 * dt
@@ -150,7 +153,7 @@ def velocity_verlet_step(state, forces, scene, neighbors, compute=compute_forces
 # Symplectic (semi-implicit) Euler
 # ---------------------------------------------------------------------------
 
-def symplectic_euler_step(state, forces, scene, neighbors, compute=compute_forces):
+def symplectic_euler_step(state, forces, scene, neighbors, compute=None):
     """One semi-implicit Euler step; returns (state, forces at the new state).
 
     v_n+1 = v_n + dt a(y_n, t_n), p_n+1 = p_n + dt v_n+1 for the particles'
@@ -158,6 +161,7 @@ def symplectic_euler_step(state, forces, scene, neighbors, compute=compute_force
     primary systems (V, x) alike. 1st order; 1 force evaluation per step
     (``forces`` must be those at ``state``, as init and every step return).
     """
+    compute = compute_forces if compute is None else compute  # looked up at call time
     dt = scene.dt
     a, alpha, A = _accelerations(state, scene, forces)
     t_new = state.t + dt
@@ -241,7 +245,7 @@ def _gear_correct(r_p, v_p, a_p, b_p, c_p, a_eval, dt):
     return r, v_p + (g1 * dt / 2.0) * d, a_eval, b_p + (3.0 * g3 / dt) * d, c_p + (12.0 * g4 / dt ** 2) * d
 
 
-def gear_step(state, forces, scene, neighbors, compute=compute_forces):
+def gear_step(state, forces, scene, neighbors, compute=None):
     """One step of Gear's 5-value predictor-corrector; returns (state, forces at the prediction).
 
     Predict every value by its Taylor series to 4th order (the Pascal
@@ -276,6 +280,7 @@ def gear_step(state, forces, scene, neighbors, compute=compute_forces):
     the measured orders are lower (tests/test_integrators.py,
     docs/performance.md).
     """
+    compute = compute_forces if compute is None else compute  # looked up at call time
     dt = scene.dt
     h = state.integrator_state
     if not isinstance(h, GearHistory):
@@ -324,7 +329,7 @@ def _rk_slope(state, scene, forces):
     return state.vel, a, alpha, state.v, A
 
 
-def rk4_step(state, forces, scene, neighbors, compute=compute_forces):
+def rk4_step(state, forces, scene, neighbors, compute=None):
     """One classic 4th-order Runge-Kutta step; returns (state, forces at the new state).
 
     For y' = f(y, t) with y = (p, v, w, x, V), f = (v, a, alpha, V, A)::
@@ -341,6 +346,7 @@ def rk4_step(state, forces, scene, neighbors, compute=compute_forces):
     4 force evaluations per step: k2, k3, k4 and the forces at y_n+1, which
     are returned and are the next step's k1. 4th order for smooth forces.
     """
+    compute = compute_forces if compute is None else compute  # looked up at call time
     dt = scene.dt
     t0 = state.t
     k1 = _rk_slope(state, scene, forces)

@@ -158,7 +158,8 @@ def test_regenerate_reports_new_unchanged_and_changed(tmp_path):
     names = ["forces_bed_mu0", "impact_pair_1ms"]
     golden = tmp_path / "golden"
     shutil.copytree(GOLDEN_DIR, golden)
-    lines = regenerate(golden, cases=names)
+    regenerate(golden, cases=names)          # brings them to the code as it is now
+    lines = regenerate(golden, cases=names)  # a second time: nothing may change
     assert lines == [f"{n}: unchanged" for n in names]
     # tamper with a stored reference: regenerate must say what changed, by how much
     path = golden / "forces_bed_mu0.npz"
