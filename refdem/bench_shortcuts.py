@@ -79,6 +79,7 @@ import numpy as np
 
 from . import forces as forces_module
 from . import geometry
+from ._validate import check_int, check_range
 from .bench import case_config, git_info, machine_info
 
 #: Friction coefficient standing in for mu = 0 with the friction path run.
@@ -145,7 +146,7 @@ class Runner:
             if stats:
                 s = self.sums
                 S = state.n_systems
-                for key in ("F2", "P", "Fm", "Fm2"):
+                for key in ("F2", "P", "Fm", "Fm2", "Pm"):
                     s.setdefault(key, np.zeros(S if key in ("F2", "P") else 1))
                 s.setdefault("n", 0)
             t0 = time.perf_counter()
@@ -158,6 +159,8 @@ class Runner:
                     fm = F.mean()
                     s["Fm"] += fm
                     s["Fm2"] += fm * fm
+                    # the full model's power: its force (the system mean) on cavity 0's motion
+                    s["Pm"] -= fm * state.v[0]
                     s["n"] += 1
             wall = time.perf_counter() - t0
         finally:
@@ -175,7 +178,8 @@ class Runner:
         s = self.sums
         n = s["n"]
         return {"mean_power_w": (s["P"] / n).tolist(), "rms_force_n": np.sqrt(s["F2"] / n).tolist(),
-                "full_model_rms_force_n": float(np.sqrt(s["Fm2"][0] / n)), "steps": n}
+                "full_model_rms_force_n": float(np.sqrt(s["Fm2"][0] / n)),
+                "full_model_mean_power_w": float(s["Pm"][0] / n), "steps": n}
 
 
 def packings(cfg, dt, count, log):
@@ -351,6 +355,10 @@ def study(settings: dict, log=None) -> dict:
     period = 1.0 / f
     warm = settings["warmup_steps"] or int(round(settings["warmup_periods"] * period / dt))
     window = settings["window_steps"] or int(round(settings["window_periods"] * period / dt))
+    if window < 1:
+        raise ValueError(f"--window-periods = {settings['window_periods']!r} is out of range: "
+                         f"must be > {0.5 * dt / period:.3g} (at least one step of "
+                         f"dt = {dt:.4g} s at {f:g} Hz)")
     block, repeats = settings["block"], settings["repeats"]
     source = git_info()
     log(f"case {case}: {N_U} cavities of {exact.particles_per_cavity} grains, prescribed "
@@ -576,10 +584,13 @@ def _settings(args) -> dict:
             if k in ("warmup_periods", "window_periods"):
                 s[k.replace("periods", "steps")] = None
     for k in ("block", "repeats"):
-        if s[k] < 1:
-            raise ValueError(f"--{k} = {s[k]} is out of range: must be >= 1")
-    if not s["amplitude"] > 0 or not s["frequency"] > 0:
-        raise ValueError("--amplitude and --frequency must be > 0")
+        check_int(f"--{k}", s[k], lo=1)
+    check_range("--amplitude", s["amplitude"], lo=0.0, lo_open=True, unit="m")
+    check_range("--frequency", s["frequency"], lo=0.0, lo_open=True, unit="Hz")
+    if s["warmup_periods"] is not None:
+        check_range("--warmup-periods", s["warmup_periods"], lo=0.0)
+    if s["window_periods"] is not None:
+        check_range("--window-periods", s["window_periods"], lo=0.0, lo_open=True)
     return s
 
 

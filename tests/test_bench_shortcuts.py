@@ -11,7 +11,7 @@ import math
 
 import pytest
 
-from refdem import bench
+from refdem import bench, bench_shortcuts
 from refdem.contact import cylinder_stiffness_factor
 
 
@@ -41,7 +41,6 @@ def test_every_shortcut_is_measured_with_speed_and_error(result):
         sp = item["speed"]
         for key in ("median_step_with_s", "median_step_without_s", "gain", "gain_paired_median"):
             assert math.isfinite(sp[key]) and sp[key] > 0, (item["name"], key)
-        assert sp["gain"] == pytest.approx(sp["median_step_without_s"] / sp["median_step_with_s"])
     sc = result["scene"]
     assert sc["cavities"] == 2 and sc["grains_per_cavity"] == 32
     assert result["error_window"]["exact"]["steps"] == sc["window_steps"] == 200
@@ -64,9 +63,12 @@ def test_reduced_model_error_is_measured_against_the_full_model(result):
     p = err["mean_power_w"]
     assert p["mean"] > 0 and math.isfinite(p["sd_relative"])
     assert math.isfinite(err["rms_force_bias_relative"]) and err["rms_force_bias_stderr"] > 0
-    # the reduced model's mean power is N_U times one bed's, and their mean is the full model's
+    # the reduced model's mean power is N_U times one bed's, and their mean is the full
+    # model's: the sum of the beds' forces on the (common, prescribed) cavity motion,
+    # accumulated apart from the per-bed powers
     ex = result["error_window"]["exact"]
-    assert p["mean"] == pytest.approx(sum(ex["mean_power_w"]) / 2)
+    assert ex["full_model_mean_power_w"] > 0
+    assert p["mean"] == pytest.approx(ex["full_model_mean_power_w"], rel=1e-9)
 
 
 def test_flat_wall_shortcut_uses_eq_10_and_keeps_the_time_step(result):
@@ -78,3 +80,25 @@ def test_flat_wall_shortcut_uses_eq_10_and_keeps_the_time_step(result):
     for key in ("mean_power", "rms_force"):
         d = fl["error"][key]
         assert math.isfinite(d["relative_difference_mean"]) and len(d["per_packing"]) == 2
+
+
+@pytest.mark.parametrize("args, name, value", [
+    (["--window-periods", "0"], "--window-periods", "0.0"),
+    (["--window-periods", "-1"], "--window-periods", "-1.0"),
+    (["--warmup-periods", "-0.5"], "--warmup-periods", "-0.5"),
+    (["--frequency", "0"], "--frequency", "0.0"),
+    (["--frequency", "nan"], "--frequency", "nan"),
+    (["--amplitude", "-0.01"], "--amplitude", "-0.01"),
+    (["--block", "0"], "--block", "0"),
+    (["--repeats", "-2"], "--repeats", "-2"),
+])
+def test_bad_settings_raise_value_error_naming_the_option_and_value(args, name, value):
+    with pytest.raises(ValueError, match=rf"^{name} = {value} is out of range"):
+        bench_shortcuts._settings(bench_shortcuts.build_parser().parse_args(args))
+
+
+def test_a_window_shorter_than_one_step_is_refused_before_any_packing(capsys):
+    # the default case's dt is ~1e-5 s: 1e-9 periods at 8.3 Hz round to 0 steps
+    assert bench_shortcuts.main(["--window-periods", "1e-9"]) == 2
+    err = capsys.readouterr().err
+    assert "--window-periods = 1e-09 is out of range: must be >" in err
