@@ -66,6 +66,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._validate import check_int
+
 #: Integrators in the order of the tables and plots.
 INTEGRATOR_NAMES = ("velocity_verlet", "symplectic_euler", "gear", "rk4")
 
@@ -163,6 +165,7 @@ def impact_restitution(config, phases: int) -> dict:
     from .integrate import INTEGRATORS
     from .neighbors import VerletList
     from .state import State, scene_from_configs
+    phases = check_int("phases", phases, lo=1)
     cfg = config.replace(**{"numerics.model": "prescribed", "numerics.gravity": 0.0,
                             "excitation.amplitude": 0.0, "filling.per_cavity": 1})
     dt = config.time_step()
@@ -307,7 +310,9 @@ def reference_cell(s: dict, scale: float, beds) -> dict:
 
 
 def timing_cell(s: dict, scale: float, shaken) -> dict:
-    """Wall time per step of every integrator, interleaved blocks (see TIMING_BLOCKS)."""
+    """Wall time per step of every integrator, interleaved blocks (see TIMING_BLOCKS), and
+    the force evaluations one step makes (counted, untimed)."""
+    from .forces import compute_forces
     from .integrate import INTEGRATORS
     from .neighbors import VerletList
     from .state import scene_from_configs
@@ -322,11 +327,18 @@ def timing_cell(s: dict, scale: float, shaken) -> dict:
         forces = integ.init(state, scene, nl)
         for _ in range(TIMING_WARMUP):
             state, forces = integ.step(state, forces, scene, nl)
-        runs[name] = [integ, scene, nl, state, forces, []]
+        # one more step, untimed, counting the force evaluations it makes
+        calls = []
+
+        def counted(*a, _calls=calls, **kw):
+            _calls.append(1)
+            return compute_forces(*a, **kw)
+        state, forces = integ.step(state, forces, scene, nl, compute=counted)
+        runs[name] = [integ, scene, nl, state, forces, [], len(calls)]
     for _ in range(TIMING_BLOCKS):
         for name in INTEGRATOR_NAMES:
             run = runs[name]
-            integ, scene, nl, state, forces, blocks = run
+            integ, scene, nl, state, forces, blocks, _ = run
             t0 = time.perf_counter()
             for _ in range(TIMING_STEPS):
                 state, forces = integ.step(state, forces, scene, nl)
@@ -341,6 +353,7 @@ def timing_cell(s: dict, scale: float, shaken) -> dict:
                                     "wall_per_step_min_s": float(b.min()),
                                     "wall_per_step_max_s": float(b.max()),
                                     "ratio_to_vv": float(np.median(b / vv)),
+                                    "force_evaluations_per_step": runs[name][6],
                                     "blocks_s": b.tolist()}
     return out
 

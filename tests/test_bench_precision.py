@@ -4,12 +4,15 @@ Verlet's errors fall with the time step."""
 import json
 
 import numpy as np
+import pytest
 
 from refdem import bench_precision as bp
 from refdem.integrate import INTEGRATORS
 
 
-def test_quick_study_structure_convergence_and_resume(tmp_path, capsys):
+def test_quick_study_structure_convergence_and_resume(tmp_path, capsys, monkeypatch):
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("REFDEM_CACHE", str(cache))     # settled beds: not in ~/.cache/refdem
     out = tmp_path / "precision.json"
     assert bp.main(["--quick", "--output", str(out), "--plots", str(tmp_path)]) == 0
     data = json.loads(out.read_text())
@@ -21,8 +24,11 @@ def test_quick_study_structure_convergence_and_resume(tmp_path, capsys):
     for scale in s["scales"]:
         timing = cells[bp.key("timing", scale)]["integrators"]
         assert set(timing) == set(INTEGRATORS)
-        assert timing["velocity_verlet"]["ratio_to_vv"] == 1.0
-        assert timing["rk4"]["ratio_to_vv"] > 2.0          # 4 force evaluations against 1
+        for name, rec in timing.items():
+            # counted in a step, against what the integrator declares (RK4 4, the others 1)
+            assert rec["force_evaluations_per_step"] == INTEGRATORS[name].evaluations, name
+        assert timing["rk4"]["force_evaluations_per_step"] == 4
+        assert timing["velocity_verlet"]["force_evaluations_per_step"] == 1
         ref = cells[bp.key("reference", scale)]
         assert len(ref["rms_x"]) == len(s["seeds"]) and ref["seed_std"] >= 0
         for name in bp.INTEGRATOR_NAMES:
@@ -55,3 +61,11 @@ def test_quick_study_structure_convergence_and_resume(tmp_path, capsys):
     assert bp.main(["--quick", "--output", str(out)]) == 0
     again = json.loads(out.read_text())
     assert again["cells"] == json.loads(before)["cells"]
+    assert any(cache.iterdir())                         # the beds went to the tmp cache
+
+
+@pytest.mark.parametrize("phases", [0, -3, 2.5])
+def test_impact_restitution_refuses_bad_phases(phases):
+    cfg = bp.damper_config(bp.QUICK, bp.QUICK["scales"][0])
+    with pytest.raises(ValueError, match=rf"^phases = {phases!r} is "):
+        bp.impact_restitution(cfg, phases)
