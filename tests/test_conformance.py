@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from refdem.backend import REFERENCE, ReferenceBackend, integrator_for, load_backend
+from refdem.backend import REFERENCE, ReferenceBackend, load_backend
 from refdem.cli import main
 from refdem.conformance import GOLDEN_DIR, all_cases, check, load_golden, passed, regenerate, report
 from refdem.forces import compute_forces
@@ -52,22 +52,18 @@ def test_reference_backend_reproduces_the_golden_references():
 def test_plain_loop_implementation_passes():
     rows = check(LoopBackend())
     assert passed(rows), report(rows, verbose=True)
-    # an independent double-precision implementation differs by round-off only
-    assert max(r.error for r in rows) < 1e-13
+    # an independent double-precision implementation differs by round-off only; over
+    # 100-200 steps the round-off grows (per-particle net forces: ~1e-12)
+    assert max(r.error for r in rows if not r.case.startswith("trajectory")) < 1e-13
+    assert max(r.error for r in rows) < 1e-11
 
 
-@pytest.mark.parametrize("broken, must_fail", [
-    ("friction_sign", ["forces_bed_table1", "trajectory_bed_200"]),
-    ("missing_multiplier", ["forces_bed_table1", "step_bed_1"]),
-    ("missing_damping_quarter_power", ["forces_bed_table1", "impact_pair_1ms", "impact_floor_5ms"]),
-    ("torque_sign", ["forces_bed_table1", "forces_full_2x2"]),
-    ("gravity_twice", ["forces_bed_mu0", "forces_full_2x2"]),
-])
-def test_deliberately_broken_implementations_are_rejected(broken, must_fail):
+@pytest.mark.parametrize("broken", sorted(b for b in BROKEN if b is not None))
+def test_deliberately_broken_implementations_are_rejected(broken):
     rows = check(LoopBackend(broken))
     assert not passed(rows)
     failed = failing_cases(rows)
-    for case in must_fail:
+    for case in BROKEN_CASES[broken]:
         assert case in failed, (broken, failed)
 
 
@@ -78,9 +74,17 @@ def test_broken_variants_pass_where_their_bug_cannot_show():
     assert "forces_full_2x2" not in failing_cases(check(LoopBackend("missing_multiplier")))
 
 
-def test_all_broken_switches_are_tested():
-    assert set(BROKEN) - {None} == {"friction_sign", "missing_multiplier",
-                                    "missing_damping_quarter_power", "torque_sign", "gravity_twice"}
+BROKEN_CASES = {"friction_sign": ["forces_bed_table1", "trajectory_bed_200"],
+                "missing_multiplier": ["forces_bed_table1", "step_bed_1"],
+                "missing_damping_quarter_power": ["forces_bed_table1", "impact_pair_1ms",
+                                                  "impact_floor_5ms"],
+                "torque_sign": ["forces_bed_table1", "forces_full_2x2"],
+                "gravity_twice": ["forces_bed_mu0", "forces_full_2x2",
+                                  "forces_grazing_sticking_free"]}
+
+
+def test_every_broken_switch_has_expected_failures():
+    assert set(BROKEN) - {None} == set(BROKEN_CASES)
 
 
 class Float32Inputs:
@@ -100,7 +104,18 @@ class Float32Inputs:
 def test_float32_column_accepts_single_precision_and_float64_column_does_not():
     rows = check(Float32Inputs())           # precision from the backend attribute
     assert passed(rows), report(rows, precision="float32", verbose=True)
+    # the grazing case is not run in float32 (overlaps below its resolution), and says so
+    skipped = [r for r in rows if r.skipped]
+    assert [r.case for r in skipped] == ["forces_grazing_sticking_free"]
+    assert "1 not run in this precision" in report(rows, precision="float32")
     assert not passed(check(Float32Inputs(), precision="float64"))
+
+
+@pytest.mark.parametrize("broken", [b for b in BROKEN if b is not None])
+def test_broken_variants_fail_the_float32_column_too(broken):
+    # the float32 column is loose enough for single precision, not for a wrong force
+    # (per-particle errors: gravity applied twice is an error of m g on every free grain)
+    assert not passed(check(LoopBackend(broken), precision="float32"))
 
 
 class Mutating:
@@ -122,7 +137,7 @@ class Raising:
 def test_impure_and_raising_backends_fail_with_a_reason():
     rows = check(Mutating(), cases=["forces_bed_table1"])
     bad = [r for r in rows if not r.passed]
-    assert [r.quantity for r in bad] == ["inputs_unchanged"]
+    assert [r.quantity for r in bad] == ["inputs_modified"]
     rows = check(Raising(), cases=["forces_bed_table1", "impact_pair_1ms"])
     assert not passed(rows)
     assert all("RuntimeError: not implemented" in r.note for r in rows)
@@ -151,7 +166,6 @@ def test_force_only_backend_is_integrated_by_reference_verlet_bitwise():
     b = run_case(REFERENCE, spec)
     for k in a:
         assert np.array_equal(a[k], b[k]), k
-    assert integrator_for(ForcesOnly()).step is not None
 
 
 def test_regenerate_reports_new_unchanged_and_changed(tmp_path):
@@ -194,7 +208,7 @@ def test_cli_conformance(tmp_path, capsys):
     assert main(["conformance", "--backend", f"{REPO / 'tests' / 'loop_backend.py'}:LoopBackend",
                  "--output", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "15 of 15 cases pass" in text and "python-loops" in text
+    assert "16 of 16 cases pass" in text and "python-loops" in text
     data = json.loads(out.read_text())
     assert data["passed"] and len(data["rows"]) > 15
     # a broken backend: exit status 1 and FAIL lines

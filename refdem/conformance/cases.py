@@ -105,7 +105,8 @@ def _moving_bed(seed, x=2.0e-4, v=0.03, speed=0.2, spin=40.0):
 
     Grain 0 (bottom corner) is at rest relative to the wall (zero tangential speed at
     the floor); grain 4 (bottom centre, on the axis) slides at 1e-9 m/s, far below the
-    friction ramp's slip speed; grains 9 and 10 overlap by only 1e-12 m (grazing).
+    friction ramp's slip speed. (Grazing contacts have their own case, which float32
+    cannot resolve.)
     """
     rng = np.random.default_rng(seed)
     rel, R, H = _lattice_bed(rng)
@@ -116,9 +117,6 @@ def _moving_bed(seed, x=2.0e-4, v=0.03, speed=0.2, spin=40.0):
     omega[0] = 0.0
     vel[4] = [v + 1e-9, 0.0, 0.0]
     omega[4] = 0.0
-    # grazing pair: move grain 10 so that its distance to grain 9 is 2r - 1e-12
-    d = rel[10] - rel[9]
-    rel[10] = rel[9] + d / np.linalg.norm(d) * (2.0 * GRAIN_RADIUS - 1e-12)
     pos = rel.copy()
     pos[:, 0] += x
     return pos, vel, omega, R, H
@@ -143,6 +141,49 @@ def _bed_case(name, description, seed=1, contacts=None, overrides=False, model="
         inputs["omega_override"] = omega + rng.normal(0.0, 10.0, omega.shape)
         inputs["v_primary_override"] = np.array([v - 0.02])
     return CaseSpec(name, kind, description, [cfg], inputs, steps)
+
+
+def _grazing_case(name, description):
+    """Hand-placed grains: a grazing pair (overlap 1e-12 m) approaching, a grazing floor
+    contact, a grain resting on the floor at zero tangential speed relative to the wall,
+    one sliding at 1e-9 m/s, a free grain (gravity only), a grain on the cavity axis
+    touching the lid, and one squeezed between the side wall and a neighbour.
+
+    float64 only: a 1e-12 m overlap is below float32's resolution at positions of 1e-2 m.
+    """
+    r = GRAIN_RADIUS
+    R, H = 0.02, 0.02
+    x, v = 1.0e-4, 0.02
+    g = 1e-12
+    rel = np.array([
+        [-0.008, 0.008, 0.0], [-0.008 + 2 * r - g, 0.008, 0.0],      # grazing pair along x
+        [0.006, r - g, 0.006],                                       # grazing the floor
+        [-0.006, r - 1e-6, 0.006],                                   # resting on the floor
+        [0.006, r - 1e-6, -0.006],                                   # sliding at 1e-9 m/s
+        [0.0, 0.010, -0.008],                                        # free: gravity only
+        [0.0, H - r + 5e-7, 0.0],                                    # on the axis, at the lid
+        [R - r + 8e-7, 0.012, 0.0], [R - 3 * r + 1.6e-6, 0.012, 0.0],  # squeezed at the wall
+    ])
+    n = len(rel)
+    vel = np.zeros((n, 3))
+    omega = np.zeros((n, 3))
+    vel[0] = [0.3 + v, 0.0, 0.05]
+    vel[1] = [-0.3 + v, 0.02, 0.0]
+    omega[0] = [0.0, 0.0, 30.0]
+    vel[2] = [v + 0.1, -0.2, 0.0]
+    vel[3] = [v, 0.0, 0.0]
+    vel[4] = [v + 1e-9, 0.0, 0.0]
+    vel[5] = [v, 0.1, 0.0]
+    vel[6] = [v, 0.01, 0.0]
+    omega[6] = [5.0, 0.0, 0.0]
+    vel[7] = [v + 0.05, 0.0, 0.0]
+    vel[8] = [v + 0.1, 0.0, 0.01]
+    pos = rel.copy()
+    pos[:, 0] += x
+    cfg = _config(n, R, H)
+    inputs = _state_arrays(pos, vel, omega, [x], [v], np.zeros(n), np.zeros(n))
+    inputs["pairs"] = _candidate_pairs(rel, inputs["group"], r)
+    return CaseSpec(name, "forces", description, [cfg], inputs, 0, extra={"float32": False})
 
 
 def _full_case(name, description, kind="forces", steps=0):
@@ -217,8 +258,12 @@ def all_cases() -> list[CaseSpec]:
     e001 = float(alpha_from_restitution(0.01, no_attraction=True))
     return [
         _bed_case("forces_bed_table1", "27-grain lattice bed, reduced model (N_U = 5), Table 1 "
-                  "contacts: pairs, floor, lid, curved side wall, a column on the axis, a grazing "
-                  "pair, sticking grains"),
+                  "contacts: pairs, floor, lid, curved side wall, a column on the axis, sticking "
+                  "grains"),
+        _grazing_case("forces_grazing_sticking_free", "grazing pair and floor contact (overlap "
+                      "1e-12 m), grains at rest and sliding at 1e-9 m/s on the floor, a free "
+                      "grain, a grain on the axis at the lid, one squeezed against the side wall "
+                      "(float64 only)"),
         _bed_case("forces_bed_predicted_velocities", "as forces_bed_table1, with vel, omega and "
                   "v_primary passed explicitly (the integrator's predicted velocities)",
                   overrides=True),

@@ -2,12 +2,18 @@
 
 Error norms (one number per case and quantity):
 
-* arrays: ``max |a - a_ref| / max(max |a_ref|, floor)``, the largest error
-  relative to the largest reference value, with a floor (below) so that an
-  all-zero reference (friction with mu = 0) still catches a spurious
-  non-zero result;
-* ``n_contacts``: difference relative to the reference count; ``inputs_unchanged``: 1 if the
-  backend modified its input arrays (it must be pure), else 0;
+* per-particle vectors (``force``, ``torque``, ``final_force``; (N, 3)):
+  ``max_i |a_i - a_ref,i| / (|a_ref,i| + floor)``, the worst particle's
+  error relative to its own force plus a floor (m g for forces): a grain
+  whose force is wrong by a fraction of m g is caught however large the
+  forces elsewhere in the bed (gravity applied twice or not at all fails);
+* other arrays: ``max |a - a_ref| / max(max |a_ref|, floor)``, the largest
+  error relative to the largest reference value, with a floor (below) so
+  that an all-zero reference (friction with mu = 0) still catches a
+  spurious non-zero result;
+* ``n_contacts``: difference relative to the reference count;
+  ``inputs_modified``: 1 if the backend wrote into its inputs (state,
+  pairs, velocity overrides or scene arrays; it must be pure), else 0;
 * ``t``: absolute difference in s.
 
 Tolerances are stated per quantity in :data:`TOLERANCES`, with a float64
@@ -16,13 +22,12 @@ reference only by the order of its floating-point sums: measured errors
 are 1e-16 - 1e-13) and a float32 column for backends that compute in
 single precision. The float32 values follow from the geometry: an overlap
 of ~1e-6 m is the difference of positions of ~1e-2 m, so float32
-(eps = 6e-8) loses ~1e-3 of it, and a Hertz force delta^(3/2) ~1.5e-3.
-The grazing contacts set the force column at 5e-2: the Tsuji damping
-force c delta^(1/4) d(delta)/dt has an infinite slope at delta = 0, so a
-position round-off of 1e-9 m turns a 1e-12 m overlap into a damping force
-of ~2 % of the largest force in the bed (measured with the state rounded
-to float32: 1.7e-2), and it makes grazing contacts appear or vanish
-(n_contacts may differ by 2 %).
+(eps = 6e-8) loses ~1e-3 of it, and a Hertz force delta^(3/2) ~1.5e-3
+(measured with the reference fed a state rounded to float32: 1.4e-3 for
+the force, per particle; see docs/backends.md), so the float32 column is
+1e-2 for every force-like quantity. Grazing contacts (overlap 1e-12 m) are below float32's
+resolution: their case is float64 only and is skipped in the float32
+column.
 """
 
 from __future__ import annotations
@@ -46,18 +51,18 @@ PRECISIONS = ("float64", "float32")
 #: quantity -> (float64 tolerance, float32 tolerance, floor of the normalisation, unit of the floor)
 #: The floors are in units of the case's force scale F0 = m g (N), r (m), 1 m/s.
 TOLERANCES = {
-    # forces cases
-    "force": (1e-10, 5e-2, "F0"),
-    "torque": (1e-10, 5e-2, "F0 r"),
-    "primary_force": (1e-10, 5e-2, "F0"),
-    "power_damping_pp": (1e-9, 5e-2, "F0 * 1 m/s"),
-    "power_damping_pw": (1e-9, 5e-2, "F0 * 1 m/s"),
-    "power_friction_pp": (1e-9, 5e-2, "F0 * 1 m/s"),
-    "power_friction_pw": (1e-9, 5e-2, "F0 * 1 m/s"),
-    "contact_energy": (1e-9, 2e-2, "F0 r"),
+    # forces cases (force, torque: per particle; see the module docstring)
+    "force": (1e-10, 1e-2, "F0"),
+    "torque": (1e-10, 1e-2, "F0 r"),
+    "primary_force": (1e-10, 1e-2, "F0"),
+    "power_damping_pp": (1e-9, 1e-2, "F0 * 1 m/s"),
+    "power_damping_pw": (1e-9, 1e-2, "F0 * 1 m/s"),
+    "power_friction_pp": (1e-9, 1e-2, "F0 * 1 m/s"),
+    "power_friction_pw": (1e-9, 1e-2, "F0 * 1 m/s"),
+    "contact_energy": (1e-9, 1e-2, "F0 r"),
     "max_overlap": (1e-9, 1e-2, "1e-6"),
-    "n_contacts": (0, 2e-2, "1"),
-    "inputs_unchanged": (0, 0, "-"),
+    "n_contacts": (0, 0, "1"),
+    "inputs_modified": (0, 0, "-"),
     # step cases: the state after the steps, and the forces there
     "pos": (1e-12, 1e-5, "r"),
     "vel": (1e-9, 1e-3, "1 m/s"),
@@ -65,22 +70,29 @@ TOLERANCES = {
     "x": (1e-12, 1e-5, "r"),
     "v": (1e-9, 1e-3, "1 m/s"),
     "t": (1e-15, 1e-9, "s"),
-    "final_force": (1e-9, 5e-2, "F0"),
-    "final_primary_force": (1e-9, 5e-2, "F0"),
+    "final_force": (1e-9, 1e-2, "F0"),
+    "final_primary_force": (1e-9, 1e-2, "F0"),
     # impact cases
     "restitution": (1e-9, 1e-3, "1"),
     "contact_time": (1e-9, 1e-3, "t_ref"),
     "peak_overlap": (1e-9, 1e-3, "delta_ref"),
 }
 #: Trajectories amplify round-off (each contact is a stiff oscillator); over 100-200 steps
-#: the float64 tolerances of the state are 1000 x those of a single step.
+#: the float64 tolerances of the state are 1000 x those of a single step, the float32 ones
+#: 10 x (TRAJECTORY_FACTOR_FLOAT32). Measured with the state rounded to float32 each
+#: force evaluation: the errors grow from one step to 100-200 steps by x30 in vel and
+#: x800 in pos, from single-step errors (vel 3.5e-7, pos 2.4e-11 r) far below the
+#: single-step tolerances, so x10 leaves margin (docs/backends.md).
 TRAJECTORY_FACTOR = 1000.0
+TRAJECTORY_FACTOR_FLOAT32 = 10.0
 TRAJECTORY_MIN_STEPS = 10
 
 _FORCE_FIELDS = ("force", "torque", "primary_force", "power_damping_pp", "power_damping_pw",
                  "power_friction_pp", "power_friction_pw", "contact_energy", "max_overlap",
                  "n_contacts")
 _STATE_FIELDS = ("pos", "vel", "omega", "x", "v", "t")
+#: Quantities compared particle by particle (see the module docstring).
+PER_PARTICLE = ("force", "torque", "final_force")
 
 
 @dataclass
@@ -94,6 +106,7 @@ class Row:
     tol32: float
     passed: bool
     note: str = ""
+    skipped: bool = False
 
 
 # ---------------------------------------------------------------- building blocks
@@ -116,19 +129,25 @@ def _neighbors(scene):
     return VerletList(2.0 * r, 0.1 * 2.0 * r, 2.0 * float(np.max(scene.cavity_radius)) + 10.0 * r)
 
 
+def _arrays_of(obj):
+    """The ndarray fields of a State or Scene (to check that a backend leaves them alone)."""
+    return {k: v for k, v in vars(obj).items() if isinstance(v, np.ndarray)}
+
+
 def _run_forces(backend, case_inputs, scene):
     state = _state(case_inputs)
-    before = {k: np.array(getattr(state, k), copy=True) for k in ("pos", "vel", "omega", "x", "v")}
     pairs = case_inputs["pairs"].copy()
     kw = {}
     if "vel_override" in case_inputs:
         kw = dict(vel=case_inputs["vel_override"].copy(), omega=case_inputs["omega_override"].copy(),
                   v_primary=case_inputs["v_primary_override"].copy())
+    inputs = {**{f"state.{k}": v for k, v in _arrays_of(state).items()},
+              **{f"scene.{k}": v for k, v in _arrays_of(scene).items()}, "pairs": pairs, **kw}
+    before = {k: np.array(v, copy=True) for k, v in inputs.items()}
     f = backend.compute_forces(state, scene, pairs, **kw)
     out = {k: np.asarray(getattr(f, k), float) for k in _FORCE_FIELDS}
-    changed = any(not np.array_equal(before[k], getattr(state, k)) for k in before)
-    changed |= not np.array_equal(pairs, case_inputs["pairs"])
-    out["inputs_unchanged"] = np.array(1.0 if changed else 0.0)
+    modified = any(not np.array_equal(before[k], inputs[k]) for k in before)
+    out["inputs_modified"] = np.array(1.0 if modified else 0.0)
     return out
 
 
@@ -209,11 +228,15 @@ def error_norm(quantity, value, reference, scene) -> float:
         return float("inf")
     if not np.all(np.isfinite(value)):
         return float("inf")
-    diff = float(np.max(np.abs(value - reference), initial=0.0))
     floor_name = TOLERANCES[quantity][2]
+    floor = _scales(scene)[floor_name]
+    if quantity in PER_PARTICLE and reference.ndim == 2:
+        # each particle against its own vector plus the floor (see the module docstring)
+        err = np.linalg.norm(value - reference, axis=1) / (np.linalg.norm(reference, axis=1) + floor)
+        return float(np.max(err, initial=0.0))
+    diff = float(np.max(np.abs(value - reference), initial=0.0))
     if floor_name in ("-", "s"):
         return diff
-    floor = _scales(scene)[floor_name]
     scale = max(float(np.max(np.abs(reference), initial=0.0)), floor)
     return diff / scale if scale > 0 else diff
 
@@ -223,7 +246,7 @@ def tolerance(quantity, precision, kind, steps):
     tol = t32 if precision == "float32" else t64
     if kind == "step" and steps >= TRAJECTORY_MIN_STEPS and quantity in TOLERANCES and \
             quantity not in ("t",):
-        tol = tol * (TRAJECTORY_FACTOR if precision == "float64" else 10.0)
+        tol = tol * (TRAJECTORY_FACTOR if precision == "float64" else TRAJECTORY_FACTOR_FLOAT32)
     return tol
 
 
@@ -280,6 +303,11 @@ def check(backend=REFERENCE, precision=None, cases=None, directory=None, progres
     rows = []
     for spec, refs in golden:
         t0 = time.perf_counter()
+        if precision == "float32" and spec.extra.get("float32", True) is False:
+            rows.append(Row(spec.name, "(float64 only)", float("nan"), float("nan"), float("nan"),
+                            True, "not run in float32: its overlaps are below float32's "
+                            "resolution", skipped=True))
+            continue
         scene = scene_from_configs(spec.configs, spec.dt)
         try:
             got = run_case(backend, spec)
@@ -323,10 +351,13 @@ def report(rows, backend=None, precision="float64", verbose=False) -> str:
             shown = [r for r in rs if not r.passed] or [max(rs, key=margin)]
         for r in shown:
             lines.append(f"{case:40s} {r.quantity:22s} {r.error:10.2e} {r.tol64:9.1e} {r.tol32:9.1e}  "
-                         f"{'pass' if r.passed else 'FAIL'}" + (f"  {r.note}" if r.note else ""))
+                         f"{'skip' if r.skipped else 'pass' if r.passed else 'FAIL'}"
+                         + (f"  {r.note}" if r.note else ""))
     n_fail = len({r.case for r in rows if not r.passed})
+    n_skip = len({r.case for r in rows if r.skipped})
     lines.append("-" * len(head))
-    lines.append(f"{len(by_case) - n_fail} of {len(by_case)} cases pass"
+    lines.append(f"{len(by_case) - n_fail - n_skip} of {len(by_case) - n_skip} cases pass"
+                 + (f", {n_skip} not run in this precision" if n_skip else "")
                  + ("" if verbose else " (worst quantity of each case shown; --verbose for all)"))
     return "\n".join(lines)
 
