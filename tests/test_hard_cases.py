@@ -69,13 +69,14 @@ def drop(cfg, v, y0=None, steps=None, vx=0.0, record=None):
 
 @pytest.mark.parametrize("no_attraction", [False, True])
 def test_binary_impact_at_the_largest_accepted_step_stays_accurate(no_attraction):
-    """dt = t_c/10 (the largest binary_impact accepts): |e - e_exact| < 0.012 for
-    alpha up to 1.85 (e = 0.01 with attraction allowed)."""
+    """dt = t_c/10 (the largest binary_impact accepts): |e - e_exact| < 0.01 for
+    alpha up to 1.85 (e = 0.01 with attraction allowed), as refdem.impact.MAX_DT_FRACTION
+    promises (measured worst 0.0094, at alpha = 1 with attraction: docs/hard_cases.md)."""
     alpha = np.array([0.0, 0.077, 0.3, 1.0, 1.5, 1.85])
     tc = contact_time(M, K_PW, 1.0)
     res = binary_impact(K_PW, M, alpha, 1.0, dt=0.1 * tc, no_attraction=no_attraction)
     err = np.abs(res.restitution - restitution_from_alpha(alpha, no_attraction))
-    assert np.max(err) < 0.012
+    assert np.max(err) < 0.01
     assert np.all(np.isfinite(res.max_overlap))
 
 
@@ -104,7 +105,9 @@ def test_damper_beyond_the_stability_limit_stops_with_a_clear_error(mult):
     SimulationError that names the time step, never a NaN result or a scipy error."""
     base = small_config(per_cavity=30, amplitude=0.003, frequency=10.0, duration=0.1)
     cfg = base.replace(**{"numerics.dt": mult * base.time_step()})
-    with pytest.raises(SimulationError, match=r"time step|dt"):
+    with pytest.raises(SimulationError, match=r"not finite or beyond half the group spacing .*"
+                       r"the time step is probably beyond the stability limit of the stiffest "
+                       r"contact \(about t_c/2; .*\): reduce it"):
         simulate(cfg, progress=False, cache=False)
 
 
@@ -494,10 +497,12 @@ def test_grain_squeezed_between_side_wall_and_a_fast_grain():
         record=lambda s, f: (f.max_overlap, total_energy(s, scene, f)[0]))
     ov = max(o[0] for o in out)
     E = np.array([o[1] for o in out])
+    E_in = 0.5 * M * np.sum(np.square(vel))          # B's kinetic energy before the impact
     assert np.all(np.isfinite(state.pos))
     assert ov < 0.05
     assert state.vel[1, 0] < 0
-    assert np.max(np.diff(E)) <= 1e-9 * E[0] and E[-1] < 0.5 * M
+    assert E[0] <= E_in * (1 + 1e-9)
+    assert np.max(np.diff(E)) <= 1e-9 * E[0] and E[-1] < E_in
     rel = state.relative_positions()
     assert np.all(geometry.inside_cavity(rel, 0.0, 0.0, Rc, cfg.cavities.height))
 
