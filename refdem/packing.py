@@ -155,7 +155,10 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None):
     state = State(0.0, pos, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(1), np.zeros(1),
                   np.zeros(n, np.int64), np.zeros(n, np.int64))
     from .integrate import INTEGRATORS
-    integ = INTEGRATORS[config.numerics.integrator]
+    # always velocity Verlet: the settled bed is preparation, the same whatever integrator
+    # then shakes it (so integrators are compared from one bed, and the cache key, which
+    # does not name the integrator, is right)
+    integ = INTEGRATORS["velocity_verlet"]
     nl = VerletList(2 * r, config.numerics.skin * 2 * r, 4 * R + 10 * r)
     forces = integ.init(state, scene, nl)
     steps_per_check = max(1, int(round(SETTLE_CHECK_EVERY / scene.dt)))

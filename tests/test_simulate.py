@@ -302,3 +302,12 @@ def test_on_axis_and_coincident_particles_give_finite_forces():
     # the coincident pair pushes apart along the fallback normal, equal and opposite
     np.testing.assert_allclose(f.force[0] + f.force[1], 2 * np.array([0, -scene.m * scene.gravity, 0]),
                                atol=1e-12)
+
+
+def test_settled_bed_does_not_depend_on_the_integrator():
+    # the packing cache key does not name the integrator, so settling must not use it
+    from refdem.packing import settled_packing
+    cfg = small_config(per_cavity=6)
+    a = settled_packing(cfg, cache=False)
+    b = settled_packing(cfg.replace(**{"numerics.integrator": "symplectic_euler"}), cache=False)
+    np.testing.assert_array_equal(a, b)
