@@ -298,6 +298,24 @@ def _guard(state, scene, ledger, step, configs):
             f"dt = {scene.dt:.4g} s is too large: halve it")
 
 
+def _check_initial(state, scene):
+    """ValueError unless a given initial State fits the scene (groups, systems, trajectory)."""
+    n_groups = scene.n_groups
+    if len(state.group) and (state.group.min() < 0 or state.group.max() >= n_groups):
+        raise ValueError(f"initial: group indices must be in [0, {n_groups - 1}] for this scene; "
+                         f"got [{state.group.min()}, {state.group.max()}]")
+    if not np.array_equal(scene.group_system[state.group], state.system):
+        raise ValueError("initial: a particle's system differs from the system of its group "
+                         "(scene.group_system)")
+    if scene.prescribed:
+        u, du = scene.support(state.t)
+        if not (np.allclose(state.x, u, rtol=0, atol=1e-12) and
+                np.allclose(state.v, du, rtol=0, atol=1e-9)):
+            raise ValueError(f"initial: in the prescribed model the cavities must be on their "
+                             f"trajectory at t = {state.t:g} s: x = {u.tolist()}, v = {du.tolist()}; "
+                             f"got x = {state.x.tolist()}, v = {state.v.tolist()}")
+
+
 def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, checkpoint=None,
                    checkpoint_every=60.0, label="", initial=None) -> list[SimulationResult]:
     """Run several configurations sharing a scene in one set of arrays.
@@ -308,7 +326,11 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     ``checkpoint_every`` seconds of wall time (used to save partial runs);
     initial: optional :class:`State` to start from instead of
     :func:`initial_state` (the same particles, systems and groups, e.g. one
-    packing settled once and shaken at several time steps or integrators).
+    packing settled once and shaken at several time steps or integrators),
+    taken as it is: positions in the inertial frame and, in the prescribed
+    model, the cavity already on its trajectory (x = u(t), v = du/dt at the
+    state's t; a ValueError otherwise). Only a fresh settled bed is moved
+    onto the trajectory here.
     Returns one :class:`SimulationResult` per configuration.
     """
     configs = list(configs)
@@ -326,13 +348,15 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
             raise ValueError(f"initial has {state.n_systems} systems but {len(configs)} configs "
                              "were given")
     scene = scene_from_configs(configs, dt)
+    if initial is not None:
+        _check_initial(state, scene)
     integ = INTEGRATORS[num.integrator]
     r = scene.r
     spacing = 2.0 * float(np.max(scene.cavity_radius)) + 10.0 * r
     nl = VerletList(2.0 * r, num.skin * 2.0 * r, spacing)
     # shaking starts from the settled bed at rest; the primary system starts at rest at
     # x = 0; in the prescribed model the cavity starts on its trajectory, x = u(0), v = du/dt(0)
-    if scene.prescribed:
+    if scene.prescribed and initial is None:
         u0, du0 = scene.support(0.0)
         shift = np.zeros_like(state.pos)
         shift[:, 0] = u0[state.system]

@@ -311,3 +311,23 @@ def test_settled_bed_does_not_depend_on_the_integrator():
     a = settled_packing(cfg, cache=False)
     b = settled_packing(cfg.replace(**{"numerics.integrator": "symplectic_euler"}), cache=False)
     np.testing.assert_array_equal(a, b)
+
+
+def test_initial_state_is_taken_as_given_and_checked():
+    from refdem.simulate import initial_state
+    cfg = small_config(per_cavity=6, duration=0.004, model="prescribed")
+    dt = cfg.time_step()
+    fresh = simulate(cfg, progress=False)
+    # the bed moved onto the trajectory by simulate is a valid initial state: same run
+    bed = initial_state([cfg], dt)
+    u0 = cfg.excitation.amplitude      # cos phase: u(0) = a, du/dt(0) = 0
+    on_track = bed.replace(x=np.array([u0]), pos=bed.pos + np.array([u0, 0.0, 0.0]))
+    again = simulate(cfg, progress=False, initial=on_track)
+    # x = u(t) in this model; the grains' force on the cavity tells the beds apart
+    assert np.any(fresh.primary_force != 0.0)
+    np.testing.assert_array_equal(again.primary_force, fresh.primary_force)
+    # a bed not on the trajectory is refused, not shifted a second time
+    with pytest.raises(ValueError, match="on their trajectory"):
+        simulate(cfg, progress=False, initial=bed)
+    with pytest.raises(ValueError, match="group indices"):
+        simulate(cfg, progress=False, initial=on_track.replace(group=on_track.group + 1))
