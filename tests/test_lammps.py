@@ -24,13 +24,21 @@ from refdem.impact import binary_impact
 from refdem.presets import saeki2005, table1_contact_model
 
 LAMMPS = L.find_lammps()
-needs_lammps = pytest.mark.skipif(LAMMPS is None, reason="no LAMMPS executable (lmp, lmp_serial, "
-                                  "lmp_mpi or $REFDEM_LAMMPS) installed: apt-get install lammps")
+#: the LAMMPS tests need an executable with the GRANULAR package (pair_style granular,
+#: fix wall/gran/region granular, fix nve/sphere), as refdem.lammps.lammps_info reports it
+LAMMPS_GRANULAR = LAMMPS is not None and L.lammps_info(LAMMPS)["granular"]
+needs_lammps = pytest.mark.skipif(
+    not LAMMPS_GRANULAR,
+    reason="no LAMMPS executable (lmp, lmp_serial, lmp_mpi or $REFDEM_LAMMPS) with the GRANULAR "
+           "package installed: apt-get install lammps" if LAMMPS is None else
+           f"{LAMMPS} has no GRANULAR package (pair_style granular, fix wall/gran/region)")
 
 #: LAMMPS vs refdem binary impacts: absolute tolerance on e, relative on t_c and peak overlap.
-#: Measured: 8e-5 in e (LAMMPS damps at the half-step velocity), 9e-5 and 1.4e-4 relative.
-E_TOL = 1e-3
-REL_TOL = 1e-3
+#: Measured (LAMMPS 29 Sep 2021, 500 steps per contact): 8.3e-5 in e (LAMMPS damps at the
+#: half-step velocity), 8.6e-5 in t_c and 1.4e-4 in the peak overlap (2.0e-4 in the particle-
+#: mass/no-attraction case). 3e-4 sees a 0.25 % error in K (t_c and overlap ~ K^(-2/5): 1e-3).
+E_TOL = 3e-4
+REL_TOL = 3e-4
 
 
 def scene_config(**kw):
@@ -212,6 +220,11 @@ def test_lammps_impact_particle_mass_convention_no_attraction(kind, tmp_path):
     got = L.lammps_impact(mp, kind, 0.5, tmp_path)
     ref = binary_impact(c.K, c.m_eff, c.alpha_lammps, 0.5, no_attraction=True)
     assert got.restitution == pytest.approx(ref.restitution, abs=E_TOL)
+    assert got.max_overlap == pytest.approx(ref.max_overlap, rel=REL_TOL)
+    # the contact time is not compared here: with no_attraction binary_impact ends the contact
+    # when the force reaches 0, impact_from_thermo when the overlap does (the force-free drift
+    # out of the last overlap adds 4-6 %); it is only checked to be the longer of the two
+    assert got.contact_time > ref.contact_time
 
 
 @needs_lammps
