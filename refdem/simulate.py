@@ -250,14 +250,15 @@ def _overlap_error(state, scene, forces, step):
     # the step the run's own rule (DamperConfig.time_step) gives at that speed, so that
     # following the advice (numerics.impact_speed >= v_est) does satisfy dt <= dt_fix
     k_wall = max(scene.k_flat, float(np.max(scene.k_side)))
-    dt_fix = min(time_step(0.5 * m, scene.k_pp, v_est), time_step(m, k_wall, v_est))
+    spc = scene.steps_per_contact
+    dt_fix = min(time_step(0.5 * m, scene.k_pp, v_est, spc), time_step(m, k_wall, v_est, spc))
     head = (f"overlap reached {100 * forces.max_overlap:.2f} % of the particle radius (limit "
             f"{100 * MAX_OVERLAP:g} %) at t = {state.t:.6g} s (step {step})")
     if scene.dt > 1.05 * dt_fix:
         return SimulationError(
             f"{head}: an impact at about {v_est:.3g} m/s is not resolved by dt = {scene.dt:.4g} s; "
-            f"use dt <= {dt_fix:.3g} s (numerics.impact_speed >= {v_est:.3g} with 50 steps per "
-            "contact)")
+            f"use dt <= {dt_fix:.3g} s (numerics.impact_speed >= {v_est:.3g} with {spc:g} steps "
+            "per contact)")
     return SimulationError(
         f"{head}: dt = {scene.dt:.4g} s already resolves impacts at {v_est:.3g} m/s, so the "
         f"overlap is physical: impacts this fast on K = {K:.3g} N/m^1.5 overlap more than the "

@@ -117,6 +117,7 @@ class Scene:
     prescribed: bool
     dt: float
     gravity: float
+    steps_per_contact: float = 50.0   # the time-step rule's (Numerics.steps_per_contact), for messages
 
     # Per contact type: 0 particle pair, 1 floor or lid, 2 + g side wall of group g.
     @property
@@ -261,4 +262,5 @@ def scene_from_configs(configs, dt: float) -> Scene:
         multiplier=arr(lambda c: c.cavities.count if model == "reduced" else 1),
         prescribed=(model == "prescribed"),
         dt=float(dt), gravity=first.numerics.gravity,
+        steps_per_contact=first.numerics.steps_per_contact,
     )

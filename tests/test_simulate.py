@@ -331,3 +331,28 @@ def test_initial_state_is_taken_as_given_and_checked():
         simulate(cfg, progress=False, initial=bed)
     with pytest.raises(ValueError, match="group indices"):
         simulate(cfg, progress=False, initial=on_track.replace(group=on_track.group + 1))
+
+
+def test_overlap_guard_advice_uses_the_runs_steps_per_contact():
+    # following the advice (impact_speed >= v with the run's own steps per contact) must give
+    # a dt below the one the message asks for
+    import re
+    from refdem.simulate import check_overlap
+    from refdem.state import scene_from_configs
+    cfg = small_config(per_cavity=1, gravity=0.0, model="prescribed", amplitude=0.0,
+                       steps_per_contact=8.0)
+    scene = scene_from_configs([cfg], cfg.time_step())
+    steps = []
+
+    def guard(state, forces):
+        steps.append(0)
+        check_overlap(state, scene, forces, len(steps))
+    with pytest.raises(SimulationError) as info:
+        manual_run(cfg, np.array([[0.0, 0.0035, 0.0]]), [[0.0, -3.0, 0.0]], steps=2000,
+                   record=guard)
+    msg = str(info.value)
+    m = re.search(r"use dt <= ([0-9.e+-]+) s \(numerics.impact_speed >= ([0-9.e+-]+) with 8 steps", msg)
+    assert m, msg
+    dt_fix, v = float(m.group(1)), float(m.group(2))
+    followed = cfg.replace(**{"numerics.impact_speed": v})
+    assert followed.time_step() <= dt_fix * 1.01
