@@ -324,7 +324,11 @@ class Numerics:
         cavity with its own packing, Eq. 2) or "prescribed" (the cavity
         follows x = a cos(wt) exactly).
     integrator: "velocity_verlet" (default), "symplectic_euler", "gear" or
-        "rk4" (refdem.integrate; docs/performance.md compares them).
+        "rk4" (refdem.integrate; docs/performance.md compares them). With
+        "gear" the energy ledger reads the forces at Gear's predicted state
+        (its only evaluation), so its residual is large (5 % at 50 steps
+        per contact) and the 5 % energy guard may stop the run: use it to
+        study the integrator, not for validation runs.
     seed: random seed of the filling (int >= 0).
     gravity: g (m/s^2, >= 0), acting along -y.
     skin: Verlet-list skin as a fraction of the particle diameter (> 0).
