@@ -48,6 +48,7 @@ from .analysis import steady_rms
 from .params import DamperConfig
 from .errors import SimulationError
 from .simulate import SimulationResult, simulate_batch
+from ._validate import check_int, check_range
 from .state import BATCH_FIELDS
 
 #: Short names accepted by sweep() for the fields most often swept.
@@ -273,6 +274,9 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
     (with an executor: every ``progress_every`` seconds, each running
     batch's progress, read from the files its worker writes in DIR/points).
     """
+    check_int("sweep max_batch", max_batch, 1)
+    check_int("sweep n_blocks", n_blocks, 2)
+    check_range("sweep progress_every", progress_every, 0.0, lo_open=True, unit="s")
     points = expand(config, frequencies, **overrides)
     changes = [p[0] for p in points]
     configs = [p[1] for p in points]

@@ -193,3 +193,11 @@ def test_bed_activity_of_a_resting_bed(base):
     assert act["grains"] == 10
     assert 0.0 < act["floor_fraction"] <= 1.0
     assert act["speed"] < 1e-3 and act["speed_top"] < 1e-3
+
+
+@pytest.mark.parametrize("kw, name", [(dict(progress_every=0.0), "progress_every"),
+                                      (dict(max_batch=0), "max_batch"),
+                                      (dict(n_blocks=1), "n_blocks")])
+def test_sweep_refuses_bad_settings_before_running(base, kw, name):
+    with pytest.raises(ValueError, match=f"sweep {name} = "):
+        sweep(base, frequencies=FREQS, progress=False, **kw)
