@@ -124,6 +124,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._validate import check_choice, check_int, check_range
 from .contact.damping import LAMMPS_TSUJI_COEFFS, lammps_tsuji_alpha
 from .contact.laws import FRICTION_RAMP_FACTOR, ROLLING_SPHERE_MASS_FACTOR
 from .contact.timestep import max_overlap_elastic
@@ -146,7 +147,10 @@ def hertz_kn(K, r_eff):
     """LAMMPS ``hertz`` k_n (Pa) giving the Hertz constant K (N/m^1.5): k_n = K / sqrt(R_eff).
 
     LAMMPS: f = k_n sqrt(R_eff delta) delta; refdem: f = K delta^(3/2). R_eff in m.
+    Raises ValueError unless K > 0 and r_eff > 0.
     """
+    K = check_range("K", K, 0.0, lo_open=True, unit="N/m^1.5")
+    r_eff = check_range("r_eff", r_eff, 0.0, lo_open=True, unit="m")
     return np.asarray(K, float) / np.sqrt(np.asarray(r_eff, float))
 
 
@@ -161,7 +165,10 @@ def lammps_side_reff(r, R):
     RegCylinder::surface_interior gives the curved face a contact radius of
     -2R, and FixWallGran takes R_eff = r rwall/(r + rwall), so
     R_eff = 2 r R/(2R - r) (> r: a concave wall is softer-curved than a flat one).
+    Raises ValueError unless r > 0 and R > r/2 (else R_eff is infinite or negative).
     """
+    r = check_range("r", r, 0.0, lo_open=True, unit="m")
+    R = check_range("R", R, 0.5 * r, lo_open=True, unit="m")
     return 2.0 * r * R / (2.0 * R - r)
 
 
@@ -213,9 +220,10 @@ def tangential_x_gamma(alpha_l, m_eff, K, dt, mu, delta_ref, slip_speed=None,
     """
     if mu == 0.0:
         return 0.0
-    if alpha_l <= 0.0:
-        raise ValueError("friction with alpha = 0 cannot be exported: LAMMPS scales its "
-                         "tangential damping with the normal damping coefficient")
+    if not alpha_l > 0.0:
+        raise ValueError(f"alpha = {alpha_l!r} is out of range: must be > 0 for friction "
+                         f"(mu = {mu!r}) to be exported: LAMMPS scales its tangential damping "
+                         "with the normal damping coefficient")
     if slip_speed is None:
         c_t = ROLLING_SPHERE_MASS_FACTOR * m_eff / (ramp_factor * dt)
     else:
@@ -552,6 +560,7 @@ def export(configs, directory, state=None, *, steps: int = 0, side_wall: str = "
     once, cached). Returns {"input": path, "data": path, "mapping": path,
     "mapping_dict": the LammpsMapping as a dict}.
     """
+    steps = check_int("steps", steps, lo=0)
     configs = list(configs)
     for c in configs:
         check_exportable(c)
@@ -590,6 +599,10 @@ def impact_script(mp: LammpsMapping, kind: str, speed: float, dt: float, n_steps
     """
     if kind not in IMPACT_KINDS:
         raise ValueError(f"kind = {kind!r} is not allowed: must be one of {IMPACT_KINDS}")
+    check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
+    check_range("dt", dt, 0.0, lo_open=True, unit="s")
+    n_steps = check_int("n_steps", n_steps, lo=1)
+    check_range("gap", gap, 0.0, lo_open=True, unit="m")
     r, d = mp.radius, mp.diameter
     R, H = mp.cavity_radius, mp.height
     m = 2.0 * d
@@ -776,9 +789,13 @@ def lammps_impact(mp: LammpsMapping, kind: str, speed: float, workdir,
     """Run one binary impact in LAMMPS (:func:`impact_script`) and analyse it.
 
     dt = t_c/steps_per_contact (t_c of refdem.contact.contact_time for the
-    contact's m_eff and LAMMPS's K), 3 t_c simulated.
+    contact's m_eff and LAMMPS's K), 3 t_c simulated. steps_per_contact must
+    be >= 10, the resolution refdem.impact.binary_impact accepts.
     """
     from .contact.timestep import contact_time
+    check_choice("kind", kind, set(IMPACT_KINDS))
+    speed = check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
+    steps_per_contact = check_range("steps_per_contact", steps_per_contact, 10.0)
     c = {"pair": mp.particle_particle, "floor": mp.floor_lid, "side": mp.side}[kind]
     t_c = contact_time(c.m_eff, c.K_lammps, speed)
     dt = t_c / steps_per_contact

@@ -287,3 +287,28 @@ def test_bench_lammps_quick(tmp_path, monkeypatch, capsys):
         assert p["lammps"]["t_s"] == pytest.approx(p["refdem"]["t_s"], rel=1e-6)
         assert 0.5 < p["lammps"]["kinetic_energy_J"] / p["refdem"]["kinetic_energy_J"] < 2.0
     assert "aim" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("call, name", [
+    (lambda: L.hertz_kn(-1.0e7, 0.0015), "K"),
+    (lambda: L.hertz_kn(1.0e7, 0.0), "r_eff"),
+    (lambda: L.lammps_side_reff(0.003, 0.0015), "R"),      # R = r/2: R_eff infinite
+    (lambda: L.lammps_side_reff(0.003, 0.001), "R"),       # R < r/2: R_eff negative
+    (lambda: L.lammps_side_reff(-0.003, 0.03), "r"),
+    (lambda: L.tangential_x_gamma(0.0, 1e-4, 1e7, 1e-6, 0.52, 1e-6), "alpha"),
+    (lambda: L.impact_script(L.mapping(scene_config()), "floor", 0.0, 1e-7, 100), "speed"),
+    (lambda: L.impact_script(L.mapping(scene_config()), "floor", 1.0, -1e-7, 100), "dt"),
+    (lambda: L.impact_script(L.mapping(scene_config()), "floor", 1.0, 1e-7, 0), "n_steps"),
+    (lambda: L.lammps_impact(L.mapping(scene_config()), "floor", 1.0, "unused",
+                             steps_per_contact=0), "steps_per_contact"),
+    (lambda: L.lammps_impact(L.mapping(scene_config()), "floor", -1.0, "unused"), "speed"),
+    (lambda: L.export([scene_config()], "unused", state=object(), steps=-1), "steps"),
+])
+def test_bad_input_raises_value_error_naming_the_parameter(call, name):
+    with pytest.raises(ValueError, match=rf"^{name} = \S+ is (out of range|not allowed)"):
+        call()
+
+
+def test_tangential_x_gamma_message_quotes_alpha():
+    with pytest.raises(ValueError, match=r"alpha = 0\.0 is out of range: must be > 0 .*mu = 0\.52"):
+        L.tangential_x_gamma(0.0, 1e-4, 1e7, 1e-6, 0.52, 1e-6)
