@@ -129,7 +129,11 @@ def load_backend(spec: str):
         loader = importlib.util.spec_from_file_location(path.stem, path)
         module = importlib.util.module_from_spec(loader)
         sys.modules[path.stem] = module
-        loader.loader.exec_module(module)
+        try:
+            loader.loader.exec_module(module)
+        except BaseException:
+            del sys.modules[path.stem]   # no half-imported module left behind
+            raise
     else:
         if os.getcwd() not in sys.path and "" not in sys.path:
             sys.path.append(os.getcwd())   # a console script does not search the current directory

@@ -72,6 +72,13 @@ class VerletList:
         self._ref = None
         self.builds = 0
 
+    @classmethod
+    def for_scene(cls, scene, skin_fraction: float) -> "VerletList":
+        """The list of a run: cutoff 2r, skin = skin_fraction x 2r (Numerics.skin), groups
+        spaced by 2 max(R) + 10 r along z (wider than any cavity plus cutoff and skin)."""
+        r = scene.r
+        return cls(2.0 * r, skin_fraction * 2.0 * r, 2.0 * float(np.max(scene.cavity_radius)) + 10.0 * r)
+
     def build(self, rel_pos, group):
         """Rebuild from positions relative to each cavity axis, (n, 3), and group (n,).
 

@@ -353,8 +353,7 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
         _check_initial(state, scene)
     integ = INTEGRATORS[num.integrator]
     r = scene.r
-    spacing = 2.0 * float(np.max(scene.cavity_radius)) + 10.0 * r
-    nl = VerletList(2.0 * r, num.skin * 2.0 * r, spacing)
+    nl = VerletList.for_scene(scene, num.skin)
     # shaking starts from the settled bed at rest; the primary system starts at rest at
     # x = 0; in the prescribed model the cavity starts on its trajectory, x = u(0), v = du/dt(0)
     if scene.prescribed and initial is None:

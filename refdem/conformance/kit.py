@@ -125,8 +125,7 @@ def _scales(scene):
 
 
 def _neighbors(scene):
-    r = scene.r
-    return VerletList(2.0 * r, 0.1 * 2.0 * r, 2.0 * float(np.max(scene.cavity_radius)) + 10.0 * r)
+    return VerletList.for_scene(scene, 0.1)
 
 
 def _arrays_of(obj):
