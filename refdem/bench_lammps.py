@@ -406,6 +406,55 @@ def report(result: dict) -> str:
     return "\n".join(out)
 
 
+def friction_reference_check(ms=22, log=print) -> list[dict]:
+    """Kinetic energy of LAMMPS against refdem on the q32 scene, per friction reference.
+
+    The q32 scene (32 grains, R = 15 mm, 10 steps per contact, prescribed,
+    from the settled bed at rest) run ``ms`` ms by both codes, with the
+    friction regularisation matched at the impact overlap
+    (``friction_reference="impact"``), at one grain's weight (the default),
+    and without friction (mu = 0). Returns, per variant, LAMMPS/refdem - 1 of
+    the kinetic energy every millisecond; ``log`` prints one line each.
+    The numbers of refdem/lammps.py's docstring and docs/performance.md
+    (needs LAMMPS with GRANULAR; about a minute).
+    """
+    from .lammps import (data_file, input_script, mapping, prescribed_initial_state,
+                         run_lammps, thermo_rows)
+    from .presets import saeki2005, table1_contact_model
+    ms = int(ms)
+    if ms < 3:
+        raise ValueError(f"ms = {ms!r} is out of range: must be an integer >= 3")
+    out = []
+    for ref, mu in (("impact", None), ("weight", None), ("weight", 0.0)):
+        cm = table1_contact_model()
+        if mu is not None:
+            pp, pw = cm.particle_particle, cm.particle_wall
+            cm = cm.with_(particle_particle=pp.__class__(pp.stiffness, pp.alpha, mu),
+                          particle_wall=pw.__class__(pw.stiffness, pw.alpha, mu))
+        cfgs = [saeki2005(n_cavities=1, per_cavity=32, radius=0.015, steps_per_contact=10.0,
+                          model="prescribed", contacts=cm)]
+        state, scene = prescribed_initial_state(cfgs)
+        mp = mapping(cfgs[0], friction_reference=ref)
+        every = int(round(1e-3 / cfgs[0].time_step()))
+        total = ms * every
+        with tempfile.TemporaryDirectory(prefix="refdem-q32-") as d:
+            text = run_lammps(input_script(cfgs, state, mp, steps=total, thermo_every=every), d,
+                              files={"data.refdem": data_file(state, mp, cfgs[0].excitation.amplitude)})
+        rows = thermo_rows(text)
+        run = build_refdem_run("q32", cfgs, state, scene)
+        rel = []
+        for k in range(1, ms + 1):
+            run.advance(every)
+            ke = 0.5 * scene.m * float(np.sum(run.state.vel ** 2))
+            rel.append(float(rows[k, 3] / ke - 1.0))
+        rec = {"friction_reference": ref, "mu": cm.particle_particle.friction,
+               "t_ms": list(range(1, ms + 1)), "kinetic_energy_lammps_over_refdem_minus_1": rel}
+        out.append(rec)
+        log(f"friction reference {ref}, mu = {rec['mu']:g}: LAMMPS/refdem - 1 of the kinetic "
+            f"energy at 2 ms {rel[1]:+.4f}; largest |.| from 4 to {ms} ms {max(map(abs, rel[3:])):.4f}")
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="refdem bench lammps",
                                 description="refdem against LAMMPS (GRANULAR, Hertz + Tsuji) on the "

@@ -83,10 +83,13 @@ c_t = m_t/(FRICTION_RAMP_FACTOR dt) there. Default delta_ref
 contact carrying one grain's weight, because in a resting or slowly driven
 bed the regularisation decides how far a grain lags behind the wall that
 carries it (lag speed = force/c_t). Measured on the q32 scene (32 grains,
-first 22 ms of shaking from rest): with delta_ref at the impact overlap
-instead (``"impact"``, 140 times larger, so c_t 3.5 times weaker at rest)
-LAMMPS's kinetic energy trailed refdem's by 14 % after 2 ms; with "weight"
-they agree within 4 % at 2 ms and 1 % from 4 ms on (0.01 % with mu = 0).
+first 22 ms of shaking from rest; refdem.bench_lammps.friction_reference_check
+prints these): with delta_ref at the impact overlap instead (``"impact"``,
+140 times larger, so c_t 3.5 times weaker at rest) LAMMPS's kinetic energy
+trailed refdem's by 14.7 % after 2 ms (up to 10.5 % from 4 ms on); with
+"weight" it is 4.0 % above at 2 ms and within 1.4 % from 4 to 22 ms (with
+mu = 0: 0.01 % at 2 ms, within 0.64 % from 4 to 22 ms, where the chaotic
+grain trajectories have drifted apart).
 The price: c_t dt/m_t = 0.5 at delta_ref grows as (delta/delta_ref)^(1/4),
 reaching 1 (a one-step stop) at 16 delta_ref and the explicit limit 2 at
 256 delta_ref (an impact at about 2 m/s); beyond it the viscous branch
