@@ -517,8 +517,22 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _settings(args) -> dict:
-    base = QUICK if args.quick else DEFAULTS
+def write_json(path, result) -> Path:
+    """Write a study's result as indented JSON (the parent directory is created)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=2) + "\n")
+    return path
+
+
+def _settings(args, defaults=None, quick=None) -> dict:
+    """The run settings from parsed options over the defaults (or the quick ones), checked.
+
+    Shared by ``refdem bench`` and ``refdem bench lammps`` (their own default dicts).
+    """
+    defaults = DEFAULTS if defaults is None else defaults
+    quick = QUICK if quick is None else quick
+    base = quick if args.quick else defaults
     s = {k: (getattr(args, k) if getattr(args, k) is not None else v) for k, v in base.items()}
     for k in ("batch", "repeats", "steps"):
         if s[k] < 1:
@@ -657,9 +671,7 @@ def main(argv=None) -> int:
     text = report(result)
     print(text)
     if args.output:
-        path = Path(args.output)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(result, indent=2) + "\n")
+        write_json(args.output, result)
     if args.markdown:
         path = Path(args.markdown)
         path.parent.mkdir(parents=True, exist_ok=True)

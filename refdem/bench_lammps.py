@@ -44,7 +44,6 @@ only the order of magnitude has to agree).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import subprocess
@@ -475,14 +474,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def settings_from(args) -> dict:
-    base = QUICK if args.quick else DEFAULTS
-    s = {k: (getattr(args, k) if getattr(args, k) is not None else v) for k, v in base.items()}
-    for k in ("batch", "repeats", "steps"):
-        if s[k] < 1:
-            raise ValueError(f"--{k} = {s[k]} is out of range: must be >= 1")
-    if s["warmup"] < 0:
-        raise ValueError(f"--warmup = {s['warmup']} is out of range: must be >= 0")
-    return s
+    """Settings from the options, checked as ``refdem bench`` checks its own."""
+    from .bench import _settings
+    return _settings(args, DEFAULTS, QUICK)
 
 
 def main(argv=None) -> int:
@@ -518,9 +512,8 @@ def main(argv=None) -> int:
             tmp.cleanup()
     print(report(result))
     if args.output:
-        path = Path(args.output)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(result, indent=2) + "\n")
+        from .bench import write_json
+        write_json(args.output, result)
     return 0
 
 

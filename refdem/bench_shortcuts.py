@@ -68,17 +68,14 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import math
 import sys
 import time
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 
 from . import forces as forces_module
-from . import geometry
 from ._validate import check_int, check_range
 from .bench import case_config, git_info, machine_info
 
@@ -237,61 +234,17 @@ def system_state(state, k):
 
 
 # ---------------------------------------------------------------------------
-# Wall variants (the production one is refdem.forces._wall_contacts)
+# Wall variants: refdem.forces._wall_contacts with its lid / side-wall modes
 # ---------------------------------------------------------------------------
 
-def _walls(state, scene, lid="near", side="near"):
-    """refdem.forces._wall_contacts with the lid and side-wall filters selectable:
-    "near" (production), "all" (every grain, keeping overlap > 0), "skip" (lid: skip the
-    test when the highest grain is below min(H) - r). Same contacts, same order."""
-    take = forces_module.take
-    pos = state.pos
-    r = scene.r
-    g = state.group
-    axis_x = take(state.x, state.system)
-    R = take(scene.cavity_radius, g)
-    idx_parts, ov_parts, n_parts, type_parts = [], [], [], []
-    dx = pos[:, 0] - axis_x
-    dz = pos[:, 2]
-    if side == "near":
-        near = np.flatnonzero(dx * dx + dz * dz > (R - r) ** 2)
-    else:
-        near = np.arange(len(pos))
-    if len(near):
-        ov, nrm = geometry.side_wall(take(pos, near), take(axis_x, near), 0.0, take(R, near), r)
-        hit = ov > 0.0
-        idx = near[hit]
-        idx_parts.append(idx), ov_parts.append(ov[hit]), n_parts.append(nrm[hit])
-        type_parts.append(2 + take(g, idx))
-    y = pos[:, 1]
-    idx = np.flatnonzero(y < r)
-    if len(idx):
-        ov, nrm = geometry.floor(take(pos, idx), r)
-        idx_parts.append(idx), ov_parts.append(ov), n_parts.append(nrm)
-        type_parts.append(np.ones(len(idx), np.int64))
-    if lid == "all":
-        ov, nrm = geometry.lid(pos, take(scene.lid_height, g), r)
-        idx = np.flatnonzero(ov > 0.0)
-        if len(idx):
-            idx_parts.append(idx), ov_parts.append(ov[idx]), n_parts.append(nrm[idx])
-            type_parts.append(np.ones(len(idx), np.int64))
-    elif lid == "near" or float(np.max(y, initial=-np.inf)) > float(np.min(scene.lid_height)) - r:
-        idx = np.flatnonzero(y > scene.lid_height[g] - r)
-        if len(idx):
-            ov, nrm = geometry.lid(take(pos, idx), take(scene.lid_height, take(g, idx)), r)
-            idx_parts.append(idx), ov_parts.append(ov), n_parts.append(nrm)
-            type_parts.append(np.ones(len(idx), np.int64))
-    if not idx_parts:
-        return None
-    if len(idx_parts) == 1:
-        return idx_parts[0], ov_parts[0], np.asarray(n_parts[0]), type_parts[0]
-    return (np.concatenate(idx_parts), np.concatenate(ov_parts), np.concatenate(n_parts),
-            np.concatenate(type_parts))
+#: The production function, kept before any runner patches the module attribute.
+_WALL_CONTACTS = forces_module._wall_contacts
 
 
-def walls_variant(**kw):
+def walls_variant(**modes):
+    """The wall geometry with the lid / side-wall modes of refdem.forces._wall_contacts."""
     def walls(state, scene):
-        return _walls(state, scene, **kw)
+        return _WALL_CONTACTS(state, scene, **modes)
     return walls
 
 
@@ -607,9 +560,8 @@ def main(argv=None) -> int:
         return 1
     print(report(result))
     if args.output:
-        path = Path(args.output)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(result, indent=2) + "\n")
+        from .bench import write_json
+        write_json(args.output, result)
     return 0
 
 

@@ -63,8 +63,16 @@ class Forces(NamedTuple):
     n_contacts: int
 
 
-def _wall_contacts(state, scene):
-    """Particle-wall contacts with overlap > 0: (particle index, overlap, normal, contact type)."""
+def _wall_contacts(state, scene, lid="near", side="near"):
+    """Particle-wall contacts with overlap > 0: (particle index, overlap, normal, contact type).
+
+    compute_forces uses the defaults: the side wall's square root only for
+    grains within r of it, the lid only for grains within r of it.
+    ``side="all"``, ``lid="all"`` evaluate every grain (the same contacts, in
+    the same order), and ``lid="skip"`` skips even the lid's test when the
+    highest grain is below min(H) - r: the variants ``refdem bench
+    shortcuts`` times against the defaults (docs/performance.md).
+    """
     pos = state.pos
     r = scene.r
     g = state.group
@@ -74,7 +82,8 @@ def _wall_contacts(state, scene):
     # side wall (Eq. 8): only particles within r of it need the square root
     dx = pos[:, 0] - axis_x
     dz = pos[:, 2]
-    near = np.flatnonzero(dx * dx + dz * dz > (R - r) ** 2)
+    near = (np.flatnonzero(dx * dx + dz * dz > (R - r) ** 2) if side == "near"
+            else np.arange(len(pos)))
     if len(near):
         ov, nrm = geometry.side_wall(take(pos, near), take(axis_x, near), 0.0, take(R, near), r)
         hit = ov > 0.0
@@ -88,11 +97,18 @@ def _wall_contacts(state, scene):
         ov, nrm = geometry.floor(take(pos, idx), r)
         idx_parts.append(idx), ov_parts.append(ov), n_parts.append(nrm)
         type_parts.append(np.ones(len(idx), np.int64))
-    idx = np.flatnonzero(y > scene.lid_height[g] - r)
-    if len(idx):
-        ov, nrm = geometry.lid(take(pos, idx), take(scene.lid_height, take(g, idx)), r)
-        idx_parts.append(idx), ov_parts.append(ov), n_parts.append(nrm)
-        type_parts.append(np.ones(len(idx), np.int64))
+    if lid == "all":
+        ov, nrm = geometry.lid(pos, take(scene.lid_height, g), r)
+        idx = np.flatnonzero(ov > 0.0)
+        if len(idx):
+            idx_parts.append(idx), ov_parts.append(ov[idx]), n_parts.append(nrm[idx])
+            type_parts.append(np.ones(len(idx), np.int64))
+    elif lid == "near" or float(np.max(y, initial=-np.inf)) > float(np.min(scene.lid_height)) - r:
+        idx = np.flatnonzero(y > scene.lid_height[g] - r)
+        if len(idx):
+            ov, nrm = geometry.lid(take(pos, idx), take(scene.lid_height, take(g, idx)), r)
+            idx_parts.append(idx), ov_parts.append(ov), n_parts.append(nrm)
+            type_parts.append(np.ones(len(idx), np.int64))
     if not idx_parts:
         return None
     if len(idx_parts) == 1:

@@ -352,7 +352,6 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     if initial is not None:
         _check_initial(state, scene)
     integ = INTEGRATORS[num.integrator]
-    r = scene.r
     nl = VerletList.for_scene(scene, num.skin)
     # shaking starts from the settled bed at rest; the primary system starts at rest at
     # x = 0; in the prescribed model the cavity starts on its trajectory, x = u(0), v = du/dt(0)
