@@ -122,12 +122,8 @@ def scale_label(scale: float) -> str:
 
 def scaled_contacts(scale: float):
     """Table 1 contact model with every Hertz constant times ``scale`` (alpha, mu unchanged)."""
-    from .params import ContactParams
     from .presets import table1_contact_model
-    base = table1_contact_model()
-    pp, pw = base.particle_particle, base.particle_wall
-    return base.with_(particle_particle=ContactParams(pp.stiffness * scale, pp.alpha, pp.friction),
-                      particle_wall=ContactParams(pw.stiffness * scale, pw.alpha, pw.friction))
+    return table1_contact_model().scaled(scale)
 
 
 def damper_config(s: dict, scale: float, integrator="velocity_verlet", spc=50, seed=0,

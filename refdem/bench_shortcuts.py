@@ -104,10 +104,7 @@ def study_config(case: str, frequency: float, amplitude: float, **contact_change
 
 
 def with_friction(cfg, mu):
-    c = cfg.contacts
-    pp, pw = c.particle_particle, c.particle_wall
-    return cfg.replace(contacts=c.with_(particle_particle=pp.__class__(pp.stiffness, pp.alpha, mu),
-                                        particle_wall=pw.__class__(pw.stiffness, pw.alpha, mu)))
+    return cfg.replace(contacts=cfg.contacts.scaled(friction=mu))
 
 
 # ---------------------------------------------------------------------------

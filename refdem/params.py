@@ -181,6 +181,22 @@ class ContactModel:
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
 
+    def scaled(self, stiffness_scale: float = 1.0, alpha=None, friction=None,
+               **changes) -> "ContactModel":
+        """Both contact kinds with every Hertz constant times ``stiffness_scale`` and, if
+        given, the same ``alpha`` and ``friction`` (mu); other keywords as :meth:`with_`.
+
+        E.g. ``table1_contact_model().scaled(0.01)`` (soft contacts, K / 100) or
+        ``.scaled(alpha=0.0, friction=0.0)`` (elastic, frictionless).
+        """
+        check_range("ContactModel.scaled stiffness_scale", stiffness_scale, 0.0, lo_open=True)
+
+        def one(c):
+            return ContactParams(c.stiffness * stiffness_scale, c.alpha if alpha is None else alpha,
+                                 c.friction if friction is None else friction)
+        return replace(self, particle_particle=one(self.particle_particle),
+                       particle_wall=one(self.particle_wall), **changes)
+
 
 def contact_params_from_materials(particle: Particle, wall: WallMaterial, alpha: float,
                                   friction: float) -> tuple[ContactParams, ContactParams]:

@@ -6,16 +6,11 @@ from refdem.integrate import INTEGRATORS
 from refdem.ledger import EnergyLedger
 from refdem.neighbors import VerletList
 from refdem.presets import saeki2005, table1_contact_model
-from refdem.params import ContactParams
 from refdem.state import State, scene_from_configs
 
 
 def soft_contacts(scale=0.01, **changes):
-    base = table1_contact_model()
-    pp, pw = base.particle_particle, base.particle_wall
-    model = base.with_(particle_particle=ContactParams(pp.stiffness * scale, pp.alpha, pp.friction),
-                       particle_wall=ContactParams(pw.stiffness * scale, pw.alpha, pw.friction))
-    return model.with_(**changes) if changes else model
+    return table1_contact_model().scaled(scale, **changes)
 
 
 def small_config(per_cavity=12, duration=0.05, contacts=None, **kw):

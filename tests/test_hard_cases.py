@@ -18,7 +18,6 @@ from refdem.contact import (alpha_from_restitution, contact_time, max_overlap_el
 from refdem.errors import SimulationError
 from refdem.impact import binary_impact
 from refdem.ledger import total_energy
-from refdem.params import ContactParams
 from refdem.presets import table1_contact_model, table1_particle
 from refdem.simulate import check_overlap, simulate
 from refdem.state import scene_from_configs
@@ -38,11 +37,7 @@ def packing_cache(tmp_path_factory, monkeypatch):
 def contacts_with(base=None, *, alpha=None, mu=None, scale=1.0, **changes):
     """Table 1 contacts (or ``base``) with alpha, mu and both stiffnesses scaled."""
     base = base if base is not None else table1_contact_model()
-    out = []
-    for p in (base.particle_particle, base.particle_wall):
-        out.append(ContactParams(p.stiffness * scale, p.alpha if alpha is None else alpha,
-                                 p.friction if mu is None else mu))
-    return base.with_(particle_particle=out[0], particle_wall=out[1], **changes)
+    return base.scaled(scale, alpha, mu, **changes)
 
 
 def at_rest_config(contacts, gravity=9.81, **kw):

@@ -13,7 +13,6 @@ from refdem.forces import compute_forces
 from refdem.integrate import INTEGRATORS, GearHistory, gear_history_start
 from refdem.ledger import total_energy
 from refdem.neighbors import VerletList
-from refdem.params import ContactParams
 from refdem.presets import saeki2005, table1_contact_model
 from refdem.simulate import simulate, simulate_batch
 from refdem.state import State, scene_from_configs
@@ -25,9 +24,7 @@ NAMES = list(INTEGRATORS)
 
 def elastic_contacts(scale=1.0):
     """Table 1 Hertz constants times ``scale``, alpha = 0, mu = 0."""
-    base = table1_contact_model()
-    return base.with_(particle_particle=ContactParams(base.particle_particle.stiffness * scale, 0.0, 0.0),
-                      particle_wall=ContactParams(base.particle_wall.stiffness * scale, 0.0, 0.0))
+    return table1_contact_model().scaled(scale, alpha=0.0, friction=0.0)
 
 
 def run(config, name, pos, vel, dt, t_end, history=None, compute=None):

@@ -88,3 +88,16 @@ def test_bad_values_rejected(make, match):
 
 def test_wall_may_be_rigid():
     assert WallMaterial(math.inf, 0.3).youngs_modulus == math.inf
+
+
+def test_contact_model_scaled():
+    from refdem.presets import table1_contact_model
+    base = table1_contact_model()
+    soft = base.scaled(0.01, friction=0.0)
+    assert soft.particle_particle.stiffness == pytest.approx(1e5)
+    assert soft.particle_wall.stiffness == pytest.approx(1.3e5)
+    assert soft.particle_wall.alpha == base.particle_wall.alpha
+    assert soft.particle_particle.friction == soft.particle_wall.friction == 0.0
+    assert base.scaled(no_attraction=True).no_attraction
+    with pytest.raises(ValueError, match="stiffness_scale = -1"):
+        base.scaled(-1.0)

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..contact.damping import alpha_from_restitution
-from ..params import ContactParams, DamperConfig
+from ..params import DamperConfig
 from ..presets import saeki2005, table1_contact_model
 
 #: Lattice overlap of the beds (m): forces of order K delta^1.5 ~ 0.01 N, about 10 m g.
@@ -208,14 +208,7 @@ def _full_case(name, description, kind="forces", steps=0):
 
 
 def _contacts(mu=None, alpha=None, stiffness_scale=1.0, **changes):
-    base = table1_contact_model()
-    pp, pw = base.particle_particle, base.particle_wall
-
-    def one(p):
-        return ContactParams(p.stiffness * stiffness_scale, p.alpha if alpha is None else alpha,
-                             p.friction if mu is None else mu)
-    model = base.with_(particle_particle=one(pp), particle_wall=one(pw))
-    return model.with_(**changes) if changes else model
+    return table1_contact_model().scaled(stiffness_scale, alpha, mu, **changes)
 
 
 def _impact_case(name, description, geometry, speed, contacts=None, impact_speed=1.0):
