@@ -403,13 +403,9 @@ class Store:
 
 
 def _strict(obj):
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _strict(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_strict(v) for v in obj]
-    return obj
+    """NaN and infinities as null (strict JSON): refdem.simulate's rule for its metadata."""
+    from .simulate import _strict_json
+    return _strict_json(obj)
 
 
 def key(kind, scale, integrator=None, spc=None):
