@@ -9,8 +9,12 @@ checking the pipeline, not for quoting).
 
 Interpretations, where the paper is not explicit, are written in each
 figure's description and in docs/validation.md (e.g. "maximum rms" in
-Figs. 14-15 is taken as the largest rms over a frequency sweep around the
-resonance).
+Figs. 14-15 is taken as the largest rms over the frequency grid, found by a
+peak search, and the rms at the captions' 8.3 Hz is drawn beside it).
+
+All figures written to one output directory share one store of points
+(DIR/points): Figs. 14 and 15 have two curves in common, and any point is
+computed once.
 """
 
 from __future__ import annotations
@@ -33,8 +37,18 @@ PAPER_FREQUENCIES = tuple(np.round(np.arange(7.0, 9.61, 0.2), 2))
 QUICK_FREQUENCIES = (7.4, 8.0, 8.6, 9.2)
 #: Cavity radii of Figs. 14-15 (m). With H = 0.03 m the 320 grains of 3
 #: cavities at lambda = 0.098 need R >= ~0.026 m to fit under the lid.
-PAPER_RADII = (0.026, 0.029, 0.032, 0.035, 0.038)
+PAPER_RADII = (0.026, 0.030, 0.034, 0.038)
 QUICK_RADII = (0.029, 0.035)
+#: Figs. 14-15 need the largest rms over the frequency grid for each radius:
+#: the peak search (:func:`peak_search`) starts at these grid frequencies
+#: (every measured peak of Figs. 8, 9, 12, 13 lies at 7.8 or 8.0 Hz) and
+#: steps outwards along the grid while the largest rms sits at an end (so
+#: the peak's two neighbours on the grid are always computed).
+PEAK_START = (7.8, 8.0)
+QUICK_PEAK_START = (8.0, 8.6)
+#: The captions of Figs. 14-15 say "f = 8.3 Hz": the rms there is computed
+#: too, for the other reading of the captions.
+CAPTION_FREQUENCY = 8.3
 #: Simulated times (s): default and quick.
 DURATION = 3.0
 QUICK_DURATION = 0.6
@@ -213,35 +227,122 @@ def _plot_snapshots(title):
     return plot
 
 
+def next_frequencies(sampled, grid):
+    """One step of the peak search: the grid frequencies to sample next.
+
+    sampled: {frequency: rms} known so far (frequencies of grid); grid: the
+    frequencies allowed. If the largest rms sits at the low (high) end of
+    the sampled range and the grid goes on below (above), the next grid
+    frequency beyond that end; nothing when the maximum is inside the
+    sampled range or at the end of the grid. For a response with a single
+    maximum over the grid this ends at the maximum of the whole grid.
+    """
+    grid = sorted(float(f) for f in grid)
+    freqs = sorted(float(f) for f in sampled)
+    if not freqs or any(f not in grid for f in freqs):
+        raise ValueError(f"sampled frequencies {freqs} must be a non-empty subset of the grid {grid}")
+    best = _argmax(sampled)
+    k = grid.index(best)
+    out = []
+    if best == freqs[0] and k > 0:
+        out.append(grid[k - 1])
+    if best == freqs[-1] and k < len(grid) - 1:
+        out.append(grid[k + 1])
+    return [f for f in out if f not in freqs]
+
+
+def _argmax(sampled):
+    """The frequency of the largest rms (the lowest frequency on ties; NaN, a point
+    without a steady state, never counts as the largest)."""
+    finite = [f for f in sorted(sampled) if np.isfinite(sampled[f])]
+    if not finite:
+        raise ValueError(f"no finite rms among the sampled frequencies {sorted(sampled)}")
+    return max(finite, key=lambda f: (sampled[f], -f))
+
+
+def peak_search(rms_at, grid, start):
+    """Largest rms of a single-peaked response over a frequency grid, with few points.
+
+    rms_at(frequencies) -> rms per frequency (one call per round); start:
+    the first round (a subset of grid); then :func:`next_frequencies` until
+    it returns nothing. Returns (peak frequency, peak rms, {f: rms} sampled).
+    """
+    sampled = {}
+    todo = sorted(float(f) for f in start)
+    while todo:
+        sampled.update(zip(todo, (float(v) for v in rms_at(todo))))
+        todo = next_frequencies(sampled, grid)
+    best = _argmax(sampled)
+    return best, sampled[best], sampled
+
+
 def _peak_vs_radius(curves):
-    """Largest rms over the frequency sweep, versus cavity radius, per curve."""
+    """Per curve and cavity radius: the largest rms over the paper's frequency grid (found by
+    :func:`peak_search` from PEAK_START) and the rms at the captions' f = 8.3 Hz."""
     def compute(out_dir, quick, sweep_kw, progress):
         radii = QUICK_RADII if quick else PAPER_RADII
-        freqs = QUICK_FREQUENCIES if quick else PAPER_FREQUENCIES
-        data = {"curves": []}
+        grid = QUICK_FREQUENCIES if quick else PAPER_FREQUENCIES
+        start = QUICK_PEAK_START if quick else PEAK_START
+        data = {"curves": [], "caption_frequency": CAPTION_FREQUENCY, "grid": list(grid)}
         for label, kwargs in curves:
             cfg = saeki2005(**kwargs, **_numerics(quick))
-            res = sweep(cfg, frequencies=freqs, out=Path(out_dir) / _slug(label),
-                        progress=progress, radius=list(radii), **sweep_kw)
-            rms = res.column("rms_x").reshape(len(radii), len(freqs))
-            k = np.nanargmax(rms, axis=1)
-            data["curves"].append({"label": label, "R": list(radii),
-                                   "peak_rms": rms[np.arange(len(radii)), k].tolist(),
-                                   "peak_frequency": np.asarray(freqs)[k].tolist()})
+            found = {R: {} for R in radii}      # R -> {f: (rms, stderr)}
+            todo = {R: sorted(set(start) | {CAPTION_FREQUENCY}) for R in radii}
+            for rnd in range(len(grid) + 1):
+                groups = {}
+                for R, fs in todo.items():
+                    if fs:
+                        groups.setdefault(tuple(fs), []).append(R)
+                if not groups:
+                    break
+                for fs, rs in groups.items():
+                    tag = "_".join(f"{f:g}" for f in fs)
+                    res = sweep(cfg, frequencies=list(fs), radius=list(rs), progress=progress,
+                                out=Path(out_dir) / _slug(label) / f"round{rnd}_f{tag}_{len(rs)}R",
+                                **sweep_kw)
+                    for row, c in zip(res.rows, res.configs):
+                        found[c.cavities.radius][c.excitation.frequency] = (
+                            row["rms_x"], row["rms_x_stderr"])
+                todo = {R: next_frequencies({f: v[0] for f, v in found[R].items() if f in grid},
+                                            grid) for R in radii}
+            curve = {"label": label, "R": list(radii), "peak_rms": [], "peak_rms_stderr": [],
+                     "peak_frequency": [], "caption_rms": [], "caption_rms_stderr": [],
+                     "sampled": []}
+            for R in radii:
+                on_grid = {f: v for f, v in found[R].items() if f in grid}
+                f_peak = _argmax({f: v[0] for f, v in on_grid.items()})
+                curve["peak_frequency"].append(f_peak)
+                curve["peak_rms"].append(on_grid[f_peak][0])
+                curve["peak_rms_stderr"].append(on_grid[f_peak][1])
+                curve["caption_rms"].append(found[R][CAPTION_FREQUENCY][0])
+                curve["caption_rms_stderr"].append(found[R][CAPTION_FREQUENCY][1])
+                curve["sampled"].append({"frequency": sorted(found[R]),
+                                         "rms_x": [found[R][f][0] for f in sorted(found[R])]})
+            data["curves"].append(curve)
         return data
     return compute
 
 
 def _plot_peak(title):
     def plot(data, path):
-        fig, ax = _subplots(figsize=(5.8, 4.2))
-        for c in data["curves"]:
-            ax.plot(1e3 * np.asarray(c["R"]), 1e3 * np.asarray(c["peak_rms"]), "o-", label=c["label"])
-        ax.set_xlabel("cavity radius R (mm)")
-        ax.set_ylabel("maximum rms of x (mm)")
-        ax.set_title(title, fontsize=10)
-        ax.legend(fontsize=8)
-        ax.grid(alpha=0.3)
+        fig, axes = _subplots(1, 2, figsize=(10, 4.2), sharey=True)
+        for k, c in enumerate(data["curves"]):
+            R = 1e3 * np.asarray(c["R"])
+            axes[0].errorbar(R, 1e3 * np.asarray(c["peak_rms"]),
+                             yerr=1e3 * np.nan_to_num(np.asarray(c["peak_rms_stderr"], float)),
+                             fmt="o-", color=f"C{k}", capsize=2, label=c["label"])
+            axes[1].errorbar(R, 1e3 * np.asarray(c["caption_rms"]),
+                             yerr=1e3 * np.nan_to_num(np.asarray(c["caption_rms_stderr"], float)),
+                             fmt="s--", color=f"C{k}", capsize=2, label=c["label"])
+        axes[0].set_title("largest rms over the frequency grid", fontsize=9)
+        axes[1].set_title(f"rms at f = {data['caption_frequency']:g} Hz (the captions' f)",
+                          fontsize=9)
+        axes[0].set_ylabel("rms of x (mm)")
+        for ax in axes:
+            ax.set_xlabel("cavity radius R (mm)")
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=8)
+        fig.suptitle(title, fontsize=10)
         _save(fig, path)
     return plot
 
@@ -280,14 +381,14 @@ FIGURES = {
                               [("lambda 0.058", dict(n_cavities=3, mass_ratio=0.058, radius=0.038)),
                                ("lambda 0.098", dict(n_cavities=3, mass_ratio=0.098, radius=0.038))],
                               "rms of x versus f."),
-    "fig14": Figure("fig14", "peak rms versus R", "Largest rms over the frequency sweep versus R, "
-                    "3 and 5 cavities, both mass ratios.",
+    "fig14": Figure("fig14", "peak rms versus R", "Largest rms over the frequency grid (peak "
+                    "search) and rms at 8.3 Hz versus R, 3 and 5 cavities, both mass ratios.",
                     _peak_vs_radius([(f"{n} cavities, lambda {lam}", dict(n_cavities=n, mass_ratio=lam))
                                      for n in (3, 5) for lam in (0.058, 0.098)]),
                     _plot_peak("Fig. 14: a = 1 mm")),
     "fig15": Figure("fig15", "peak rms versus R per cavity count", "Largest rms over the frequency "
-                    "sweep versus R for 3, 4 and 5 cavities (the paper's unit numbers), "
-                    "lambda = 0.098.",
+                    "grid (peak search) and rms at 8.3 Hz versus R for 3, 4 and 5 cavities (the "
+                    "paper's unit numbers), lambda = 0.098.",
                     _peak_vs_radius([(f"{n} cavities", dict(n_cavities=n, mass_ratio=0.098))
                                      for n in (3, 4, 5)]),
                     _plot_peak("Fig. 15: a = 1 mm, lambda = 0.098")),
@@ -307,7 +408,9 @@ def make_figure(name, out_dir, quick=False, executor=None, progress=True, max_ba
     if progress:
         print(f"{name}: {fig.title} ({'quick' if quick else 'paper resolution'}) -> {out}",
               file=sys.stderr, flush=True)
-    sweep_kw = {"executor": executor}
+    # one store of points for every figure under out_dir: a point (named by the hash of its
+    # configuration and of the simulator's code) computed for one figure serves all others
+    sweep_kw = {"executor": executor, "points_dir": Path(out_dir) / "points"}
     if max_batch is not None:
         sweep_kw["max_batch"] = max_batch
     data = fig.compute(out, quick, sweep_kw, progress)

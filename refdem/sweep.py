@@ -9,8 +9,11 @@ the numbers (tests/test_simulate.py, tests/test_sweep.py).
 
 Long runs lose nothing: with ``out=DIR`` every finished point is written at
 once, atomically, to DIR/points/<id>.npz, where <id> is a hash of the
-point's full configuration, and DIR/sweep.json records the sweep's
-definition. Started again with the same arguments, the sweep loads the
+point's full configuration and of the simulator's code, and DIR/sweep.json
+records the sweep's definition. Because the name says exactly what the
+file holds, several sweeps may share one store of points (``points_dir``):
+a point one sweep computed is loaded, not recomputed, by every other sweep
+that needs it (refdem.figures shares one store among all figures). Started again with the same arguments, the sweep loads the
 points already done and runs only the others, so an interrupted sweep ends
 with the same result as an uninterrupted one. A checkpoint that cannot be
 read, or whose configuration is not the one its name promises, or a DIR
@@ -22,7 +25,7 @@ concurrent.futures.Executor (a ProcessPoolExecutor for the local cores, or
 ``dask.distributed.Client(address).get_executor()`` for a cluster);
 batches are submitted to it and written as they complete. While they run,
 each worker writes the simulated time it has reached to
-DIR/points/.running-<k>.json every ``progress_every`` seconds (best effort:
+DIR/.running-<k>.json every ``progress_every`` seconds (best effort:
 on a cluster without a shared file system only finished batches show), and
 the sweep prints the progress of every running batch with an estimate of
 the time left.
@@ -265,14 +268,16 @@ def _load_point(path: Path, config: DamperConfig) -> SimulationResult:
 
 def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executor | None = None,
           max_batch=MAX_BATCH, progress=True, n_blocks=5, progress_every=PROGRESS_EVERY,
-          **overrides) -> SweepResult:
+          points_dir=None, **overrides) -> SweepResult:
     """Run a sweep (see the module docstring); returns a :class:`SweepResult`.
 
     out: directory for checkpoints, sweep.json, sweep.csv and sweep.npz
     (None: keep everything in memory). executor: run batches on it (None:
     in this process). max_batch: largest batch. progress: report on stderr
     (with an executor: every ``progress_every`` seconds, each running
-    batch's progress, read from the files its worker writes in DIR/points).
+    batch's progress, read from the files its worker writes in DIR).
+    points_dir: where the point checkpoints are kept (default DIR/points);
+    may be shared by several sweeps (requires out).
     """
     check_int("sweep max_batch", max_batch, 1)
     check_int("sweep n_blocks", n_blocks, 2)
@@ -283,8 +288,14 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
     ids = [point_id(c) for c in configs]
     results: list = [None] * len(configs)
     out_dir = Path(out) if out is not None else None
+    if points_dir is not None and out_dir is None:
+        raise ValueError(f"sweep points_dir = {str(points_dir)!r} needs out (the sweep's directory); "
+                         "got out = None")
+    store_dir = None
     if out_dir is not None:
-        (out_dir / "points").mkdir(parents=True, exist_ok=True)
+        store_dir = Path(points_dir) if points_dir is not None else out_dir / "points"
+        out_dir.mkdir(parents=True, exist_ok=True)
+        store_dir.mkdir(parents=True, exist_ok=True)
         manifest = {"base": config.to_dict(), "frequencies": None if frequencies is None else
                     [float(f) for f in _as_list(frequencies)],
                     "overrides": {k: _as_list(v) for k, v in overrides.items()}, "points": ids}
@@ -303,7 +314,7 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
             tmp.write_text(json.dumps(manifest, indent=1, default=str))
             os.replace(tmp, mpath)
         for i, (pid, cfg) in enumerate(zip(ids, configs)):
-            path = out_dir / "points" / f"{pid}.npz"
+            path = store_dir / f"{pid}.npz"
             if path.exists():
                 results[i] = _load_point(path, cfg)
     todo = [i for i, r in enumerate(results) if r is None]
@@ -331,7 +342,7 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
         for i, res in zip(batch, batch_results):
             results[i] = res
             if out_dir is not None:
-                res.save(out_dir / "points" / f"{ids[i]}.npz")
+                res.save(store_dir / f"{ids[i]}.npz")
             done_points += 1
         report()
 
@@ -350,7 +361,7 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
         progress_files = {}
         futures = {}
         for k, batch in enumerate(batches):
-            pfile = (out_dir / "points" / f".running-{k}.json") if out_dir is not None else None
+            pfile = (out_dir / f".running-{k}.json") if out_dir is not None else None
             fut = executor.submit(_run_batch, [configs[i] for i in batch], pfile, progress_every)
             futures[fut] = batch
             progress_files[fut] = pfile

@@ -89,6 +89,26 @@ def test_interrupted_sweep_resumes_to_the_same_result(base, serial, tmp_path, mo
         np.testing.assert_array_equal(data["rms_x"], serial.column("rms_x"))
 
 
+def test_sweeps_sharing_a_point_store_reuse_each_others_points(base, serial, tmp_path,
+                                                                monkeypatch):
+    import refdem.sweep as sw
+    store = tmp_path / "store"
+    first = sweep(base, frequencies=FREQS[:2], out=tmp_path / "a", points_dir=store,
+                  progress=False)
+    assert len(list(store.glob("*.npz"))) == 2 and not (tmp_path / "a" / "points").exists()
+    ran = []
+    real = sw.simulate_batch
+    monkeypatch.setattr(sw, "simulate_batch", lambda cfgs, **kw: ran.append(len(cfgs)) or
+                        real(cfgs, **kw))
+    second = sweep(base, frequencies=FREQS[1:], out=tmp_path / "b", points_dir=store,
+                   progress=False)
+    assert ran == [1]      # FREQS[1] came from the store: only FREQS[2] ran
+    np.testing.assert_array_equal(second.results[0].x, first.results[1].x)
+    np.testing.assert_array_equal(second.column("rms_x"), serial.column("rms_x")[1:])
+    with pytest.raises(ValueError, match="points_dir .* needs out"):
+        sweep(base, frequencies=FREQS[:1], points_dir=store, progress=False)
+
+
 def test_corrupt_and_mismatched_checkpoints_are_reported(base, tmp_path):
     sweep(base, frequencies=FREQS[:1], out=tmp_path, progress=False)
     (path,) = (tmp_path / "points").glob("*.npz")
@@ -121,7 +141,7 @@ def test_process_pool_shows_the_progress_of_running_batches(base, serial, tmp_pa
     assert running, err
     assert "points at" in running[-1] and "left ~" in running[-1]
     assert f"{len(FREQS)}/{len(FREQS)} points done" in err
-    assert not list((tmp_path / "points").glob(".running-*"))   # removed when a batch ends
+    assert not list(tmp_path.glob(".running-*"))   # removed when a batch ends
 
 
 def test_progress_files_are_best_effort(tmp_path):

@@ -1,0 +1,121 @@
+"""The figures' peak search (Figs. 14-15) and their shared store of points."""
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from refdem import figures
+from refdem.figures import PAPER_FREQUENCIES, PEAK_START, next_frequencies, peak_search
+
+GRID = list(PAPER_FREQUENCIES)
+RADII = [0.026, 0.030, 0.034, 0.038]
+
+
+@st.composite
+def single_peaked(draw):
+    """A response with one strict maximum on GRID, and a contiguous start window."""
+    n = len(GRID)
+    k = draw(st.integers(0, n - 1))
+    rises = draw(st.lists(st.floats(1e-3, 1.0), min_size=n, max_size=n))
+    values = np.empty(n)
+    values[k] = 10.0
+    for j in range(k - 1, -1, -1):
+        values[j] = values[j + 1] - rises[j]
+    for j in range(k + 1, n):
+        values[j] = values[j - 1] - rises[j]
+    lo = draw(st.integers(0, n - 1))
+    hi = draw(st.integers(lo, n - 1))
+    return values, k, GRID[lo:hi + 1]
+
+
+@settings(max_examples=200, deadline=None)
+@given(single_peaked())
+def test_peak_search_finds_the_grid_maximum_of_a_single_peaked_response(case):
+    values, k, start = case
+    calls = []
+
+    def rms_at(freqs):
+        calls.append(list(freqs))
+        return [values[GRID.index(f)] for f in freqs]
+    f_peak, rms_peak, sampled = peak_search(rms_at, GRID, start)
+    assert f_peak == GRID[k] and rms_peak == values[k]
+    # it samples the start window, then only the grid points between it and the peak,
+    # plus one beyond the peak when the window does not already bracket it (two, on both
+    # sides, when the window is a single frequency)
+    lo, hi = GRID.index(start[0]), GRID.index(start[-1])
+    need = set(range(min(lo, k), max(hi, k) + 1))
+    assert need <= {GRID.index(f) for f in sampled}
+    assert len(sampled) <= len(need) + (2 if len(start) == 1 else 1)
+    assert all(len(c) <= 2 for c in calls[1:])
+    assert len({f for c in calls for f in c}) == sum(len(c) for c in calls)   # nothing twice
+
+
+def test_next_frequencies_steps_outwards_only_from_an_end():
+    assert next_frequencies({7.6: 1.0, 7.8: 3.0, 8.0: 2.0}, GRID) == []
+    assert next_frequencies({7.6: 3.0, 7.8: 2.0}, GRID) == [7.4]
+    assert next_frequencies({7.6: 1.0, 7.8: 2.0}, GRID) == [8.0]
+    assert next_frequencies({7.0: 5.0, 7.2: 1.0}, GRID) == []            # end of the grid
+    assert next_frequencies({8.0: 1.0}, GRID) == [7.8, 8.2]
+    with pytest.raises(ValueError, match="subset of the grid"):
+        next_frequencies({8.3: 1.0}, GRID)
+    assert set(PEAK_START) <= set(GRID)
+
+
+def test_peak_figure_runs_the_search_in_rounds(tmp_path, monkeypatch):
+    """fig14's compute with a fake sweep (a parabola per radius): each radius's peak on the
+    grid is found, each round runs the radii that need the same frequencies together."""
+    from refdem.sweep import SweepResult
+
+    peak = dict(zip(RADII, [7.4, 7.8, 8.4, 8.0]))   # a peak frequency per radius
+    monkeypatch.setattr(figures, "PAPER_RADII", tuple(RADII))
+    runs = []
+
+    def fake_sweep(cfg, frequencies, radius, out, progress, **kw):
+        configs = [cfg.replace(**{"cavities.radius": R, "excitation.frequency": f})
+                   for R in radius for f in frequencies]
+        runs.append((out.name, sorted(frequencies), sorted(radius)))
+        rows = [{"rms_x": 1.0 - (c.excitation.frequency - peak[c.cavities.radius]) ** 2,
+                 "rms_x_stderr": 0.01} for c in configs]
+        return SweepResult(changes=[{}] * len(configs), configs=configs, results=[None] * len(configs),
+                           rows=rows)
+    monkeypatch.setattr(figures, "sweep", fake_sweep)
+    compute = figures.FIGURES["fig14"].compute
+    data = compute(tmp_path, False, {}, False)
+    assert len(data["curves"]) == 4
+    for c in data["curves"]:
+        assert c["peak_frequency"] == [peak[R] for R in c["R"]]
+        assert c["peak_rms"] == [1.0] * 4
+        assert np.allclose(c["caption_rms"], [1.0 - (8.3 - peak[R]) ** 2 for R in c["R"]])
+    first = [r for r in runs if r[0].startswith("round0")]
+    assert all(r[1] == sorted(set(PEAK_START) | {8.3}) for r in first)
+    # per curve: round 0 (all radii at 7.8, 8.0, 8.3); round 1: 7.6 for R = 0.026 and 0.030
+    # together, 8.2 for 0.034 and 0.038; then R = 0.026 (peak 7.4) steps down to 7.4 and 7.2,
+    # R = 0.034 (peak 8.4) up to 8.4 and 8.6
+    assert len(runs) == 4 * 7
+    assert sorted((r[1], r[2]) for r in runs[:7]) == [
+        ([7.2], [0.026]), ([7.4], [0.026]), ([7.6], [0.026, 0.030]), ([7.8, 8.0, 8.3], RADII),
+        ([8.2], [0.034, 0.038]), ([8.4], [0.034]), ([8.6], [0.034])]
+    json.dumps(data)    # the figure's data is plain JSON
+    figures.FIGURES["fig14"].plot(data, tmp_path / "fig14.png")
+    assert (tmp_path / "fig14.png").stat().st_size > 10_000
+
+
+def test_figures_under_one_directory_share_one_store_of_points(tmp_path, monkeypatch):
+    seen = []
+    fig = figures.FIGURES["fig2"]
+    monkeypatch.setitem(figures.FIGURES, "fig2", figures.Figure(
+        fig.name, fig.title, fig.description,
+        compute=lambda out, quick, kw, prog: seen.append(kw) or fig.compute(out, quick, kw, prog),
+        plot=fig.plot))
+    figures.make_figure("fig2", tmp_path, progress=False)
+    figures.make_figure("fig2", tmp_path / "other", progress=False)
+    assert [kw["points_dir"] for kw in seen] == [tmp_path / "points", tmp_path / "other" / "points"]
+
+
+def test_a_point_without_a_steady_rms_is_never_the_peak():
+    assert next_frequencies({7.8: float("nan"), 8.0: 2.0, 8.2: 1.0}, GRID) == []
+    with pytest.raises(ValueError, match="no finite rms"):
+        next_frequencies({7.8: float("nan")}, GRID)
