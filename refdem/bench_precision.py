@@ -156,8 +156,11 @@ def impact_restitution(config, phases: int) -> dict:
     speed is constant (Gear's history rings for a few steps: the run goes on
     for one more contact time before reading it). Returns the exact e, the
     mean and largest |e_num - e|/e over the phases, or status "unstable".
+    e_num comes from refdem.impact.impact_summary of the recorded overlap with
+    the floor, its rebound speed read at the last step (``rebound="last"``).
     """
     from .contact.damping import restitution_from_alpha
+    from .impact import IncompleteImpactError, impact_summary
     from .integrate import INTEGRATORS
     from .neighbors import VerletList
     from .state import State, scene_from_configs
@@ -182,11 +185,15 @@ def impact_restitution(config, phases: int) -> dict:
     limit = int(math.ceil(20 * t_c / dt)) + 50
     exact = float(restitution_from_alpha(cfg.contacts.particle_wall.alpha,
                                          no_attraction=cfg.contacts.no_attraction))
+    # the series refdem.impact.impact_summary reads: overlap with the floor and its rate
+    overlaps, rates = [r - state.pos[:, 1]], [-state.vel[:, 1]]
     with np.errstate(all="ignore"):
         forces = integ.init(state, scene, nl)
         separated_at = None
         for step in range(limit + extra):
             state, forces = integ.step(state, forces, scene, nl)
+            overlaps.append(r - state.pos[:, 1])
+            rates.append(-state.vel[:, 1])
             if not np.all(np.isfinite(state.pos)):
                 return {"status": "unstable", "message": f"NaN at step {step + 1}", "exact": exact}
             if separated_at is None and np.all((state.pos[:, 1] > r) & (state.vel[:, 1] > 0)):
@@ -196,7 +203,12 @@ def impact_restitution(config, phases: int) -> dict:
         else:
             return {"status": "unstable", "exact": exact,
                     "message": f"no rebound within {limit} steps ({limit * dt / t_c:.0f} t_c)"}
-    e = state.vel[:, 1] / v_in
+    try:
+        # the rebound speed is read at the last step, one contact time after separation
+        e = impact_summary(np.array(overlaps), np.array(rates), dt=dt, impact_speed=v_in,
+                           rebound="last").restitution
+    except IncompleteImpactError as exc:
+        return {"status": "unstable", "exact": exact, "message": f"{exc} (contact not resolved)"}
     err = np.abs(e - exact) / exact
     return {"status": "ok", "exact": exact, "restitution": e.tolist(),
             "error_mean": float(err.mean()), "error_max": float(err.max()),

@@ -131,6 +131,7 @@ from ._validate import check_choice, check_int, check_range
 from .contact.damping import LAMMPS_TSUJI_COEFFS, lammps_tsuji_alpha
 from .contact.laws import FRICTION_RAMP_FACTOR, ROLLING_SPHERE_MASS_FACTOR
 from .contact.timestep import max_overlap_elastic
+from .impact import IncompleteImpactError, impact_summary
 
 #: LAMMPS executables looked for, in order (Debian: lmp; CMake builds: lmp, lmp_serial, lmp_mpi).
 LAMMPS_BINARIES = ("lmp", "lmp_serial", "lmp_mpi")
@@ -663,31 +664,28 @@ def impact_from_thermo(rows: np.ndarray, kind: str, mp: LammpsMapping, speed: fl
 
     The overlap is r + r - |x2 - x1| (pair), r - y (floor) or |x| + r - R
     (side); the contact time is the time with overlap > 0 (crossings
-    interpolated linearly), the restitution the normal rebound speed over
-    ``speed``.
+    interpolated linearly), the restitution the normal rebound speed at the
+    last row (free flight) over ``speed``: refdem.impact.impact_summary.
     """
     r, R = mp.radius, mp.cavity_radius
+    # overlap and its rate (positive approaching) along the line of the impact
     if kind == "pair":
         overlap = 2.0 * r - (rows[:, 5] - rows[:, 1])
-        v_out = rows[-1, 6] - rows[-1, 3]
+        rate = rows[:, 3] - rows[:, 6]
     elif kind == "floor":
         overlap = r - rows[:, 2]
-        v_out = rows[-1, 4]
-    else:
+        rate = -rows[:, 4]
+    else:                                  # the grain moves along +x into the wall at x = R
         overlap = np.abs(rows[:, 1]) + r - R
-        v_out = -rows[-1, 3]
+        rate = rows[:, 3]
     t = rows[:, 0] * dt
-    inside = np.flatnonzero(overlap > 0.0)
-    if len(inside) == 0 or inside[-1] == len(overlap) - 1 or inside[0] == 0:
-        raise RuntimeError(f"LAMMPS {kind} impact: the contact did not start and end within the run")
-    i0, i1 = inside[0], inside[-1]
-
-    def cross(i, j):  # time where overlap crosses 0 between rows i and j
-        f = overlap[i] / (overlap[i] - overlap[j])
-        return t[i] + f * (t[j] - t[i])
-
-    t_c = cross(i1, i1 + 1) - cross(i0 - 1, i0)
-    return LammpsImpact(kind, float(v_out / speed), float(t_c), float(overlap.max()), dt)
+    try:
+        s = impact_summary(overlap, rate, t, impact_speed=speed, rebound="last")
+    except IncompleteImpactError:
+        raise RuntimeError(f"LAMMPS {kind} impact: the contact did not start and end within "
+                           "the run") from None
+    return LammpsImpact(kind, float(s.restitution), float(s.contact_time), float(s.max_overlap),
+                        dt)
 
 
 # ---------------------------------------------------------------------------

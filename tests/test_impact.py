@@ -1,4 +1,5 @@
-"""binary_impact: restitution, contact time and peak overlap of one collision."""
+"""binary_impact: restitution, contact time and peak overlap of one collision; impact_summary,
+the crossing analysis of a recorded impact."""
 
 import numpy as np
 import pytest
@@ -6,6 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from refdem import binary_impact
+from refdem.impact import IncompleteImpactError, impact_summary
 from refdem.contact import contact_time, max_overlap_elastic, restitution_from_alpha
 
 from .reference import tsuji_impact_reference
@@ -109,3 +111,74 @@ def test_bad_inputs(kwargs, match):
 def test_overdamped_attractive_contact_is_reported():
     with pytest.raises(RuntimeError, match="had not ended"):
         binary_impact(K, M_EFF, 3.0, 1.0, steps_per_contact=20)
+
+
+def _linear_spring_dashpot(t, t0, v=0.8, w0=2.0e4, zeta=0.2):
+    """Exact overlap, its rate and the unclamped force/m of a linear spring-dashpot impact
+    at speed v touching at t0, free flight before and after; with its known answers."""
+    wd = w0 * np.sqrt(1.0 - zeta ** 2)
+    a = zeta * w0
+    tc = np.pi / wd                                          # the overlap returns to 0
+    e = np.exp(-zeta * np.pi / np.sqrt(1.0 - zeta ** 2))
+    t_peak = np.arctan2(wd, a) / wd                          # rate = 0
+    peak = v / wd * np.exp(-a * t_peak) * np.sin(wd * t_peak)
+    t_force = np.arctan2(wd, a - w0 / (2.0 * zeta)) / wd     # w0^2 delta + 2 zeta w0 rate = 0
+    s = t[:, None] - t0
+    inside = (s > 0.0) & (s < tc)
+    damp = np.exp(-a * s)
+    delta = np.where(s <= 0.0, v * s, np.where(inside, v / wd * damp * np.sin(wd * s),
+                                               -e * v * (s - tc)))
+    in_rate = v * damp * (np.cos(wd * s) - a / wd * np.sin(wd * s))
+    rate = np.where(s <= 0.0, v, np.where(inside, in_rate, -e * v))
+    force = w0 ** 2 * delta + 2.0 * zeta * w0 * rate
+    return delta, rate, force, dict(tc=tc, e=e, peak=peak, t_force=t_force)
+
+
+def test_impact_summary_of_an_exact_linear_spring_dashpot_impact():
+    """The exact impact sampled at 200 samples per contact, first touch inside a step at two
+    phases (a batch of 2): e exactly (free flight after the contact), the contact time and the
+    touch to the linear interpolation's O(dt^2), the parabolic peak better than the sampled one."""
+    dt = _linear_spring_dashpot(np.zeros(1), 0.0)[3]["tc"] / 200
+    t = np.arange(-5, 260) * dt
+    t0 = np.array([0.3, 0.71]) * dt
+    delta, rate, force, ref = _linear_spring_dashpot(t, t0)
+    sampled = impact_summary(delta, rate, t)
+    parabola = impact_summary(delta, rate, t, peak="parabola")
+    assert sampled.restitution.shape == (2,)
+    np.testing.assert_allclose(sampled.restitution, ref["e"], rtol=1e-12)
+    np.testing.assert_allclose(sampled.impact_speed, 0.8, rtol=1e-15)
+    np.testing.assert_allclose(sampled.contact_time, ref["tc"], rtol=1e-5)
+    np.testing.assert_allclose(sampled.t_touch, t0, atol=1e-3 * dt)
+    np.testing.assert_array_equal(sampled.touch_index, [6, 6])          # t[6] = dt > t0
+    np.testing.assert_allclose(sampled.max_overlap, ref["peak"], rtol=1e-4)
+    np.testing.assert_allclose(parabola.max_overlap, ref["peak"], rtol=1e-6)
+    assert np.all(abs(parabola.max_overlap - ref["peak"]) < abs(sampled.max_overlap - ref["peak"]))
+    # a uniform step instead of the times: sample 0 is t = 0, the same numbers 5 steps later
+    uniform = impact_summary(delta, rate, dt=dt)
+    np.testing.assert_allclose(uniform.t_touch, sampled.t_touch + 5 * dt, rtol=1e-12)
+    np.testing.assert_allclose(uniform.contact_time, sampled.contact_time, rtol=1e-9)
+    # one impact at a time: floats
+    one = impact_summary(delta[:, 1], rate[:, 1], t)
+    assert isinstance(one.restitution, float) and one.contact_time == sampled.contact_time[1]
+    # the contact ends where a second signal (the unclamped force) first reaches 0
+    clamped = impact_summary(delta, rate, t, end_signal=force)
+    np.testing.assert_allclose(clamped.t_end - clamped.t_touch, ref["t_force"], rtol=1e-5)
+    assert np.all(clamped.end_index < sampled.end_index)
+    # the rebound read at the last sample (free flight: the same speed)
+    np.testing.assert_allclose(impact_summary(delta, rate, t, rebound="last").restitution,
+                               ref["e"], rtol=1e-12)
+
+
+def test_impact_summary_refuses_a_series_without_a_whole_contact():
+    t = np.arange(300) * 1e-6
+    delta, rate, _, _ = _linear_spring_dashpot(t, 20e-6)       # in contact from sample 21 to 180
+    with pytest.raises(IncompleteImpactError, match="does not end"):
+        impact_summary(delta[:100], rate[:100], t[:100])
+    with pytest.raises(IncompleteImpactError, match="no sample enters contact"):
+        impact_summary(delta[:20], rate[:20], t[:20])
+    with pytest.raises(IncompleteImpactError, match="no sample enters contact"):
+        impact_summary(delta[30:], rate[30:], t[30:])         # starts in contact
+    with pytest.raises(ValueError, match="exactly one of t"):
+        impact_summary(delta, rate, t, dt=1e-6)
+    with pytest.raises(ValueError, match="normal_velocity has shape"):
+        impact_summary(delta, rate[1:], t)

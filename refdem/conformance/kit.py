@@ -41,6 +41,7 @@ import numpy as np
 
 from .. import __version__
 from ..backend import REFERENCE, backend_name, check_backend, integrator_for
+from ..impact import impact_summary
 from ..neighbors import VerletList
 from ..state import State, scene_from_configs
 from .cases import CaseSpec, all_cases, configs_from_json
@@ -167,7 +168,8 @@ def _run_impact(backend, case_inputs, scene, max_steps):
     """Integrate until the grains have touched and separated; restitution, contact time, peak overlap.
 
     The overlap is measured by the kit from the positions (Eqs. 6-8), not taken
-    from the backend; its zero crossings are located by linear interpolation.
+    from the backend; its zero crossings are located by linear interpolation
+    (refdem.impact.impact_summary; the run stops at the first sample out of contact).
     """
     integ = integrator_for(backend)
     state = _state(case_inputs)
@@ -186,24 +188,24 @@ def _run_impact(backend, case_inputs, scene, max_steps):
         return np.hypot(p[0], p[2]) + r - R, float(np.dot(s.vel[0], normal))   # side wall
 
     forces = integ.init(state, scene, nl)
-    ov_prev, v_in = overlap_and_speed(state)
-    t_prev = state.t
-    t_touch = t_sep = None
-    peak = 0.0
+    ov, v_n = overlap_and_speed(state)
+    ts, ovs, speeds = [state.t], [ov], [v_n]     # the series refdem.impact.impact_summary reads
+    touched = False
     for _ in range(max_steps):
         state, forces = integ.step(state, forces, scene, nl)
         ov, v_n = overlap_and_speed(state)
-        if t_touch is None and ov > 0.0 >= ov_prev:
-            t_touch = t_prev + (state.t - t_prev) * (-ov_prev) / (ov - ov_prev)
-        if t_touch is not None:
-            peak = max(peak, ov)
-            if ov <= 0.0 < ov_prev:
-                t_sep = t_prev + (state.t - t_prev) * ov_prev / (ov_prev - ov)
-                # free flight after separation: the speed is constant (no gravity)
-                return {"restitution": np.array(-v_n / v_in),
-                        "contact_time": np.array(t_sep - t_touch),
-                        "peak_overlap": np.array(peak)}
-        ov_prev, t_prev = ov, state.t
+        touched = touched or ov > 0.0 >= ovs[-1]
+        separated = touched and ov <= 0.0 < ovs[-1]
+        ts.append(state.t)
+        ovs.append(ov)
+        speeds.append(v_n)
+        if separated:
+            # free flight after separation: the speed is constant (no gravity), so the
+            # rebound speed is read at the first sample out of contact
+            s = impact_summary(np.array(ovs), np.array(speeds), np.array(ts))
+            return {"restitution": np.array(s.restitution),
+                    "contact_time": np.array(s.contact_time),
+                    "peak_overlap": np.array(s.max_overlap)}
     raise RuntimeError(f"impact did not end within {max_steps} steps")
 
 
