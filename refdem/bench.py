@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import functools
 import json
 import math
 import os
@@ -109,17 +110,29 @@ def batch_frequencies(n: int) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------
-# Runs
+# Runs: the timing core of every study (refdem bench, shortcuts, precision, lammps)
 # ---------------------------------------------------------------------------
 
-@dataclass
-class Run:
-    """One timed system or batch: its state, scene, neighbour list and timings."""
+def log_stderr(msg: str) -> None:
+    """The studies' progress log: one line on stderr, flushed at once."""
+    print(msg, file=sys.stderr, flush=True)
 
-    case: str
-    systems: int
-    frequencies: np.ndarray
-    grains_per_system: int
+
+@dataclass
+class Stepper:
+    """A state stepped in timed blocks: the timing core of every ``refdem bench`` study.
+
+    ``state`` (refdem.state.State) in ``scene`` (refdem.state.Scene) with its
+    ``neighbors`` (refdem.neighbors.VerletList), the last ``forces``
+    (refdem.forces.Forces) and ``step`` (``step(state, forces, scene, neighbors)
+    -> (state, forces)``, an integrator's step of refdem.integrate). Per timed
+    block (:meth:`timed`): ``block_wall``, its wall time (s, time.perf_counter),
+    ``block_cpu``, the process's CPU time (s, time.process_time), ``contacts``,
+    the active contacts summed over its steps, and ``rebuilds``, the Verlet-list
+    rebuilds; ``max_overlap``: the largest overlap / r of any step so far.
+    """
+
+    label: str
     state: object
     scene: object
     neighbors: object
@@ -129,19 +142,39 @@ class Run:
     block_cpu: list = field(default_factory=list)
     contacts: list = field(default_factory=list)
     rebuilds: list = field(default_factory=list)
-    warmup_rebuilds: int = 0
     max_overlap: float = 0.0
 
-    @property
-    def label(self) -> str:
-        return f"{self.case} x{self.systems}"
+    @classmethod
+    def start(cls, label, config, state, scene, integrator=None, compute=None, **fields):
+        """A stepper of ``state`` in ``scene``, set up as refdem.simulate.simulate_batch does.
+
+        The Verlet list is ``VerletList.for_scene(scene, config.numerics.skin)``
+        (cutoff 2r, skin ``numerics.skin`` x 2r, m); ``integrator`` names one of
+        refdem.integrate.INTEGRATORS (default ``config.numerics.integrator``),
+        whose ``init`` gives the first forces. ``compute``, if given, replaces
+        refdem.forces.compute_forces in ``init`` and in every step. ``fields``:
+        the further fields of a subclass.
+        """
+        from .integrate import INTEGRATORS
+        from .neighbors import VerletList
+        nl = VerletList.for_scene(scene, config.numerics.skin)
+        integ = INTEGRATORS[config.numerics.integrator if integrator is None else integrator]
+        if compute is None:
+            forces, step = integ.init(state, scene, nl), integ.step
+        else:
+            forces = integ.init(state, scene, nl, compute=compute)
+            step = functools.partial(integ.step, compute=compute)
+        return cls(label, state, scene, nl, forces, step, **fields)
 
     @property
     def particles(self) -> int:
         return self.state.n_particles
 
-    def advance(self, n_steps: int) -> tuple[float, float, int, int]:
-        """n_steps steps; returns (wall s, CPU s, contacts summed over steps, rebuilds)."""
+    def advance(self, n_steps: int, observe=None) -> tuple[float, float, int, int]:
+        """``n_steps`` steps; returns (wall s, CPU s, contacts summed over the steps, rebuilds).
+
+        ``observe(state, forces)``, if given, is called after every step, inside the timed loop.
+        """
         state, forces, nl, scene, step = self.state, self.forces, self.neighbors, self.scene, self.step
         builds0 = nl.builds
         contacts = 0
@@ -153,21 +186,102 @@ class Run:
             contacts += forces.n_contacts
             if forces.max_overlap > max_overlap:
                 max_overlap = forces.max_overlap
+            if observe is not None:
+                observe(state, forces)
         wall = time.perf_counter() - t0
         cpu = time.process_time() - cpu0
         self.state, self.forces, self.max_overlap = state, forces, max_overlap
         return wall, cpu, contacts, nl.builds - builds0
 
-    def check(self):
-        """Raise if the run blew up (NaN, or an overlap beyond refdem.simulate's guard)."""
-        from .simulate import MAX_OVERLAP
+    def timed(self, n_steps: int) -> None:
+        """One timed block of ``n_steps`` steps, appended to block_wall, block_cpu, contacts, rebuilds."""
+        wall, cpu, contacts, rebuilds = self.advance(n_steps)
+        self.block_wall.append(wall)
+        self.block_cpu.append(cpu)
+        self.contacts.append(contacts)
+        self.rebuilds.append(rebuilds)
+
+    def check_finite(self):
+        """Raise RuntimeError if a position, velocity or primary displacement is NaN or infinite."""
         s = self.state
         if not (np.all(np.isfinite(s.pos)) and np.all(np.isfinite(s.vel))
                 and np.all(np.isfinite(s.x))):
             raise RuntimeError(f"{self.label}: NaN or infinity in the state at t = {s.t:.4g} s")
+
+    def check(self):
+        """Raise if the run blew up (NaN, or an overlap beyond refdem.simulate's guard)."""
+        from .simulate import MAX_OVERLAP
+        self.check_finite()
         if self.max_overlap > MAX_OVERLAP:
             raise RuntimeError(f"{self.label}: overlap reached {100 * self.max_overlap:.2f} % of "
-                               f"the radius (guard {100 * MAX_OVERLAP:g} %) at t = {s.t:.4g} s")
+                               f"the radius (guard {100 * MAX_OVERLAP:g} %) at t = {self.state.t:.4g} s")
+
+
+def time_interleaved(runs, repeats: int, steps: int, log=None,
+                     message="timing block {k}/{repeats} ({steps} steps of every run)",
+                     after_round=None) -> None:
+    """``repeats`` rounds of one timed block of ``steps`` steps of every run in turn.
+
+    Block 1 of every run, then block 2, ...: on a shared machine all runs see
+    the same load, so that their per-block ratios compare like with like. Each
+    run records its own block through ``run.timed(steps)`` (:meth:`Stepper.timed`,
+    or any object with such a method, e.g. refdem.bench_lammps.LammpsRun).
+    Before round k (1 .. repeats), ``log(message)`` with ``{k}``, ``{repeats}``
+    and ``{steps}`` filled in; after each round, ``after_round()``.
+    """
+    for k in range(1, repeats + 1):
+        if log is not None:
+            log(message.format(k=k, repeats=repeats, steps=steps))
+        for run in runs:
+            run.timed(steps)
+        if after_round is not None:
+            after_round()
+
+
+def step_times(block_wall, steps: int) -> dict:
+    """Median, min and max time per step (s) of timed blocks of ``steps`` steps (wall s each)."""
+    per_step = np.asarray(block_wall, float) / steps
+    return {"median": float(np.median(per_step)), "min": float(per_step.min()),
+            "max": float(per_step.max())}
+
+
+def block_rates(block_wall, steps: int, particles: int, cpu_per_wall: float) -> dict:
+    """Throughput of timed blocks of ``steps`` steps of ``particles`` particles.
+
+    ``block_wall``: the wall time of each block (s); ``cpu_per_wall``: the cores
+    the run kept busy (CPU s / wall s, the median over the blocks). Returns
+    steps_per_block, blocks, block_times_s (s), time_per_step_s (:func:`step_times`,
+    s), particle_steps_per_s (particles x steps / median block time, 1/s),
+    cpu_per_wall and particle_steps_per_s_per_core (the wall-clock rate divided
+    by the cores kept busy, counted as 1 when below 1).
+    """
+    wall = np.asarray(block_wall, float)
+    throughput = particles * steps / float(np.median(wall))
+    return {"steps_per_block": steps, "blocks": len(wall), "block_times_s": [float(w) for w in wall],
+            "time_per_step_s": step_times(wall, steps), "particle_steps_per_s": throughput,
+            "cpu_per_wall": cpu_per_wall,
+            "particle_steps_per_s_per_core": throughput / max(1.0, cpu_per_wall)}
+
+
+@dataclass(kw_only=True)
+class Run(Stepper):
+    """One timed system or batch of ``refdem bench``: a Stepper of ``systems`` systems of
+    a case, their excitation ``frequencies`` (Hz), grains per system, warm-up rebuilds."""
+
+    case: str
+    systems: int
+    frequencies: np.ndarray
+    grains_per_system: int
+    warmup_rebuilds: int = 0
+
+    @classmethod
+    def of(cls, case: str, configs, state, scene) -> "Run":
+        """The run of ``configs`` (one DamperConfig per system) from ``state`` in ``scene``."""
+        first = configs[0]
+        freqs = np.array([c.excitation.frequency for c in configs])
+        return cls.start(f"{case} x{len(configs)}", first, state, scene, case=case,
+                         systems=len(configs), frequencies=freqs,
+                         grains_per_system=first.particles_per_cavity)
 
 
 def _settle_reporter(log):
@@ -190,47 +304,25 @@ def _settle_reporter(log):
 
 def build_run(case: str, systems: int, log=lambda msg: None) -> Run:
     """Settled state, scene and Verlet list of ``systems`` systems of a case."""
-    from .integrate import INTEGRATORS
-    from .neighbors import VerletList
     from .simulate import initial_state
     from .state import scene_from_configs
-    freqs = batch_frequencies(systems)
-    configs = [case_config(case, float(f)) for f in freqs]
-    first = configs[0]
-    dt = first.time_step()
+    configs = [case_config(case, float(f)) for f in batch_frequencies(systems)]
+    dt = configs[0].time_step()
     state = initial_state(configs, dt, progress=_settle_reporter(log))
-    scene = scene_from_configs(configs, dt)
-    r = scene.r
-    # as refdem.simulate.simulate_batch sets it up
-    spacing = 2.0 * float(np.max(scene.cavity_radius)) + 10.0 * r
-    nl = VerletList(2.0 * r, first.numerics.skin * 2.0 * r, spacing)
-    integ = INTEGRATORS[first.numerics.integrator]
-    forces = integ.init(state, scene, nl)
-    return Run(case, systems, freqs, first.particles_per_cavity, state, scene, nl, forces,
-               integ.step)
+    return Run.of(case, configs, state, scene_from_configs(configs, dt))
 
 
 def summarise(run: Run, steps: int) -> dict:
     """Machine-readable results of a run."""
     wall = np.array(run.block_wall)
     cpu = np.array(run.block_cpu)
-    med = float(np.median(wall))
-    per_step = wall / steps
-    cpu_per_wall = float(np.median(cpu / wall))
-    throughput = run.particles * steps / med
+    rates = block_rates(wall, steps, run.particles, float(np.median(cpu / wall)))
     contacts = float(np.mean(run.contacts)) / steps
     return {
         "case": run.case, "systems": run.systems,
         "frequencies_hz": [float(f) for f in run.frequencies],
         "grains_per_system": run.grains_per_system, "particles": run.particles,
-        "dt_s": run.scene.dt, "steps_per_block": steps, "blocks": len(wall),
-        "block_times_s": [float(w) for w in wall],
-        "time_per_step_s": {"median": float(np.median(per_step)), "min": float(per_step.min()),
-                            "max": float(per_step.max())},
-        "particle_steps_per_s": throughput,
-        "cpu_per_wall": cpu_per_wall,
-        # per core: the wall rate divided by the cores the process kept busy (>= 1)
-        "particle_steps_per_s_per_core": throughput / max(1.0, cpu_per_wall),
+        "dt_s": run.scene.dt, **rates,
         # per CPU-second: what a core delivers while it runs this code (higher than
         # the wall rate when a shared machine kept the process waiting)
         "particle_steps_per_cpu_s": run.particles * steps / float(np.median(cpu)),
@@ -434,7 +526,26 @@ def git_info() -> dict:
     return {"commit": commit, "dirty": bool(all_changed), "modified_refdem_files": changed}
 
 
+def source_info() -> dict:
+    """:func:`git_info` once the code measured (refdem.forces, .integrate, .simulate) is
+    imported, so that the commit recorded is the one of the code that runs."""
+    from . import forces, integrate, simulate  # noqa: F401
+    return git_info()
+
+
+def machine_text(m: dict) -> str:
+    """The report's machine line from :func:`machine_info`: architecture, CPUs, Python, NumPy."""
+    return (f"machine: {m['machine']}, {m['nproc']} CPUs ({m['cpu_model']}), Python {m['python']}, "
+            f"NumPy {m['numpy']}")
+
+
+def source_text(g: dict) -> str:
+    """The report's source line from :func:`git_info`: the commit, and whether the tree had changes."""
+    return f"source: commit {g['commit']}" + (" with uncommitted changes" if g["dirty"] else "")
+
+
 def _fmt_rate(x):
+    """A rate (1/s) as millions ("M") or thousands ("k")."""
     return f"{x / 1e6:.3f} M" if x >= 1e5 else f"{x / 1e3:.1f} k"
 
 
@@ -491,6 +602,27 @@ def cprofile_text(cp: dict) -> str:
 # Command
 # ---------------------------------------------------------------------------
 
+def add_timing_options(p: argparse.ArgumentParser, defaults: dict, quick: dict) -> None:
+    """--batch, --repeats, --steps, --warmup and --quick of the throughput studies
+    (``refdem bench`` and ``refdem bench lammps``), their help from ``defaults`` and
+    ``quick`` (the dicts :func:`_settings` merges the options over)."""
+    q_case = " ".join(quick.get("cases", [quick.get("case")]))
+    p.add_argument("--batch", type=int, metavar="S",
+                   help=f"systems in the batched run (frequencies {BATCH_FREQUENCIES[0]}-"
+                        f"{BATCH_FREQUENCIES[1]} Hz); default {defaults['batch']} "
+                        f"(--quick: {quick['batch']}); 1 skips the batched runs")
+    p.add_argument("--repeats", type=int, metavar="R",
+                   help=f"timed blocks per run (default {defaults['repeats']})")
+    p.add_argument("--steps", type=int, metavar="B",
+                   help=f"steps per timed block (default {defaults['steps']})")
+    p.add_argument("--warmup", type=int, metavar="W",
+                   help=f"steps of shaking before timing (default {defaults['warmup']})")
+    p.add_argument("--quick", action="store_true",
+                   help=f"tiny: case {q_case}, batch of {quick['batch']}, {quick['repeats']} blocks "
+                        f"of {quick['steps']} steps, {quick['warmup']} warm-up steps "
+                        "(explicit options override these)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="refdem bench",
@@ -500,16 +632,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cases", nargs="+", metavar="CASE",
                    help="grain counts per cavity (192: Fig. 6 damper, 320: 3 cavities of 320; other "
                         "N: saeki2005(per_cavity=N)) or q32 (tiny); default 192 320 (--quick: q32)")
-    p.add_argument("--batch", type=int, metavar="S",
-                   help="systems in the batched run (frequencies 7.0-9.5 Hz); default 20 "
-                        "(--quick: 4); 1 skips the batched runs")
-    p.add_argument("--repeats", type=int, metavar="R", help="timed blocks per run (default 5)")
-    p.add_argument("--steps", type=int, metavar="B", help="steps per timed block (default 500)")
-    p.add_argument("--warmup", type=int, metavar="W",
-                   help="steps of shaking before timing (default 2000)")
-    p.add_argument("--quick", action="store_true",
-                   help="tiny: case q32, batch of 4, 2 blocks of 100 steps, 200 warm-up steps "
-                        "(explicit options override these)")
+    add_timing_options(p, DEFAULTS, QUICK)
     p.add_argument("--profile", action="store_true",
                    help="also profile the step per phase, and print cProfile's top functions")
     p.add_argument("--output", metavar="FILE.json", help="write the results as JSON")
@@ -525,15 +648,21 @@ def write_json(path, result) -> Path:
     return path
 
 
+def merge_settings(args, defaults: dict, quick: dict) -> dict:
+    """``quick`` (with ``args.quick``) or ``defaults``, each key overridden by the parsed
+    option of that name when it was given (not None); keys without an option keep their
+    value. The keys in the order of the chosen dict; nothing is checked."""
+    base = quick if args.quick else defaults
+    return {k: (v if getattr(args, k, None) is None else getattr(args, k)) for k, v in base.items()}
+
+
 def _settings(args, defaults=None, quick=None) -> dict:
     """The run settings from parsed options over the defaults (or the quick ones), checked.
 
     Shared by ``refdem bench`` and ``refdem bench lammps`` (their own default dicts).
     """
-    defaults = DEFAULTS if defaults is None else defaults
-    quick = QUICK if quick is None else quick
-    base = quick if args.quick else defaults
-    s = {k: (getattr(args, k) if getattr(args, k) is not None else v) for k, v in base.items()}
+    s = merge_settings(args, DEFAULTS if defaults is None else defaults,
+                       QUICK if quick is None else quick)
     for k in ("batch", "repeats", "steps"):
         if s[k] < 1:
             raise ValueError(f"--{k} = {s[k]} is out of range: must be >= 1")
@@ -542,13 +671,42 @@ def _settings(args, defaults=None, quick=None) -> dict:
     return s
 
 
+def study_main(parser: argparse.ArgumentParser, argv, run, report, *, write_output=True,
+               after=None) -> int:
+    """The tail of every study's ``main(argv)``; returns the exit status.
+
+    Parses ``argv`` (default ``sys.argv[1:]``) with ``parser``, then
+    ``result = run(args)``. A ValueError (a bad setting) is printed as
+    ``PROG: error: MESSAGE`` on stderr with status 2, a RuntimeError (a run that
+    blew up, a program missing) the same way with status 1 (PROG:
+    ``parser.prog``). Otherwise prints ``report(result)``, writes ``result`` to
+    ``args.output`` with :func:`write_json` when that option was given (unless
+    ``write_output`` is false: a study that writes its own file as it goes),
+    calls ``after(args, result)`` if given, and returns 0.
+    """
+    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        result = run(args)
+    except ValueError as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 1
+    print(report(result))
+    if write_output and getattr(args, "output", None):
+        write_json(args.output, result)
+    if after is not None:
+        after(args, result)
+    return 0
+
+
 def bench(settings: dict, profile: bool = False, log=None) -> dict:
     """Run the benchmark; returns the results as a JSON-serialisable dict."""
-    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    log = log or log_stderr
     for case in settings["cases"]:
         case_config(case)  # bad names and impossible fillings fail before any settling
-    from . import forces, integrate, simulate  # noqa: F401  the code measured is loaded now,
-    source = git_info()                         # so record the commit now
+    source = source_info()
     runs: list[Run] = []
     for case in settings["cases"]:
         for systems in sorted({1, settings["batch"]}):
@@ -562,14 +720,7 @@ def bench(settings: dict, profile: bool = False, log=None) -> dict:
                 f"{time.perf_counter() - t0:.1f} s")
             runs.append(run)
     steps = settings["steps"]
-    for k in range(settings["repeats"]):
-        log(f"timing block {k + 1}/{settings['repeats']} ({steps} steps of every run)")
-        for run in runs:
-            wall, cpu, contacts, rebuilds = run.advance(steps)
-            run.block_wall.append(wall)
-            run.block_cpu.append(cpu)
-            run.contacts.append(contacts)
-            run.rebuilds.append(rebuilds)
+    time_interleaved(runs, settings["repeats"], steps, log)
     for run in runs:
         run.check()
     ratios = []
@@ -603,13 +754,12 @@ def report(result: dict) -> str:
     m, g, s = result["machine"], result["git"], result["settings"]
     out = [f"refdem bench: {s['repeats']} blocks of {s['steps']} steps per run after "
            f"{s['warmup']} warm-up steps; median (min, max) per step",
-           f"machine: {m['machine']}, {m['nproc']} CPUs ({m['cpu_model']}), Python {m['python']}, "
-           f"NumPy {m['numpy']}, SciPy {m['scipy']}",
+           machine_text(m) + f", SciPy {m['scipy']}",
            "threads: single-threaded NumPy (elementwise ufuncs, bincount, cKDTree; no BLAS); "
            "CPU/wall below measures it; "
            + (", ".join(f"{k}={v}" for k, v in m["thread_variables"].items() if v is not None)
               or "no thread variable (" + ", ".join(THREAD_VARIABLES) + ") set"),
-           f"source: commit {g['commit']}" + (" with uncommitted changes" if g["dirty"] else "")
+           source_text(g)
            + (f" (modified: {', '.join(g['modified_refdem_files'])})"
               if g["modified_refdem_files"] else ""),
            "", results_table(result["runs"], result["ratios"]), ""]
@@ -657,31 +807,22 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in STUDIES:
         return _run_study(argv[0], argv[1:])
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        settings = _settings(args)
-        result = bench(settings, profile=args.profile)
-    except ValueError as exc:
-        print(f"refdem bench: error: {exc}", file=sys.stderr)
-        return 2
-    except RuntimeError as exc:  # a blown-up run
-        print(f"refdem bench: error: {exc}", file=sys.stderr)
-        return 1
-    text = report(result)
-    print(text)
-    if args.output:
-        write_json(args.output, result)
-    if args.markdown:
-        path = Path(args.markdown)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        md = [f"Measured by `refdem bench` at commit {result['git']['commit']}"
-              + (" (tree with uncommitted changes)" if result["git"]["dirty"] else "")
-              + f", {result['time']}.", "", results_table(result["runs"], result["ratios"])]
-        if "profile" in result:
-            md += ["", phases_table(result["profile"])]
-        path.write_text("\n".join(md) + "\n")
-    return 0
+    return study_main(build_parser(), argv, lambda args: bench(_settings(args), profile=args.profile),
+                      report, after=_write_markdown)
+
+
+def _write_markdown(args, result) -> None:
+    """``--markdown FILE``: the results tables (and the per-phase profile) as Markdown."""
+    if not args.markdown:
+        return
+    path = Path(args.markdown)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    md = [f"Measured by `refdem bench` at commit {result['git']['commit']}"
+          + (" (tree with uncommitted changes)" if result["git"]["dirty"] else "")
+          + f", {result['time']}.", "", results_table(result["runs"], result["ratios"])]
+    if "profile" in result:
+        md += ["", phases_table(result["profile"])]
+    path.write_text("\n".join(md) + "\n")
 
 
 if __name__ == "__main__":  # pragma: no cover

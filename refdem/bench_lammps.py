@@ -76,17 +76,7 @@ def prescribed_configs(case: str, systems: int):
 def build_refdem_run(case: str, configs, state, scene):
     """A refdem.bench.Run of these configs from ``state`` (as simulate_batch sets it up)."""
     from .bench import Run
-    from .integrate import INTEGRATORS
-    from .neighbors import VerletList
-    first = configs[0]
-    r = scene.r
-    spacing = 2.0 * float(np.max(scene.cavity_radius)) + 10.0 * r
-    nl = VerletList(2.0 * r, first.numerics.skin * 2.0 * r, spacing)
-    integ = INTEGRATORS[first.numerics.integrator]
-    forces = integ.init(state, scene, nl)
-    freqs = np.array([c.excitation.frequency for c in configs])
-    return Run(case, len(configs), freqs, first.particles_per_cavity, state, scene, nl, forces,
-               integ.step)
+    return Run.of(case, configs, state, scene)
 
 
 def refdem_plausibility(run) -> dict:
@@ -173,6 +163,14 @@ class LammpsRun:
         return {"seconds": loops[-1]["seconds"], "steps": loops[-1]["steps"],
                 "cpu_fraction": (loops[-1]["cpu_percent"] or 100.0) / 100.0, "thermo": thermo}
 
+    def timed(self, steps: int) -> None:
+        """One timed block (refdem.bench.time_interleaved): LAMMPS's loop time (s), CPU
+        fraction and last thermo row appended to block_wall, block_cpu_fraction, final_thermo."""
+        res = self.advance(steps)
+        self.block_wall.append(res["seconds"])
+        self.block_cpu_fraction.append(res["cpu_fraction"])
+        self.final_thermo = res["thermo"]
+
     def close(self):
         try:
             self.proc.stdin.close()
@@ -199,19 +197,15 @@ def _last_thermo(text: str) -> dict | None:
 
 
 def lammps_summary(run: LammpsRun, steps: int) -> dict:
-    wall = np.array(run.block_wall)
-    cpu = np.array(run.block_cpu_fraction)
-    med = float(np.median(wall))
-    per_step = wall / steps
-    throughput = run.particles * steps / med
-    cpu_per_wall = float(np.median(cpu))
+    """Machine-readable results of a LAMMPS run, with the keys of refdem.bench.summarise's."""
+    from .bench import block_rates
+    cpu_per_wall = float(np.median(np.array(run.block_cpu_fraction)))
+    rates = block_rates(run.block_wall, steps, run.particles, cpu_per_wall)
+    throughput = rates["particle_steps_per_s"]
     return {
         "code": "LAMMPS", "label": run.label, "systems": run.systems, "particles": run.particles,
-        "steps_per_block": steps, "blocks": len(wall), "block_times_s": [float(w) for w in wall],
-        "time_per_step_s": {"median": float(np.median(per_step)), "min": float(per_step.min()),
-                            "max": float(per_step.max())},
-        "particle_steps_per_s": throughput, "cpu_per_wall": cpu_per_wall,
-        "particle_steps_per_s_per_core": throughput / max(1.0, cpu_per_wall),
+        **rates,
+        # LAMMPS reports a CPU share per run, not CPU seconds: the wall rate over that share
         "particle_steps_per_cpu_s": throughput / cpu_per_wall if cpu_per_wall > 0 else None,
         "warmup_seconds": run.warmup["seconds"] if run.warmup else None,
         "final_thermo": run.final_thermo,
@@ -240,11 +234,10 @@ def impact_check(mp, workdir, binary, speeds=(0.1, 1.0)) -> list[dict]:
 
 
 def study(settings: dict, binary: str, workdir: Path, log) -> dict:
-    from .bench import git_info, machine_info, summarise
+    from .bench import machine_info, source_info, summarise, time_interleaved
     from .lammps import (data_file, input_script, lammps_info, mapping, mapping_table,
                          prescribed_initial_state)
-    from . import forces, integrate, simulate  # noqa: F401  the code measured is loaded now
-    source = git_info()
+    source = source_info()
     load_start = os.getloadavg()
     info = lammps_info(binary)
     if not info["granular"]:
@@ -280,18 +273,9 @@ def study(settings: dict, binary: str, workdir: Path, log) -> dict:
     for run in lammps_runs:
         run.warmup = run.advance(W, first=True) if W else run.advance(0, first=True)
         log(f"  LAMMPS {run.label}: warm-up {W} steps in {run.warmup['seconds']:.1f} s")
-    for k in range(settings["repeats"]):
-        log(f"timing block {k + 1}/{settings['repeats']} ({N} steps of every run)")
-        for rr, lr in zip(refdem_runs, lammps_runs):
-            wall, cpu, contacts, rebuilds = rr.advance(N)
-            rr.block_wall.append(wall)
-            rr.block_cpu.append(cpu)
-            rr.contacts.append(contacts)
-            rr.rebuilds.append(rebuilds)
-            res = lr.advance(N)
-            lr.block_wall.append(res["seconds"])
-            lr.block_cpu_fraction.append(res["cpu_fraction"])
-            lr.final_thermo = res["thermo"]
+    # refdem x1, LAMMPS x1, refdem xS, LAMMPS xS in every round
+    time_interleaved([run for pair in zip(refdem_runs, lammps_runs) for run in pair],
+                     settings["repeats"], N, log)
     for run in refdem_runs:
         run.check()
     for run in lammps_runs:
@@ -343,11 +327,8 @@ def ratios_of(ref: list[dict], lam: list[dict]) -> dict:
             "lammps_batch_over_single": lam_batch[key] / lam1}
 
 
-def _rate(x):
-    return f"{x / 1e6:.3f} M" if x >= 1e5 else f"{x / 1e3:.1f} k"
-
-
 def results_table(runs: list[dict]) -> str:
+    from .bench import _fmt_rate as _rate
     head = ("| code | systems | particles | ms/step median | min | max | particle-steps/s "
             "| CPU/wall | per core | per CPU-s |")
     lines = [head, "|" + "---|" * 10]
@@ -373,15 +354,15 @@ def impact_table(rows: list[dict]) -> str:
 
 
 def report(result: dict) -> str:
+    from .bench import machine_text, source_text
     m, g, s, L = result["machine"], result["git"], result["settings"], result["lammps"]
     rat = result["ratios"]
     out = [f"refdem bench lammps: case {s['case']}, {s['repeats']} blocks of {s['steps']} steps "
            f"after {s['warmup']} warm-up steps, blocks of the four runs interleaved",
-           f"machine: {m['machine']}, {m['nproc']} CPUs ({m['cpu_model']}), Python {m['python']}, "
-           f"NumPy {m['numpy']}; load average {result['load_average_start'][0]:.2f} at start, "
+           machine_text(m) + f"; load average {result['load_average_start'][0]:.2f} at start, "
            f"{result['load_average_end'][0]:.2f} at end",
            f"LAMMPS: {L['version']} ({L['binary']}), serial, OMP_NUM_THREADS=1, no suffix",
-           f"source: commit {g['commit']}" + (" with uncommitted changes" if g["dirty"] else ""),
+           source_text(g),
            "", "mapping:", result["mapping_table"], "",
            "binary impacts (LAMMPS from the exported input vs refdem.impact.binary_impact):",
            impact_table(result["impact_check"]), "",
@@ -455,16 +436,12 @@ def friction_reference_check(ms=22, log=print) -> list[dict]:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .bench import add_timing_options
     p = argparse.ArgumentParser(prog="refdem bench lammps",
                                 description="refdem against LAMMPS (GRANULAR, Hertz + Tsuji) on the "
                                             "same prescribed-motion scene, side by side.")
     p.add_argument("--case", help="a refdem bench case (default 320; --quick: q32)")
-    p.add_argument("--batch", type=int, help="systems in the batched runs (default 20; --quick 4)")
-    p.add_argument("--repeats", type=int, help="timed blocks per run (default 5)")
-    p.add_argument("--steps", type=int, help="steps per block (default 500)")
-    p.add_argument("--warmup", type=int, help="steps of shaking before timing (default 2000)")
-    p.add_argument("--quick", action="store_true",
-                   help="tiny: case q32, batch 4, 2 blocks of 100 steps, 200 warm-up steps")
+    add_timing_options(p, DEFAULTS, QUICK)
     p.add_argument("--lammps", metavar="BINARY", help="LAMMPS executable (default: lmp on PATH "
                                                       "or $REFDEM_LAMMPS)")
     p.add_argument("--workdir", metavar="DIR",
@@ -479,42 +456,28 @@ def settings_from(args) -> dict:
     return _settings(args, DEFAULTS, QUICK)
 
 
-def main(argv=None) -> int:
-    """Entry point of ``refdem bench lammps``; returns the exit status."""
+def _run(args) -> dict:
+    """Settings, LAMMPS binary and working directory of the options; then :func:`study`."""
+    from .bench import log_stderr
     from .lammps import find_lammps
-    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
-    log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
-    try:
-        settings = settings_from(args)
-        prescribed_configs(settings["case"], 1)
-    except ValueError as exc:
-        print(f"refdem bench lammps: error: {exc}", file=sys.stderr)
-        return 2
+    settings = settings_from(args)
+    prescribed_configs(settings["case"], 1)
     binary = find_lammps(args.lammps)
     if binary is None:
-        print("refdem bench lammps: error: no LAMMPS executable found (Debian: apt-get install "
-              "lammps, which gives lmp; or --lammps BINARY / $REFDEM_LAMMPS)", file=sys.stderr)
-        return 1
-    tmp = None
+        raise RuntimeError("no LAMMPS executable found (Debian: apt-get install lammps, which "
+                           "gives lmp; or --lammps BINARY / $REFDEM_LAMMPS)")
     if args.workdir:
         workdir = Path(args.workdir)
         workdir.mkdir(parents=True, exist_ok=True)
-    else:
-        tmp = tempfile.TemporaryDirectory(prefix="refdem-lammps-")
-        workdir = Path(tmp.name)
-    try:
-        result = study(settings, binary, workdir, log)
-    except RuntimeError as exc:
-        print(f"refdem bench lammps: error: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        if tmp is not None:
-            tmp.cleanup()
-    print(report(result))
-    if args.output:
-        from .bench import write_json
-        write_json(args.output, result)
-    return 0
+        return study(settings, binary, workdir, log_stderr)
+    with tempfile.TemporaryDirectory(prefix="refdem-lammps-") as tmp:
+        return study(settings, binary, Path(tmp), log_stderr)
+
+
+def main(argv=None) -> int:
+    """Entry point of ``refdem bench lammps``; returns the exit status."""
+    from .bench import study_main
+    return study_main(build_parser(), argv, _run, report)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -67,6 +67,7 @@ from pathlib import Path
 import numpy as np
 
 from ._validate import check_int
+from .bench import log_stderr as _log
 
 #: Integrators in the order of the tables and plots.
 INTEGRATOR_NAMES = ("velocity_verlet", "symplectic_euler", "gear", "rk4")
@@ -106,10 +107,6 @@ TIMING_BLOCKS = 7
 TIMING_STEPS = 150
 TIMING_WARMUP = 30
 TIMING_STEPS_PER_CONTACT = 50
-
-
-def _log(msg):
-    print(msg, file=sys.stderr, flush=True)
 
 
 def scale_label(scale: float) -> str:
@@ -234,20 +231,14 @@ def settled_beds(s: dict, scale: float, seeds):
 
 def shaken_bed(s: dict, scale: float, bed):
     """The seed-0 bed after warm_duration s of shaking (velocity Verlet, default dt)."""
-    from .integrate import INTEGRATORS
-    from .neighbors import VerletList
+    from .bench import Stepper
     from .state import scene_from_configs
     cfg = damper_config(s, scale, spc=s["warm_steps_per_contact"])
     dt = cfg.time_step()
-    scene = scene_from_configs([cfg], dt)
-    r = scene.r
-    nl = VerletList(2 * r, cfg.numerics.skin * 2 * r, 2 * cfg.cavities.radius + 10 * r)
-    integ = INTEGRATORS["velocity_verlet"]
-    state = bed
-    forces = integ.init(state, scene, nl)
-    for _ in range(int(round(s["warm_duration"] / dt))):
-        state, forces = integ.step(state, forces, scene, nl)
-    return state
+    run = Stepper.start("shaking", cfg, bed, scene_from_configs([cfg], dt),
+                        integrator="velocity_verlet")
+    run.advance(int(round(s["warm_duration"] / dt)))
+    return run.state
 
 
 def _stopped(exc) -> dict:
@@ -320,48 +311,35 @@ def reference_cell(s: dict, scale: float, beds) -> dict:
 def timing_cell(s: dict, scale: float, shaken) -> dict:
     """Wall time per step of every integrator, interleaved blocks (see TIMING_BLOCKS), and
     the force evaluations one step makes (counted, untimed)."""
+    from .bench import Stepper, step_times, time_interleaved
     from .forces import compute_forces
-    from .integrate import INTEGRATORS
-    from .neighbors import VerletList
     from .state import scene_from_configs
-    runs = {}
+    runs, evaluations = {}, {}
     for name in INTEGRATOR_NAMES:
         cfg = damper_config(s, scale, name, TIMING_STEPS_PER_CONTACT)
-        scene = scene_from_configs([cfg], cfg.time_step())
-        r = scene.r
-        nl = VerletList(2 * r, cfg.numerics.skin * 2 * r, 2 * cfg.cavities.radius + 10 * r)
-        integ = INTEGRATORS[name]
-        state = shaken
-        forces = integ.init(state, scene, nl)
-        for _ in range(TIMING_WARMUP):
-            state, forces = integ.step(state, forces, scene, nl)
+        run = Stepper.start(name, cfg, shaken, scene_from_configs([cfg], cfg.time_step()))
+        run.advance(TIMING_WARMUP)
         # one more step, untimed, counting the force evaluations it makes
         calls = []
 
         def counted(*a, _calls=calls, **kw):
             _calls.append(1)
             return compute_forces(*a, **kw)
-        state, forces = integ.step(state, forces, scene, nl, compute=counted)
-        runs[name] = [integ, scene, nl, state, forces, [], len(calls)]
-    for _ in range(TIMING_BLOCKS):
-        for name in INTEGRATOR_NAMES:
-            run = runs[name]
-            integ, scene, nl, state, forces, blocks, _ = run
-            t0 = time.perf_counter()
-            for _ in range(TIMING_STEPS):
-                state, forces = integ.step(state, forces, scene, nl)
-            blocks.append((time.perf_counter() - t0) / TIMING_STEPS)
-            run[3], run[4] = state, forces
-    vv = np.array(runs["velocity_verlet"][5])
+        run.state, run.forces = run.step(run.state, run.forces, run.scene, run.neighbors,
+                                         compute=counted)
+        runs[name], evaluations[name] = run, len(calls)
+    time_interleaved(runs.values(), TIMING_BLOCKS, TIMING_STEPS)
+    vv = np.array(runs["velocity_verlet"].block_wall) / TIMING_STEPS
     out = {"status": "ok", "steps_per_contact": TIMING_STEPS_PER_CONTACT, "blocks": TIMING_BLOCKS,
            "steps_per_block": TIMING_STEPS, "integrators": {}}
     for name in INTEGRATOR_NAMES:
-        b = np.array(runs[name][5])
-        out["integrators"][name] = {"wall_per_step_s": float(np.median(b)),
-                                    "wall_per_step_min_s": float(b.min()),
-                                    "wall_per_step_max_s": float(b.max()),
+        b = np.array(runs[name].block_wall) / TIMING_STEPS
+        t = step_times(runs[name].block_wall, TIMING_STEPS)
+        out["integrators"][name] = {"wall_per_step_s": t["median"],
+                                    "wall_per_step_min_s": t["min"],
+                                    "wall_per_step_max_s": t["max"],
                                     "ratio_to_vv": float(np.median(b / vv)),
-                                    "force_evaluations_per_step": runs[name][6],
+                                    "force_evaluations_per_step": evaluations[name],
                                     "blocks_s": b.tolist()}
     return out
 
@@ -426,9 +404,8 @@ def key(kind, scale, integrator=None, spc=None):
 
 def run_study(s: dict, output=None, log=_log) -> dict:
     """Run (or resume) the grid; returns the results dict (also written to ``output``)."""
-    from .bench import git_info, machine_info
-    from . import forces, integrate, simulate  # noqa: F401  load the code measured, then record it
-    meta = {"machine": machine_info(), "git": git_info(),
+    from .bench import machine_info, source_info
+    meta = {"machine": machine_info(), "git": source_info(),
             "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     store = Store(output, s, meta)
     t_start = time.perf_counter()
@@ -731,15 +708,17 @@ def build_parser():
 
 
 def main(argv=None) -> int:
-    """Entry point of ``refdem bench precision``."""
-    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
-    settings = json.loads(json.dumps(QUICK if args.quick else FULL))
-    data = run_study(settings, args.output)
-    print(report(data))
-    if args.plots:
-        for path in plot(data, args.plots):
-            _log(f"wrote {path}")
-    return 0
+    """Entry point of ``refdem bench precision`` (its JSON is written by the study as it goes)."""
+    from .bench import study_main
+
+    def plots(args, data):
+        if args.plots:
+            for path in plot(data, args.plots):
+                _log(f"wrote {path}")
+    return study_main(build_parser(), argv,
+                      lambda args: run_study(json.loads(json.dumps(QUICK if args.quick else FULL)),
+                                             args.output),
+                      report, write_output=False, after=plots)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -67,7 +67,6 @@ R = 0.015 m, 10 steps per contact, a few hundred steps).
 from __future__ import annotations
 
 import argparse
-import functools
 import math
 import sys
 import time
@@ -77,7 +76,8 @@ import numpy as np
 
 from . import forces as forces_module
 from ._validate import check_int, check_range
-from .bench import case_config, git_info, machine_info
+from .bench import (Stepper, case_config, log_stderr, machine_info, machine_text, merge_settings,
+                    source_info, source_text, study_main, time_interleaved)
 
 #: Friction coefficient standing in for mu = 0 with the friction path run.
 TINY_MU = 1e-30
@@ -111,64 +111,57 @@ def with_friction(cfg, mu):
 # Runs
 # ---------------------------------------------------------------------------
 
-@dataclass
-class Runner:
-    """A state, scene and Verlet list advanced step by step, with per-system statistics."""
+@dataclass(kw_only=True)
+class Runner(Stepper):
+    """A refdem.bench.Stepper with per-system statistics and an optional wall geometry.
 
-    label: str
-    configs: list
-    state: object
-    scene: object
-    neighbors: object
-    forces: object
-    step: object
-    walls: object = None          # a replacement for refdem.forces._wall_contacts, or None
-    force_factor: float = 1.0     # statistics use primary_force x this (N_U: the reduced model)
-    block_wall: list = field(default_factory=list)
+    ``walls``: a replacement for refdem.forces._wall_contacts while it steps, or
+    None; ``force_factor``: the statistics use primary_force x this (N_U: the
+    reduced model's force on the primary, Eq. 3); ``sums``: the statistics'
+    running sums (:meth:`stats`).
+    """
+
+    walls: object = None
+    force_factor: float = 1.0
     sums: dict = field(default_factory=dict)
 
     def advance(self, n_steps, stats=False):
-        """n_steps steps; returns the wall time (s). With ``stats``, accumulates per system
-        sum F^2 and sum -F v of the force F = primary_force x force_factor, and of the
-        system-mean force (the full model's when force_factor = N_U = systems)."""
+        """n_steps steps, as refdem.bench.Stepper.advance (returns wall s, CPU s, contacts,
+        rebuilds), with ``walls`` in place. With ``stats``, accumulates per system sum F^2
+        (N^2) and sum -F v (W) of the force F = primary_force x force_factor, and of the
+        system-mean force (the full model's when force_factor = N_U = systems). Raises
+        RuntimeError if the state is no longer finite."""
+        if stats:
+            S = self.state.n_systems
+            for key in ("F2", "P", "Fm", "Fm2", "Pm"):
+                self.sums.setdefault(key, np.zeros(S if key in ("F2", "P") else 1))
+            self.sums.setdefault("n", 0)
         patched = self.walls is not None
         if patched:
             production = forces_module._wall_contacts
             forces_module._wall_contacts = self.walls
-        state, forces, nl, scene, step = self.state, self.forces, self.neighbors, self.scene, self.step
         try:
-            if stats:
-                s = self.sums
-                S = state.n_systems
-                for key in ("F2", "P", "Fm", "Fm2", "Pm"):
-                    s.setdefault(key, np.zeros(S if key in ("F2", "P") else 1))
-                s.setdefault("n", 0)
-            t0 = time.perf_counter()
-            for _ in range(n_steps):
-                state, forces = step(state, forces, scene, nl)
-                if stats:
-                    F = forces.primary_force * self.force_factor
-                    s["F2"] += F * F
-                    s["P"] -= F * state.v
-                    fm = F.mean()
-                    s["Fm"] += fm
-                    s["Fm2"] += fm * fm
-                    # the full model's power: its force (the system mean) on cavity 0's motion
-                    s["Pm"] -= fm * state.v[0]
-                    s["n"] += 1
-            wall = time.perf_counter() - t0
+            out = super().advance(n_steps, self._accumulate if stats else None)
         finally:
             if patched:
                 forces_module._wall_contacts = production
-        self.state, self.forces = state, forces
-        if not (np.all(np.isfinite(state.pos)) and np.all(np.isfinite(state.vel))):
-            raise RuntimeError(f"{self.label}: NaN or infinity in the state at t = {state.t:.4g} s")
-        return wall
+        self.check_finite()
+        return out
 
-    def timed(self, n_steps):
-        self.block_wall.append(self.advance(n_steps))
+    def _accumulate(self, state, forces):
+        s = self.sums
+        F = forces.primary_force * self.force_factor
+        s["F2"] += F * F
+        s["P"] -= F * state.v
+        fm = F.mean()
+        s["Fm"] += fm
+        s["Fm2"] += fm * fm
+        # the full model's power: its force (the system mean) on cavity 0's motion
+        s["Pm"] -= fm * state.v[0]
+        s["n"] += 1
 
     def stats(self):
+        """Per system mean power (W) and rms force (N), and the full model's, over the stats steps."""
         s = self.sums
         n = s["n"]
         return {"mean_power_w": (s["P"] / n).tolist(), "rms_force_n": np.sqrt(s["F2"] / n).tolist(),
@@ -187,8 +180,6 @@ def packings(cfg, dt, count, log):
 def make_runner(label, configs, pos_list, walls=None, state=None, scene=None, compute=None):
     """A Runner of ``configs`` (one config per system) starting from packings ``pos_list``
     (one per system), or from a given ``state`` (and ``scene``, default from the configs)."""
-    from .integrate import INTEGRATORS
-    from .neighbors import VerletList
     from .state import State, scene_from_configs
     dt = configs[0].time_step()
     scene = scene_from_configs(configs, dt) if scene is None else scene
@@ -202,17 +193,7 @@ def make_runner(label, configs, pos_list, walls=None, state=None, scene=None, co
         pos[:, 0] += u0[system]            # the cavities start on their trajectory
         state = State(0.0, pos, np.zeros_like(pos), np.zeros_like(pos), u0.copy(), du0.copy(),
                       system, group)
-    r = scene.r
-    nl = VerletList(2.0 * r, configs[0].numerics.skin * 2.0 * r,
-                    2.0 * float(np.max(scene.cavity_radius)) + 10.0 * r)
-    integ = INTEGRATORS[configs[0].numerics.integrator]
-    if compute is None:
-        forces = integ.init(state, scene, nl)
-        step = integ.step
-    else:
-        forces = integ.init(state, scene, nl, compute=compute)
-        step = functools.partial(integ.step, compute=compute)
-    return Runner(label, configs, state, scene, nl, forces, step, walls=walls)
+    return Runner.start(label, configs[0], state, scene, compute=compute, walls=walls)
 
 
 def as_full(state):
@@ -293,7 +274,7 @@ def paired(a, b) -> dict:
 # ---------------------------------------------------------------------------
 
 def study(settings: dict, log=None) -> dict:
-    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    log = log or log_stderr
     from .state import scene_from_configs
     case, A, f = settings["case"], settings["amplitude"], settings["frequency"]
     exact = study_config(case, f, A)
@@ -310,7 +291,7 @@ def study(settings: dict, log=None) -> dict:
                          f"must be > {0.5 * dt / period:.3g} (at least one step of "
                          f"dt = {dt:.4g} s at {f:g} Hz)")
     block, repeats = settings["block"], settings["repeats"]
-    source = git_info()
+    source = source_info()
     log(f"case {case}: {N_U} cavities of {exact.particles_per_cavity} grains, prescribed "
         f"A = {A * 1e3:g} mm at {f:g} Hz, dt = {dt:.4g} s; warm-up {warm} steps, error window "
         f"{window} steps, then {repeats} timed blocks of {block} steps per variant")
@@ -331,7 +312,7 @@ def study(settings: dict, log=None) -> dict:
     for k in range(0, window, block):
         n = min(block, window - k)
         for key, run in (("exact", base), ("flat", flat_run)):
-            err_blocks[key].append(run.advance(n, stats=True) / n)
+            err_blocks[key].append(run.advance(n, stats=True)[0] / n)
     log(f"  error window done in {time.perf_counter() - t0:.0f} s")
     st_exact, st_flat = base.stats(), flat_run.stats()
 
@@ -362,13 +343,13 @@ def study(settings: dict, log=None) -> dict:
                                   prescribed=True)),
     }
     full_vs_mean = []
-    for rep in range(repeats):
-        log(f"  timing block {rep + 1}/{repeats}")
-        for name, run in runs.items():
-            run.timed(block)
+
+    def full_against_sum():
         # full model: the sum of the N_U beds' forces (each bed's is production's, factor 1)
         full_vs_mean.append(float(np.abs(runs["full-1"].forces.primary_force[0]
                                          - runs["production"].forces.primary_force.sum())))
+    time_interleaved(runs.values(), repeats, block, log, "  timing block {k}/{repeats}",
+                     after_round=full_against_sum)
     for run in runs.values():
         run.block_wall = [w / block for w in run.block_wall]
 
@@ -501,9 +482,7 @@ def report(result: dict) -> str:
         f"{sc['grains_per_cavity']} grains), prescribed A = {1e3 * sc['amplitude_m']:g} mm at "
         f"{sc['frequency_hz']:g} Hz, dt = {sc['dt_s']:.4g} s; error window {sc['window_steps']} steps "
         f"after {sc['warmup_steps']}; {sc['repeats']} timed blocks of {sc['block_steps']} steps",
-        f"machine: {m['machine']}, {m['nproc']} CPUs ({m['cpu_model']}), Python {m['python']}, "
-        f"NumPy {m['numpy']}; source: commit {g['commit']}"
-        + (" with uncommitted changes" if g["dirty"] else ""),
+        machine_text(m) + "; " + source_text(g),
         f"lid: {sc['lid_contacts_at_end']} grains touching it at the end of the window, "
         f"closest grain top {1e3 * sc['highest_grain_top_below_lid_m']:.2f} mm below it",
         "", table(result)])
@@ -526,13 +505,12 @@ def build_parser():
 
 
 def _settings(args) -> dict:
-    s = dict(QUICK if args.quick else DEFAULTS)
-    for k in ("case", "amplitude", "frequency", "warmup_periods", "window_periods", "block", "repeats"):
-        v = getattr(args, k)
-        if v is not None:
-            s[k] = v
-            if k in ("warmup_periods", "window_periods"):
-                s[k.replace("periods", "steps")] = None
+    """The study's settings: the options over DEFAULTS (or QUICK), checked. A period count
+    given as an option replaces the quick settings' step count of the same stretch."""
+    s = merge_settings(args, DEFAULTS, QUICK)
+    for k in ("warmup", "window"):
+        if getattr(args, f"{k}_periods") is not None:
+            s[f"{k}_steps"] = None
     for k in ("block", "repeats"):
         check_int(f"--{k}", s[k], lo=1)
     check_range("--amplitude", s["amplitude"], lo=0.0, lo_open=True, unit="m")
@@ -546,20 +524,7 @@ def _settings(args) -> dict:
 
 def main(argv=None) -> int:
     """Entry point of ``refdem bench shortcuts``."""
-    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
-    try:
-        result = study(_settings(args))
-    except ValueError as exc:
-        print(f"refdem bench shortcuts: error: {exc}", file=sys.stderr)
-        return 2
-    except RuntimeError as exc:
-        print(f"refdem bench shortcuts: error: {exc}", file=sys.stderr)
-        return 1
-    print(report(result))
-    if args.output:
-        from .bench import write_json
-        write_json(args.output, result)
-    return 0
+    return study_main(build_parser(), argv, lambda args: study(_settings(args)), report)
 
 
 if __name__ == "__main__":  # pragma: no cover
