@@ -35,8 +35,10 @@ from .sweep import sweep
 #: system's 8.19 Hz, as in Figs. 7-9 and 12-13.
 PAPER_FREQUENCIES = tuple(np.round(np.arange(7.0, 9.61, 0.2), 2))
 QUICK_FREQUENCIES = (7.4, 8.0, 8.6, 9.2)
-#: Cavity radii of Figs. 14-15 (m). With H = 0.03 m the 320 grains of 3
-#: cavities at lambda = 0.098 need R >= ~0.026 m to fit under the lid.
+#: Cavity radii of Figs. 14-15 (m). H = 0.03 m is kept, so the fullest
+#: filling (320 grains per cavity: 3 cavities at lambda = 0.098) does not
+#: fit under the lid at R = 0.026 m (the settled bed reaches 0.0357 m); a
+#: radius whose bed does not fit is left out of that curve and reported.
 PAPER_RADII = (0.026, 0.030, 0.034, 0.038)
 QUICK_RADII = (0.029, 0.035)
 #: Figs. 14-15 need the largest rms over the frequency grid for each radius:
@@ -276,16 +278,39 @@ def peak_search(rms_at, grid, start):
     return best, sampled[best], sampled
 
 
+def _does_not_fit(cfg, progress):
+    """Why the grains of cfg do not settle below the lid, or None if they do.
+
+    Settles the first cavity's bed (refdem.packing.settled_packing, cached,
+    so the run that follows reuses it) at the run's time step.
+    """
+    from .packing import settled_packing
+    report = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else None
+    try:
+        settled_packing(cfg, cavity_index=0, dt=cfg.time_step(), progress=report)
+    except ValueError as exc:
+        if "do not fit under the lid" not in str(exc):
+            raise
+        return str(exc)
+    return None
+
+
 def _peak_vs_radius(curves):
     """Per curve and cavity radius: the largest rms over the paper's frequency grid (found by
     :func:`peak_search` from PEAK_START) and the rms at the captions' f = 8.3 Hz."""
     def compute(out_dir, quick, sweep_kw, progress):
-        radii = QUICK_RADII if quick else PAPER_RADII
+        all_radii = QUICK_RADII if quick else PAPER_RADII
         grid = QUICK_FREQUENCIES if quick else PAPER_FREQUENCIES
         start = QUICK_PEAK_START if quick else PEAK_START
         data = {"curves": [], "caption_frequency": CAPTION_FREQUENCY, "grid": list(grid)}
         for label, kwargs in curves:
             cfg = saeki2005(**kwargs, **_numerics(quick))
+            unfit = {R: why for R in all_radii
+                     if (why := _does_not_fit(cfg.replace(**{"cavities.radius": R}), progress))}
+            for R, why in unfit.items():
+                if progress:
+                    print(f"{label}: R = {R:g} m left out: {why}", file=sys.stderr, flush=True)
+            radii = [R for R in all_radii if R not in unfit]
             found = {R: {} for R in radii}      # R -> {f: (rms, stderr)}
             todo = {R: sorted(set(start) | {CAPTION_FREQUENCY}) for R in radii}
             for rnd in range(len(grid) + 1):
@@ -307,7 +332,7 @@ def _peak_vs_radius(curves):
                                             grid) for R in radii}
             curve = {"label": label, "R": list(radii), "peak_rms": [], "peak_rms_stderr": [],
                      "peak_frequency": [], "caption_rms": [], "caption_rms_stderr": [],
-                     "sampled": []}
+                     "sampled": [], "left_out": {f"{R:g}": why for R, why in unfit.items()}}
             for R in radii:
                 on_grid = {f: v for f, v in found[R].items() if f in grid}
                 f_peak = _argmax({f: v[0] for f, v in on_grid.items()})

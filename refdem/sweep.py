@@ -355,7 +355,7 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
             try:
                 store(batch, simulate_batch([configs[i] for i in batch], progress=progress,
                                             label=f"batch of {len(batch)}: "))
-            except SimulationError as exc:
+            except (SimulationError, ValueError) as exc:
                 failures.append((batch, exc))
     else:
         progress_files = {}
@@ -373,7 +373,9 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
                     progress_files[fut].unlink(missing_ok=True)
                 try:
                     store(futures[fut], fut.result())
-                except SimulationError as exc:
+                except (SimulationError, ValueError) as exc:
+                    # e.g. a bed that does not fit under the lid, found while settling: the
+                    # other batches go on and are saved, the failure is reported at the end
                     failures.append((futures[fut], exc))
             if not done and out_dir is not None:   # a batch counts as running once it writes
                 report([(len(futures[f]), _read_progress(progress_files[f])) for f in pending

@@ -82,6 +82,7 @@ def test_peak_figure_runs_the_search_in_rounds(tmp_path, monkeypatch):
         return SweepResult(changes=[{}] * len(configs), configs=configs, results=[None] * len(configs),
                            rows=rows)
     monkeypatch.setattr(figures, "sweep", fake_sweep)
+    monkeypatch.setattr(figures, "_does_not_fit", lambda cfg, progress: None)
     compute = figures.FIGURES["fig14"].compute
     data = compute(tmp_path, False, {}, False)
     assert len(data["curves"]) == 4
@@ -119,3 +120,39 @@ def test_a_point_without_a_steady_rms_is_never_the_peak():
     assert next_frequencies({7.8: float("nan"), 8.0: 2.0, 8.2: 1.0}, GRID) == []
     with pytest.raises(ValueError, match="no finite rms"):
         next_frequencies({7.8: float("nan")}, GRID)
+
+
+def test_a_radius_whose_bed_does_not_fit_is_left_out_and_reported(tmp_path, monkeypatch):
+    from refdem.sweep import SweepResult
+
+    def fake_sweep(cfg, frequencies, radius, out, progress, **kw):
+        assert 0.026 not in radius or cfg.particles_per_cavity < 300
+        configs = [cfg.replace(**{"cavities.radius": R, "excitation.frequency": f})
+                   for R in radius for f in frequencies]
+        rows = [{"rms_x": 1.0 - (c.excitation.frequency - 8.0) ** 2, "rms_x_stderr": 0.01}
+                for c in configs]
+        return SweepResult(changes=[{}] * len(configs), configs=configs,
+                           results=[None] * len(configs), rows=rows)
+
+    def fits(cfg, progress):   # the rule of refdem.packing, without settling anything
+        if cfg.particles_per_cavity > 300 and cfg.cavities.radius < 0.028:
+            return "Filling: 320 particles per cavity do not fit under the lid"
+        return None
+    monkeypatch.setattr(figures, "sweep", fake_sweep)
+    monkeypatch.setattr(figures, "_does_not_fit", fits)
+    monkeypatch.setattr(figures, "PAPER_RADII", tuple(RADII))
+    data = figures.FIGURES["fig14"].compute(tmp_path, False, {}, False)
+    by_label = {c["label"]: c for c in data["curves"]}
+    full = by_label["3 cavities, lambda 0.098"]
+    assert full["R"] == RADII[1:] and list(full["left_out"]) == ["0.026"]
+    assert len(full["peak_rms"]) == 3
+    assert by_label["3 cavities, lambda 0.058"]["R"] == RADII
+    figures.FIGURES["fig14"].plot(data, tmp_path / "fig14.png")
+
+
+def test_does_not_fit_reads_the_packing_verdict():
+    from refdem.presets import saeki2005
+    tiny = saeki2005(per_cavity=2, radius=0.01, height=0.007)
+    assert figures._does_not_fit(tiny, False) is None
+    crowded = saeki2005(per_cavity=10, radius=0.01, height=0.007)
+    assert "do not fit under the lid" in figures._does_not_fit(crowded, False)
