@@ -35,11 +35,13 @@ from .sweep import sweep
 #: system's 8.19 Hz, as in Figs. 7-9 and 12-13.
 PAPER_FREQUENCIES = tuple(np.round(np.arange(7.0, 9.61, 0.2), 2))
 QUICK_FREQUENCIES = (7.4, 8.0, 8.6, 9.2)
-#: Cavity radii of Figs. 14-15 (m). H = 0.03 m is kept, so the fullest
-#: filling (320 grains per cavity: 3 cavities at lambda = 0.098) does not
-#: fit under the lid at R = 0.026 m (the settled bed reaches 0.0357 m); a
-#: radius whose bed does not fit is left out of that curve and reported.
-PAPER_RADII = (0.026, 0.030, 0.034, 0.038)
+#: Cavity radii of Figs. 14-15 (m), 2 mm apart (a 4 mm grid put every
+#: optimum at 0.034 m and could not show its shift with the unit number).
+#: H = 0.03 m is kept, so the fullest filling (320 grains per cavity: 3
+#: cavities at lambda = 0.098) does not fit under the lid at R = 0.026 m
+#: (the settled bed reaches 0.0357 m); a radius whose bed does not fit is
+#: left out of that curve and reported.
+PAPER_RADII = (0.026, 0.028, 0.030, 0.032, 0.034, 0.036, 0.038)
 QUICK_RADII = (0.029, 0.035)
 #: Figs. 14-15 need the largest rms over the frequency grid for each radius:
 #: the peak search (:func:`peak_search`) starts at these grid frequencies
@@ -278,19 +280,32 @@ def peak_search(rms_at, grid, start):
     return best, sampled[best], sampled
 
 
-def _does_not_fit(cfg, progress):
+def _does_not_fit(cfg, progress, store=None):
     """Why the grains of cfg do not settle below the lid, or None if they do.
 
     Settles the first cavity's bed (refdem.packing.settled_packing, cached,
-    so the run that follows reuses it) at the run's time step.
+    so the run that follows reuses it) at the run's time step. A bed that
+    does not fit is not cached by packing (it raises); with ``store`` (a
+    directory, the figures' store of points) its verdict is kept there as
+    unfit-<point id>.txt, named by the hash of the configuration and of the
+    simulator's code like the points, so a later run does not settle it again.
     """
     from .packing import settled_packing
+    from .sweep import point_id
+    verdict = Path(store) / f"unfit-{point_id(cfg)}.txt" if store is not None else None
+    if verdict is not None and verdict.exists():
+        return verdict.read_text()
     report = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else None
     try:
         settled_packing(cfg, cavity_index=0, dt=cfg.time_step(), progress=report)
     except ValueError as exc:
         if "do not fit under the lid" not in str(exc):
             raise
+        if verdict is not None:
+            verdict.parent.mkdir(parents=True, exist_ok=True)
+            tmp = verdict.with_suffix(".tmp")
+            tmp.write_text(str(exc))
+            tmp.replace(verdict)
         return str(exc)
     return None
 
@@ -305,8 +320,10 @@ def _peak_vs_radius(curves):
         data = {"curves": [], "caption_frequency": CAPTION_FREQUENCY, "grid": list(grid)}
         for label, kwargs in curves:
             cfg = saeki2005(**kwargs, **_numerics(quick))
+            store = sweep_kw.get("points_dir")
             unfit = {R: why for R in all_radii
-                     if (why := _does_not_fit(cfg.replace(**{"cavities.radius": R}), progress))}
+                     if (why := _does_not_fit(cfg.replace(**{"cavities.radius": R}), progress,
+                                              store=store))}
             for R, why in unfit.items():
                 if progress:
                     print(f"{label}: R = {R:g} m left out: {why}", file=sys.stderr, flush=True)

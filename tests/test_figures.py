@@ -82,7 +82,7 @@ def test_peak_figure_runs_the_search_in_rounds(tmp_path, monkeypatch):
         return SweepResult(changes=[{}] * len(configs), configs=configs, results=[None] * len(configs),
                            rows=rows)
     monkeypatch.setattr(figures, "sweep", fake_sweep)
-    monkeypatch.setattr(figures, "_does_not_fit", lambda cfg, progress: None)
+    monkeypatch.setattr(figures, "_does_not_fit", lambda cfg, progress, store=None: None)
     compute = figures.FIGURES["fig14"].compute
     data = compute(tmp_path, False, {}, False)
     assert len(data["curves"]) == 4
@@ -134,7 +134,7 @@ def test_a_radius_whose_bed_does_not_fit_is_left_out_and_reported(tmp_path, monk
         return SweepResult(changes=[{}] * len(configs), configs=configs,
                            results=[None] * len(configs), rows=rows)
 
-    def fits(cfg, progress):   # the rule of refdem.packing, without settling anything
+    def fits(cfg, progress, store=None):   # the rule of refdem.packing, without settling anything
         if cfg.particles_per_cavity > 300 and cfg.cavities.radius < 0.028:
             return "Filling: 320 particles per cavity do not fit under the lid"
         return None
@@ -156,3 +156,21 @@ def test_does_not_fit_reads_the_packing_verdict():
     assert figures._does_not_fit(tiny, False) is None
     crowded = saeki2005(per_cavity=10, radius=0.01, height=0.007)
     assert "do not fit under the lid" in figures._does_not_fit(crowded, False)
+
+
+def test_a_bed_that_does_not_fit_is_settled_once_per_store(tmp_path, monkeypatch):
+    """The verdict is kept in the store (named by config + code hash): a second figure run
+    reads it instead of settling the bed again; another configuration is settled anew."""
+    from refdem import packing
+    from refdem.presets import saeki2005
+    crowded = saeki2005(per_cavity=10, radius=0.01, height=0.007)
+    why = figures._does_not_fit(crowded, False, store=tmp_path)
+    assert "do not fit under the lid" in why
+    assert len(list(tmp_path.glob("unfit-*.txt"))) == 1
+
+    def no_settling(*a, **kw):
+        raise AssertionError("the bed was settled again")
+    monkeypatch.setattr(packing, "settled_packing", no_settling)
+    assert figures._does_not_fit(crowded, False, store=tmp_path) == why
+    with pytest.raises(AssertionError, match="settled again"):
+        figures._does_not_fit(crowded.replace(**{"cavities.radius": 0.0101}), False, store=tmp_path)
