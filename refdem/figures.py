@@ -19,6 +19,8 @@ computed once.
 
 from __future__ import annotations
 
+import csv
+import hashlib
 import json
 import sys
 from dataclasses import dataclass, field
@@ -29,7 +31,7 @@ import numpy as np
 from .analysis import sdof_rms
 from .contact import cylinder_stiffness_factor, zeta, zeta_flat
 from .presets import TABLE1_K_PARTICLE_WALL, saeki2005
-from .sweep import sweep
+from .sweep import sweep, sweep_points
 
 #: Frequencies of the paper's response curves (Hz): around the primary
 #: system's 8.19 Hz, as in Figs. 7-9 and 12-13.
@@ -312,57 +314,86 @@ def _does_not_fit(cfg, progress, store=None):
 
 def _peak_vs_radius(curves):
     """Per curve and cavity radius: the largest rms over the paper's frequency grid (found by
-    :func:`peak_search` from PEAK_START) and the rms at the captions' f = 8.3 Hz."""
+    :func:`peak_search` from PEAK_START) and the rms at the captions' f = 8.3 Hz.
+
+    The search runs in rounds over all curves and radii together: a round's points (every
+    (curve, R, f) that :func:`next_frequencies` asks for) are one refdem.sweep.sweep_points
+    call, so they are batched and spread over the workers together, and a round with one
+    point per curve does not leave a core idle while another curve waits. Every point run
+    is listed in ``sampled.csv`` (curve, R, f, rms, its standard error, the round).
+    """
     def compute(out_dir, quick, sweep_kw, progress):
         all_radii = QUICK_RADII if quick else PAPER_RADII
         grid = QUICK_FREQUENCIES if quick else PAPER_FREQUENCIES
         start = QUICK_PEAK_START if quick else PEAK_START
-        data = {"curves": [], "caption_frequency": CAPTION_FREQUENCY, "grid": list(grid)}
+        store = sweep_kw.get("points_dir")
+        base, radii, left_out = {}, {}, {}
         for label, kwargs in curves:
-            cfg = saeki2005(**kwargs, **_numerics(quick))
-            store = sweep_kw.get("points_dir")
-            unfit = {R: why for R in all_radii
-                     if (why := _does_not_fit(cfg.replace(**{"cavities.radius": R}), progress,
-                                              store=store))}
-            for R, why in unfit.items():
+            cfg = base[label] = saeki2005(**kwargs, **_numerics(quick))
+            left_out[label] = {R: why for R in all_radii
+                               if (why := _does_not_fit(cfg.replace(**{"cavities.radius": R}),
+                                                        progress, store=store))}
+            for R, why in left_out[label].items():
                 if progress:
                     print(f"{label}: R = {R:g} m left out: {why}", file=sys.stderr, flush=True)
-            radii = [R for R in all_radii if R not in unfit]
-            found = {R: {} for R in radii}      # R -> {f: (rms, stderr)}
-            todo = {R: sorted(set(start) | {CAPTION_FREQUENCY}) for R in radii}
-            for rnd in range(len(grid) + 1):
-                groups = {}
-                for R, fs in todo.items():
-                    if fs:
-                        groups.setdefault(tuple(fs), []).append(R)
-                if not groups:
-                    break
-                for fs, rs in groups.items():
-                    tag = "_".join(f"{f:g}" for f in fs)
-                    res = sweep(cfg, frequencies=list(fs), radius=list(rs), progress=progress,
-                                out=Path(out_dir) / _slug(label) / f"round{rnd}_f{tag}_{len(rs)}R",
-                                **sweep_kw)
-                    for row, c in zip(res.rows, res.configs):
-                        found[c.cavities.radius][c.excitation.frequency] = (
-                            row["rms_x"], row["rms_x_stderr"])
-                todo = {R: next_frequencies({f: v[0] for f, v in found[R].items() if f in grid},
-                                            grid) for R in radii}
-            curve = {"label": label, "R": list(radii), "peak_rms": [], "peak_rms_stderr": [],
-                     "peak_frequency": [], "caption_rms": [], "caption_rms_stderr": [],
-                     "sampled": [], "left_out": {f"{R:g}": why for R, why in unfit.items()}}
-            for R in radii:
-                on_grid = {f: v for f, v in found[R].items() if f in grid}
-                f_peak = _argmax({f: v[0] for f, v in on_grid.items()})
+            radii[label] = [R for R in all_radii if R not in left_out[label]]
+        found = {(label, R): {} for label in base for R in radii[label]}  # -> {f: row}
+        todo = {key: sorted(set(start) | {CAPTION_FREQUENCY}) for key in found}
+        for rnd in range(len(grid) + 1):
+            points = [({"curve": label, "cavities.radius": R, "excitation.frequency": float(f)},
+                       base[label].replace(**{"cavities.radius": R, "excitation.frequency": float(f)}))
+                      for (label, R), fs in todo.items() for f in fs]
+            if not points:
+                break
+            if progress:
+                print(f"peak search, round {rnd}: {len(points)} points", file=sys.stderr, flush=True)
+            tag = hashlib.sha256(json.dumps([p[0] for p in points]).encode()).hexdigest()[:8]
+            res = sweep_points(points, progress=progress,
+                               out=Path(out_dir) / f"round{rnd}-{len(points)}points-{tag}", **sweep_kw)
+            for (changes, cfg), row in zip(points, res.rows):
+                found[changes["curve"], cfg.cavities.radius][cfg.excitation.frequency] = {
+                    **row, "round": rnd}
+            todo = {key: next_frequencies({f: r["rms_x"] for f, r in rows.items() if f in grid},
+                                          grid) for key, rows in found.items()}
+        _write_sampled(Path(out_dir) / "sampled.csv", found)
+        data = {"curves": [], "caption_frequency": CAPTION_FREQUENCY, "grid": list(grid)}
+        for label in base:
+            curve = {"label": label, "R": list(radii[label]), "peak_rms": [],
+                     "peak_rms_stderr": [], "peak_frequency": [], "caption_rms": [],
+                     "caption_rms_stderr": [], "sampled": [],
+                     "left_out": {f"{R:g}": why for R, why in left_out[label].items()}}
+            for R in radii[label]:
+                rows = found[label, R]
+                f_peak = _argmax({f: r["rms_x"] for f, r in rows.items() if f in grid})
                 curve["peak_frequency"].append(f_peak)
-                curve["peak_rms"].append(on_grid[f_peak][0])
-                curve["peak_rms_stderr"].append(on_grid[f_peak][1])
-                curve["caption_rms"].append(found[R][CAPTION_FREQUENCY][0])
-                curve["caption_rms_stderr"].append(found[R][CAPTION_FREQUENCY][1])
-                curve["sampled"].append({"frequency": sorted(found[R]),
-                                         "rms_x": [found[R][f][0] for f in sorted(found[R])]})
+                curve["peak_rms"].append(rows[f_peak]["rms_x"])
+                curve["peak_rms_stderr"].append(rows[f_peak]["rms_x_stderr"])
+                curve["caption_rms"].append(rows[CAPTION_FREQUENCY]["rms_x"])
+                curve["caption_rms_stderr"].append(rows[CAPTION_FREQUENCY]["rms_x_stderr"])
+                curve["sampled"].append({"frequency": sorted(rows),
+                                         "rms_x": [rows[f]["rms_x"] for f in sorted(rows)]})
             data["curves"].append(curve)
         return data
     return compute
+
+
+#: Columns of a peak figure's sampled.csv.
+SAMPLED_COLUMNS = ("curve", "R", "frequency", "rms_x", "rms_x_stderr", "settled",
+                   "energy_relative_residual", "round")
+
+
+def _write_sampled(path, found):
+    """Every point of a peak search, one row each: found {(curve, R): {f: sweep row}}."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(SAMPLED_COLUMNS)
+        for (label, R), rows in found.items():
+            for f in sorted(rows):
+                r = rows[f]
+                w.writerow([label, R, f, r["rms_x"], r["rms_x_stderr"], r["settled"],
+                            r["energy_relative_residual"], r["round"]])
+    tmp.replace(path)
 
 
 def _plot_peak(title):

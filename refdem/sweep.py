@@ -2,7 +2,8 @@
 
 ``sweep(config, frequencies=[...], radius=[0.02, 0.03], seed=[0, 1])`` runs
 the cartesian product of the values given (each keyword a DamperConfig
-field, dotted or by a short name of SHORTCUTS). Points that share a scene
+field, dotted or by a short name of SHORTCUTS); ``sweep_points(points)``
+runs any list of (changes, DamperConfig) pairs the same way. Points that share a scene
 (see :func:`scene_key`) are integrated together as batched systems of one
 set of arrays (refdem.simulate.simulate_batch); the batching does not change
 the numbers (tests/test_simulate.py, tests/test_sweep.py).
@@ -271,18 +272,50 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
           points_dir=None, **overrides) -> SweepResult:
     """Run a sweep (see the module docstring); returns a :class:`SweepResult`.
 
-    out: directory for checkpoints, sweep.json, sweep.csv and sweep.npz
-    (None: keep everything in memory). executor: run batches on it (None:
-    in this process). max_batch: largest batch. progress: report on stderr
-    (with an executor: every ``progress_every`` seconds, each running
+    The points are the cartesian product of ``frequencies`` and the
+    ``overrides`` (:func:`expand`); :func:`sweep_points` runs any other list
+    of points. out: directory for checkpoints, sweep.json, sweep.csv and
+    sweep.npz (None: keep everything in memory). executor: run batches on it
+    (None: in this process). max_batch: largest batch. progress: report on
+    stderr (with an executor: every ``progress_every`` seconds, each running
     batch's progress, read from the files its worker writes in DIR).
     points_dir: where the point checkpoints are kept (default DIR/points);
     may be shared by several sweeps (requires out).
     """
+    points = expand(config, frequencies, **overrides)
+    definition = {"base": config.to_dict(), "frequencies": None if frequencies is None else
+                  [float(f) for f in _as_list(frequencies)],
+                  "overrides": {k: _as_list(v) for k, v in overrides.items()}}
+    return sweep_points(points, out=out, executor=executor, max_batch=max_batch,
+                        progress=progress, n_blocks=n_blocks, progress_every=progress_every,
+                        points_dir=points_dir, definition=definition)
+
+
+def sweep_points(points, *, out=None, executor: Executor | None = None, max_batch=MAX_BATCH,
+                 progress=True, n_blocks=5, progress_every=PROGRESS_EVERY, points_dir=None,
+                 definition=None) -> SweepResult:
+    """Run a given list of points: ``[(changes, DamperConfig), ...]``.
+
+    The points need not share a base configuration nor form a cartesian
+    product (:func:`expand` builds those; refdem.figures runs one round of
+    a peak search over several curves this way, so that all its points are
+    batched and spread over the workers together). ``changes`` (a dict) is
+    what the table shows for the point (its columns: the union of the
+    points' keys). Batching, checkpoints, resuming, executors and progress
+    are those of :func:`sweep`, whose other arguments these are;
+    ``definition`` (JSON-able) is recorded in DIR/sweep.json.
+    """
     check_int("sweep max_batch", max_batch, 1)
     check_int("sweep n_blocks", n_blocks, 2)
     check_range("sweep progress_every", progress_every, 0.0, lo_open=True, unit="s")
-    points = expand(config, frequencies, **overrides)
+    points = list(points)
+    if not points:
+        raise ValueError("the sweep has no point")
+    for k, point in enumerate(points):
+        if (not isinstance(point, tuple) or len(point) != 2 or not isinstance(point[0], dict)
+                or not isinstance(point[1], DamperConfig)):
+            raise ValueError(f"sweep point {k} = {point!r:.80} is not allowed: must be a "
+                             "(changes dict, DamperConfig) pair")
     changes = [p[0] for p in points]
     configs = [p[1] for p in points]
     ids = [point_id(c) for c in configs]
@@ -296,9 +329,8 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
         store_dir = Path(points_dir) if points_dir is not None else out_dir / "points"
         out_dir.mkdir(parents=True, exist_ok=True)
         store_dir.mkdir(parents=True, exist_ok=True)
-        manifest = {"base": config.to_dict(), "frequencies": None if frequencies is None else
-                    [float(f) for f in _as_list(frequencies)],
-                    "overrides": {k: _as_list(v) for k, v in overrides.items()}, "points": ids}
+        manifest = {**(definition if definition is not None else {"changes": changes}),
+                    "points": ids}
         mpath = out_dir / "sweep.json"
         if mpath.exists():
             try:
@@ -386,8 +418,9 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
         raise SimulationError(f"{len(failures)} batch(es) of the sweep stopped, the other points "
                               f"are {'saved in ' + str(out_dir) if out_dir else 'done'}: {names}")
     rows = []
+    columns = list(dict.fromkeys(name for ch in changes for name in ch))   # union, in order
     for k, (ch, cfg, res) in enumerate(zip(changes, configs, results)):
-        row = {"point": k, **{name.replace(".", "_"): value for name, value in ch.items()}}
+        row = {"point": k, **{name.replace(".", "_"): ch.get(name, "") for name in columns}}
         row.setdefault("excitation_frequency", cfg.excitation.frequency)
         row.update(summarize(res, n_blocks=n_blocks))
         rows.append(row)

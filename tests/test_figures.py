@@ -64,41 +64,52 @@ def test_next_frequencies_steps_outwards_only_from_an_end():
     assert set(PEAK_START) <= set(GRID)
 
 
-def test_peak_figure_runs_the_search_in_rounds(tmp_path, monkeypatch):
-    """fig14's compute with a fake sweep (a parabola per radius): each radius's peak on the
-    grid is found, each round runs the radii that need the same frequencies together."""
+def _fake_sweep_points(rms, runs=None):
+    """A stand-in for refdem.sweep.sweep_points: rms(config) per point, no simulation."""
     from refdem.sweep import SweepResult
 
+    def fake(points, out, progress, **kw):
+        if runs is not None:
+            runs.append((out.name, [p[0] for p in points]))
+        configs = [p[1] for p in points]
+        rows = [{"rms_x": rms(c), "rms_x_stderr": 0.01, "settled": True,
+                 "energy_relative_residual": 1e-4} for c in configs]
+        return SweepResult(changes=[p[0] for p in points], configs=configs,
+                           results=[None] * len(configs), rows=rows)
+    return fake
+
+
+def test_peak_figure_runs_the_search_in_rounds(tmp_path, monkeypatch):
+    """fig14's compute with a fake sweep (a parabola per radius): each radius's peak on the
+    grid is found; each round runs every curve's and radius's next points as one sweep."""
     peak = dict(zip(RADII, [7.4, 7.8, 8.4, 8.0]))   # a peak frequency per radius
     monkeypatch.setattr(figures, "PAPER_RADII", tuple(RADII))
     runs = []
-
-    def fake_sweep(cfg, frequencies, radius, out, progress, **kw):
-        configs = [cfg.replace(**{"cavities.radius": R, "excitation.frequency": f})
-                   for R in radius for f in frequencies]
-        runs.append((out.name, sorted(frequencies), sorted(radius)))
-        rows = [{"rms_x": 1.0 - (c.excitation.frequency - peak[c.cavities.radius]) ** 2,
-                 "rms_x_stderr": 0.01} for c in configs]
-        return SweepResult(changes=[{}] * len(configs), configs=configs, results=[None] * len(configs),
-                           rows=rows)
-    monkeypatch.setattr(figures, "sweep", fake_sweep)
+    monkeypatch.setattr(figures, "sweep_points", _fake_sweep_points(
+        lambda c: 1.0 - (c.excitation.frequency - peak[c.cavities.radius]) ** 2, runs))
     monkeypatch.setattr(figures, "_does_not_fit", lambda cfg, progress, store=None: None)
     compute = figures.FIGURES["fig14"].compute
     data = compute(tmp_path, False, {}, False)
     assert len(data["curves"]) == 4
+    labels = [c["label"] for c in data["curves"]]
     for c in data["curves"]:
         assert c["peak_frequency"] == [peak[R] for R in c["R"]]
         assert c["peak_rms"] == [1.0] * 4
         assert np.allclose(c["caption_rms"], [1.0 - (8.3 - peak[R]) ** 2 for R in c["R"]])
-    first = [r for r in runs if r[0].startswith("round0")]
-    assert all(r[1] == sorted(set(PEAK_START) | {8.3}) for r in first)
-    # per curve: round 0 (all radii at 7.8, 8.0, 8.3); round 1: 7.6 for R = 0.026 and 0.030
-    # together, 8.2 for 0.034 and 0.038; then R = 0.026 (peak 7.4) steps down to 7.4 and 7.2,
-    # R = 0.034 (peak 8.4) up to 8.4 and 8.6
-    assert len(runs) == 4 * 7
-    assert sorted((r[1], r[2]) for r in runs[:7]) == [
-        ([7.2], [0.026]), ([7.4], [0.026]), ([7.6], [0.026, 0.030]), ([7.8, 8.0, 8.3], RADII),
-        ([8.2], [0.034, 0.038]), ([8.4], [0.034]), ([8.6], [0.034])]
+    # round 0: every curve and radius at 7.8, 8.0, 8.3; round 1: 7.6 for R = 0.026 and
+    # 0.030, 8.2 for 0.034 and 0.038; then R = 0.026 (peak 7.4) steps down to 7.4 and 7.2,
+    # R = 0.034 (peak 8.4) up to 8.4 and 8.6; the same in every curve, all in one sweep
+    expected = [{(R, f) for R in RADII for f in sorted(set(PEAK_START) | {8.3})},
+                {(0.026, 7.6), (0.030, 7.6), (0.034, 8.2), (0.038, 8.2)},
+                {(0.026, 7.4), (0.034, 8.4)}, {(0.026, 7.2), (0.034, 8.6)}]
+    assert [name.split("-")[0] for name, _ in runs] == ["round0", "round1", "round2", "round3"]
+    for (name, changes), want in zip(runs, expected):
+        got = [(ch["curve"], ch["cavities.radius"], ch["excitation.frequency"]) for ch in changes]
+        assert sorted(got) == sorted((lab, R, f) for lab in labels for R, f in want)
+        assert name.startswith(f"{name.split('-')[0]}-{len(changes)}points-")
+    sampled = (tmp_path / "sampled.csv").read_text().splitlines()
+    assert sampled[0].split(",") == list(figures.SAMPLED_COLUMNS)
+    assert len(sampled) == 1 + sum(len(ch) for _, ch in runs)
     json.dumps(data)    # the figure's data is plain JSON
     figures.FIGURES["fig14"].plot(data, tmp_path / "fig14.png")
     assert (tmp_path / "fig14.png").stat().st_size > 10_000
@@ -123,22 +134,15 @@ def test_a_point_without_a_steady_rms_is_never_the_peak():
 
 
 def test_a_radius_whose_bed_does_not_fit_is_left_out_and_reported(tmp_path, monkeypatch):
-    from refdem.sweep import SweepResult
+    def rms(c):
+        assert c.cavities.radius != 0.026 or c.particles_per_cavity < 300
+        return 1.0 - (c.excitation.frequency - 8.0) ** 2
 
-    def fake_sweep(cfg, frequencies, radius, out, progress, **kw):
-        assert 0.026 not in radius or cfg.particles_per_cavity < 300
-        configs = [cfg.replace(**{"cavities.radius": R, "excitation.frequency": f})
-                   for R in radius for f in frequencies]
-        rows = [{"rms_x": 1.0 - (c.excitation.frequency - 8.0) ** 2, "rms_x_stderr": 0.01}
-                for c in configs]
-        return SweepResult(changes=[{}] * len(configs), configs=configs,
-                           results=[None] * len(configs), rows=rows)
-
-    def fits(cfg, progress, store=None):   # the rule of refdem.packing, without settling anything
+    def fits(cfg, progress, store=None):   # the rule of refdem.packing, without settling
         if cfg.particles_per_cavity > 300 and cfg.cavities.radius < 0.028:
             return "Filling: 320 particles per cavity do not fit under the lid"
         return None
-    monkeypatch.setattr(figures, "sweep", fake_sweep)
+    monkeypatch.setattr(figures, "sweep_points", _fake_sweep_points(rms))
     monkeypatch.setattr(figures, "_does_not_fit", fits)
     monkeypatch.setattr(figures, "PAPER_RADII", tuple(RADII))
     data = figures.FIGURES["fig14"].compute(tmp_path, False, {}, False)

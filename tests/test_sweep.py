@@ -8,7 +8,7 @@ import pytest
 
 from refdem.analysis import envelope_steady_start, period_rms, sdof_amplitude, steady_rms
 from refdem.simulate import simulate
-from refdem.sweep import CheckpointError, expand, plan_batches, point_id, sweep
+from refdem.sweep import CheckpointError, expand, plan_batches, point_id, sweep, sweep_points
 
 from .simhelpers import small_config
 
@@ -107,6 +107,31 @@ def test_sweeps_sharing_a_point_store_reuse_each_others_points(base, serial, tmp
     np.testing.assert_array_equal(second.column("rms_x"), serial.column("rms_x")[1:])
     with pytest.raises(ValueError, match="points_dir .* needs out"):
         sweep(base, frequencies=FREQS[:1], points_dir=store, progress=False)
+
+
+def test_a_list_of_points_from_different_bases_runs_as_one_sweep(base, serial, tmp_path):
+    """sweep_points: points of two base configurations (not a cartesian product) in one call;
+    each equals the cartesian sweep's point (same file name in a shared store, same numbers);
+    the table's columns are the union of the points' changes."""
+    store = tmp_path / "store"
+    denser = base.replace(**{"filling.per_cavity": 12})
+    points = [({"curve": "a", "excitation.frequency": FREQS[0]},
+               base.replace(**{"excitation.frequency": FREQS[0]})),
+              ({"curve": "b", "excitation.frequency": FREQS[1], "note": "denser"},
+               denser.replace(**{"excitation.frequency": FREQS[1]}))]
+    mixed = sweep_points(points, out=tmp_path / "mixed", points_dir=store, progress=False)
+    np.testing.assert_array_equal(mixed.results[0].x, serial.results[0].x)
+    alone = sweep(denser, frequencies=FREQS[1:2], out=tmp_path / "alone", points_dir=store,
+                  progress=False)
+    assert alone.rows[0]["rms_x"] == mixed.rows[1]["rms_x"]
+    assert point_id(points[1][1]) == point_id(alone.configs[0])
+    assert len(list(store.glob("*.npz"))) == 2          # the cartesian sweep loaded its point
+    header = (tmp_path / "mixed" / "sweep.csv").read_text().splitlines()[0].split(",")
+    assert header[:4] == ["point", "curve", "excitation_frequency", "note"]
+    with pytest.raises(ValueError, match="sweep point 0 .* must be a .changes dict, DamperConfig. pair"):
+        sweep_points([base], progress=False)
+    with pytest.raises(ValueError, match="no point"):
+        sweep_points([], progress=False)
 
 
 def test_corrupt_and_mismatched_checkpoints_are_reported(base, tmp_path):
