@@ -30,6 +30,7 @@ import numpy as np
 
 from .analysis import sdof_rms
 from .contact import cylinder_stiffness_factor, zeta, zeta_flat
+from .errors import SimulationError
 from .presets import TABLE1_K_PARTICLE_WALL, saeki2005
 from .sweep import sweep, sweep_points
 
@@ -283,14 +284,18 @@ def peak_search(rms_at, grid, start):
 
 
 def _does_not_fit(cfg, progress, store=None):
-    """Why the grains of cfg do not settle below the lid, or None if they do.
+    """Why the bed of cfg cannot be prepared, or None if it can.
 
     Settles the first cavity's bed (refdem.packing.settled_packing, cached,
-    so the run that follows reuses it) at the run's time step. A bed that
-    does not fit is not cached by packing (it raises); with ``store`` (a
-    directory, the figures' store of points) its verdict is kept there as
-    unfit-<point id>.txt, named by the hash of the configuration and of the
-    simulator's code like the points, so a later run does not settle it again.
+    so the run that follows reuses it) at the run's time step. Two verdicts
+    leave a radius out of a figure: the settled grains do not fit under the
+    lid (a ValueError of packing), or the bed does not come to rest within
+    packing's SETTLE_MAX_TIME (a SimulationError of packing: grains still
+    rolling over the surface of a tall bed). Packing caches only beds that
+    settle and fit; with ``store`` (a directory, the figures' store of
+    points) a verdict is kept there as unfit-<point id>.txt, named by the
+    hash of the configuration and of the simulator's code like the points,
+    so a later run does not settle that bed again.
     """
     from .packing import settled_packing
     from .sweep import point_id
@@ -300,8 +305,8 @@ def _does_not_fit(cfg, progress, store=None):
     report = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else None
     try:
         settled_packing(cfg, cavity_index=0, dt=cfg.time_step(), progress=report)
-    except ValueError as exc:
-        if "do not fit under the lid" not in str(exc):
+    except (ValueError, SimulationError) as exc:
+        if not any(why in str(exc) for why in ("do not fit under the lid", "did not settle")):
             raise
         if verdict is not None:
             verdict.parent.mkdir(parents=True, exist_ok=True)

@@ -178,3 +178,24 @@ def test_a_bed_that_does_not_fit_is_settled_once_per_store(tmp_path, monkeypatch
     assert figures._does_not_fit(crowded, False, store=tmp_path) == why
     with pytest.raises(AssertionError, match="settled again"):
         figures._does_not_fit(crowded.replace(**{"cavities.radius": 0.0101}), False, store=tmp_path)
+
+
+def test_a_bed_that_does_not_come_to_rest_is_left_out_with_its_reason(tmp_path, monkeypatch):
+    """packing's SimulationError 'did not settle' is a verdict like 'does not fit' (reported,
+    kept in the store); any other error of packing still stops the figure."""
+    from refdem import packing
+    from refdem.errors import SimulationError
+    from refdem.presets import saeki2005
+    cfg = saeki2005(per_cavity=2, radius=0.01, height=0.007)
+
+    def restless(*a, **kw):
+        raise SimulationError("the bed did not settle within 2.0 s (max speed 0.0048 m/s > 0.002 m/s)")
+    monkeypatch.setattr(packing, "settled_packing", restless)
+    assert "did not settle" in figures._does_not_fit(cfg, False, store=tmp_path)
+    assert len(list(tmp_path.glob("unfit-*.txt"))) == 1
+
+    def broken(*a, **kw):
+        raise SimulationError("settling produced NaN at t = 0.01 s")
+    monkeypatch.setattr(packing, "settled_packing", broken)
+    with pytest.raises(SimulationError, match="NaN"):
+        figures._does_not_fit(cfg.replace(**{"cavities.radius": 0.011}), False, store=tmp_path)
