@@ -23,6 +23,7 @@ import csv
 import hashlib
 import json
 import sys
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -317,6 +318,34 @@ def _does_not_fit(cfg, progress, store=None):
     return None
 
 
+def _bed_verdicts(beds, executor, progress, store):
+    """{key: why the bed of beds[key] cannot be prepared, or None} (:func:`_does_not_fit`).
+
+    With an executor the beds are settled in parallel on its workers (each
+    settled bed lands in packing's cache on disk, where the sweeps that
+    follow find it), and each verdict is reported as it arrives; without
+    one, in this process, with packing's progress lines.
+    """
+    if executor is None:
+        verdicts = {key: _does_not_fit(cfg, progress, store=store) for key, cfg in beds.items()}
+    else:
+        if progress:
+            print(f"preparing {len(beds)} beds (settled in parallel; cached beds load at once)",
+                  file=sys.stderr, flush=True)
+        futures = {executor.submit(_does_not_fit, cfg, False, store): key
+                   for key, cfg in beds.items()}
+        verdicts = {}
+        for k, fut in enumerate(as_completed(futures), 1):
+            verdicts[futures[fut]] = fut.result()
+            if progress:
+                print(f"bed {k}/{len(beds)} ready: {futures[fut][0]}, R = {futures[fut][1]:g} m",
+                      file=sys.stderr, flush=True)
+    for (label, R), why in verdicts.items():
+        if why and progress:
+            print(f"{label}: R = {R:g} m left out: {why}", file=sys.stderr, flush=True)
+    return verdicts
+
+
 def _peak_vs_radius(curves):
     """Per curve and cavity radius: the largest rms over the paper's frequency grid (found by
     :func:`peak_search` from PEAK_START) and the rms at the captions' f = 8.3 Hz.
@@ -331,17 +360,13 @@ def _peak_vs_radius(curves):
         all_radii = QUICK_RADII if quick else PAPER_RADII
         grid = QUICK_FREQUENCIES if quick else PAPER_FREQUENCIES
         start = QUICK_PEAK_START if quick else PEAK_START
-        store = sweep_kw.get("points_dir")
-        base, radii, left_out = {}, {}, {}
-        for label, kwargs in curves:
-            cfg = base[label] = saeki2005(**kwargs, **_numerics(quick))
-            left_out[label] = {R: why for R in all_radii
-                               if (why := _does_not_fit(cfg.replace(**{"cavities.radius": R}),
-                                                        progress, store=store))}
-            for R, why in left_out[label].items():
-                if progress:
-                    print(f"{label}: R = {R:g} m left out: {why}", file=sys.stderr, flush=True)
-            radii[label] = [R for R in all_radii if R not in left_out[label]]
+        base = {label: saeki2005(**kwargs, **_numerics(quick)) for label, kwargs in curves}
+        verdicts = _bed_verdicts({(label, R): cfg.replace(**{"cavities.radius": R})
+                                  for label, cfg in base.items() for R in all_radii},
+                                 sweep_kw.get("executor"), progress, sweep_kw.get("points_dir"))
+        left_out = {label: {R: verdicts[label, R] for R in all_radii if verdicts[label, R]}
+                    for label in base}
+        radii = {label: [R for R in all_radii if R not in left_out[label]] for label in base}
         found = {(label, R): {} for label in base for R in radii[label]}  # -> {f: row}
         todo = {key: sorted(set(start) | {CAPTION_FREQUENCY}) for key in found}
         for rnd in range(len(grid) + 1):
@@ -389,6 +414,7 @@ SAMPLED_COLUMNS = ("curve", "R", "frequency", "rms_x", "rms_x_stderr", "settled"
 
 def _write_sampled(path, found):
     """Every point of a peak search, one row each: found {(curve, R): {f: sweep row}}."""
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)

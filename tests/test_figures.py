@@ -152,6 +152,12 @@ def test_a_radius_whose_bed_does_not_fit_is_left_out_and_reported(tmp_path, monk
     assert len(full["peak_rms"]) == 3
     assert by_label["3 cavities, lambda 0.058"]["R"] == RADII
     figures.FIGURES["fig14"].plot(data, tmp_path / "fig14.png")
+    # with an executor the beds are checked on its workers: the same verdicts
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(2) as ex:
+        par = figures.FIGURES["fig14"].compute(tmp_path / "par", False, {"executor": ex}, True)
+    assert [c["left_out"] for c in par["curves"]] == [c["left_out"] for c in data["curves"]]
+    assert par["curves"] == data["curves"]
 
 
 def test_does_not_fit_reads_the_packing_verdict():
@@ -199,3 +205,18 @@ def test_a_bed_that_does_not_come_to_rest_is_left_out_with_its_reason(tmp_path, 
     monkeypatch.setattr(packing, "settled_packing", broken)
     with pytest.raises(SimulationError, match="NaN"):
         figures._does_not_fit(cfg.replace(**{"cavities.radius": 0.011}), False, store=tmp_path)
+
+
+def test_beds_are_checked_in_parallel_on_a_process_pool(tmp_path, monkeypatch):
+    """The real settling on two worker processes gives the serial verdicts."""
+    from concurrent.futures import ProcessPoolExecutor
+    from refdem.presets import saeki2005
+    monkeypatch.setenv("REFDEM_CACHE", str(tmp_path / "cache"))
+    tiny = saeki2005(per_cavity=2, radius=0.01, height=0.007)
+    beds = {("tiny", 0.01): tiny, ("crowded", 0.01): saeki2005(per_cavity=10, radius=0.01,
+                                                                height=0.007)}
+    serial = figures._bed_verdicts(beds, None, False, tmp_path / "a")
+    with ProcessPoolExecutor(2) as ex:
+        par = figures._bed_verdicts(beds, ex, False, tmp_path / "b")
+    assert par == serial
+    assert serial[("tiny", 0.01)] is None and "do not fit" in serial[("crowded", 0.01)]
