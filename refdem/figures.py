@@ -43,8 +43,9 @@ QUICK_FREQUENCIES = (7.4, 8.0, 8.6, 9.2)
 #: optimum at 0.034 m and could not show its shift with the unit number).
 #: H = 0.03 m is kept, so the fullest filling (320 grains per cavity: 3
 #: cavities at lambda = 0.098) does not fit under the lid at R = 0.026 m
-#: (the settled bed reaches 0.0357 m); a radius whose bed does not fit is
-#: left out of that curve and reported.
+#: (the settled bed reaches 0.0357 m) nor at 0.028 m (0.0324 m); a radius
+#: whose bed does not fit, or does not come to rest, is left out of that
+#: curve and reported.
 PAPER_RADII = (0.026, 0.028, 0.030, 0.032, 0.034, 0.036, 0.038)
 QUICK_RADII = (0.029, 0.035)
 #: Figs. 14-15 need the largest rms over the frequency grid for each radius:
@@ -338,7 +339,7 @@ def _bed_verdicts(beds, executor, progress, store):
         for k, fut in enumerate(as_completed(futures), 1):
             verdicts[futures[fut]] = fut.result()
             if progress:
-                print(f"bed {k}/{len(beds)} ready: {futures[fut][0]}, R = {futures[fut][1]:g} m",
+                print(f"bed {k}/{len(beds)} checked: {futures[fut][0]}, R = {futures[fut][1]:g} m",
                       file=sys.stderr, flush=True)
     for (label, R), why in verdicts.items():
         if why and progress:
