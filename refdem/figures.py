@@ -47,7 +47,10 @@ QUICK_FREQUENCIES = (7.4, 8.0, 8.6, 9.2)
 #: whose bed does not fit, or does not come to rest, is left out of that
 #: curve and reported.
 PAPER_RADII = (0.026, 0.028, 0.030, 0.032, 0.034, 0.036, 0.038)
-QUICK_RADII = (0.029, 0.035)
+#: Quick radii: two of the paper's, whose beds all settle and fit (at 0.029 m
+#: the 320-grain bed does not come to rest within packing's 2 s, which cost a
+#: quick run minutes for a left-out radius), and are shared with the full figure.
+QUICK_RADII = (0.030, 0.034)
 #: Figs. 14-15 need the largest rms over the frequency grid for each radius:
 #: the peak search (:func:`peak_search`) starts at these grid frequencies
 #: (every measured peak of Figs. 8, 9, 12, 13 lies at 7.8 or 8.0 Hz) and
