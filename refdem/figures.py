@@ -33,7 +33,7 @@ from .analysis import sdof_rms
 from .contact import cylinder_stiffness_factor, zeta, zeta_flat
 from .errors import SimulationError
 from .presets import TABLE1_K_PARTICLE_WALL, saeki2005
-from .sweep import sweep, sweep_points
+from .sweep import point_id, sweep, sweep_points
 
 #: Frequencies of the paper's response curves (Hz): around the primary
 #: system's 8.19 Hz, as in Figs. 7-9 and 12-13.
@@ -303,7 +303,6 @@ def _does_not_fit(cfg, progress, store=None):
     so a later run does not settle that bed again.
     """
     from .packing import settled_packing
-    from .sweep import point_id
     verdict = Path(store) / f"unfit-{point_id(cfg)}.txt" if store is not None else None
     if verdict is not None and verdict.exists():
         return verdict.read_text()
@@ -381,7 +380,9 @@ def _peak_vs_radius(curves):
                 break
             if progress:
                 print(f"peak search, round {rnd}: {len(points)} points", file=sys.stderr, flush=True)
-            tag = hashlib.sha256(json.dumps([p[0] for p in points]).encode()).hexdigest()[:8]
+            # named by the points' ids (configuration + simulator code): a changed simulator
+            # gets a new directory instead of a "different sweep" error in the old one
+            tag = hashlib.sha256(" ".join(point_id(p[1]) for p in points).encode()).hexdigest()[:8]
             res = sweep_points(points, progress=progress,
                                out=Path(out_dir) / f"round{rnd}-{len(points)}points-{tag}", **sweep_kw)
             for (changes, cfg), row in zip(points, res.rows):

@@ -255,6 +255,17 @@ class SweepResult:
         return path
 
 
+def _field_value(config: DamperConfig, name: str):
+    """The value of a dotted configuration field (e.g. "excitation.frequency"), or NaN if
+    name is not a field (a label such as a figure's "curve")."""
+    value = config
+    for part in name.split("."):
+        if not hasattr(value, part):
+            return float("nan")
+        value = getattr(value, part)
+    return value
+
+
 def _load_point(path: Path, config: DamperConfig) -> SimulationResult:
     try:
         res = SimulationResult.load(path)
@@ -420,7 +431,9 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
     rows = []
     columns = list(dict.fromkeys(name for ch in changes for name in ch))   # union, in order
     for k, (ch, cfg, res) in enumerate(zip(changes, configs, results)):
-        row = {"point": k, **{name.replace(".", "_"): ch.get(name, "") for name in columns}}
+        # a column a point's changes lack: the point's own value of that field, else NaN
+        row = {"point": k, **{name.replace(".", "_"): ch[name] if name in ch
+                              else _field_value(cfg, name) for name in columns}}
         row.setdefault("excitation_frequency", cfg.excitation.frequency)
         row.update(summarize(res, n_blocks=n_blocks))
         rows.append(row)

@@ -128,6 +128,13 @@ def test_a_list_of_points_from_different_bases_runs_as_one_sweep(base, serial, t
     assert len(list(store.glob("*.npz"))) == 2          # the cartesian sweep loaded its point
     header = (tmp_path / "mixed" / "sweep.csv").read_text().splitlines()[0].split(",")
     assert header[:4] == ["point", "curve", "excitation_frequency", "note"]
+    # a column a point's changes lack holds that point's own value of the field (NaN for a label)
+    partial = sweep_points([({"curve": "a"}, points[0][1]),
+                            ({"excitation.frequency": FREQS[1], "numerics.seed": 7}, points[1][1])],
+                           progress=False)
+    assert partial.rows[0]["excitation_frequency"] == FREQS[0]
+    assert partial.rows[0]["numerics_seed"] == base.numerics.seed
+    assert partial.rows[1]["curve"] != partial.rows[1]["curve"]       # NaN
     with pytest.raises(ValueError, match="sweep point 0 .* must be a .changes dict, DamperConfig. pair"):
         sweep_points([base], progress=False)
     with pytest.raises(ValueError, match="no point"):
