@@ -19,7 +19,6 @@ computed once.
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import sys
@@ -33,7 +32,7 @@ from .analysis import sdof_rms
 from .contact import cylinder_stiffness_factor, zeta, zeta_flat
 from .errors import SimulationError
 from .presets import TABLE1_K_PARTICLE_WALL, saeki2005
-from .sweep import point_id, sweep, sweep_points
+from .sweep import point_id, sweep, sweep_points, write_table
 
 #: Frequencies of the paper's response curves (Hz): around the primary
 #: system's 8.19 Hz, as in Figs. 7-9 and 12-13.
@@ -420,16 +419,9 @@ SAMPLED_COLUMNS = ("curve", "R", "frequency", "rms_x", "rms_x_stderr", "settled"
 def _write_sampled(path, found):
     """Every point of a peak search, one row each: found {(curve, R): {f: sweep row}}."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(SAMPLED_COLUMNS)
-        for (label, R), rows in found.items():
-            for f in sorted(rows):
-                r = rows[f]
-                w.writerow([label, R, f, r["rms_x"], r["rms_x_stderr"], r["settled"],
-                            r["energy_relative_residual"], r["round"]])
-    tmp.replace(path)
+    write_table(path, [{**rows[f], "curve": label, "R": R, "frequency": f}
+                       for (label, R), rows in found.items() for f in sorted(rows)],
+                names=SAMPLED_COLUMNS)
 
 
 def _plot_peak(title):

@@ -214,6 +214,21 @@ def summarize(result: SimulationResult, n_blocks=5) -> dict:
     }
 
 
+def write_table(path, rows, names=None) -> Path:
+    """Write rows (dicts) as a CSV table, atomically; names: the columns (default: the
+    first row's keys)."""
+    path = Path(path)
+    names = list(rows[0].keys()) if names is None else list(names)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=names, extrasaction="ignore")
+        w.writeheader()
+        for row in rows:
+            w.writerow(row)
+    os.replace(tmp, path)
+    return path
+
+
 @dataclass
 class SweepResult:
     """The points of a sweep, their results and a table of steady-state numbers."""
@@ -227,16 +242,7 @@ class SweepResult:
         return np.array([row[name] for row in self.rows])
 
     def write_csv(self, path) -> Path:
-        path = Path(path)
-        names = list(self.rows[0].keys())
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=names)
-            w.writeheader()
-            for row in self.rows:
-                w.writerow(row)
-        os.replace(tmp, path)
-        return path
+        return write_table(path, self.rows)
 
     def save(self, path) -> Path:
         """The table as .npz, with the configurations as JSON metadata."""
