@@ -1,13 +1,28 @@
 """refdem: reference discrete element model of a multi-unit particle damper.
 
 Implements M. Saeki, "Analytical study of multi-particle damping", J. Sound
-Vib. (2005) in plain NumPy/SciPy. See docs/theory.md for each equation and
-the function that implements it.
-"""
+Vib. (2005) in plain NumPy/SciPy. The layers (docs/architecture.md)::
 
-from . import contact, params, presets
-from .impact import ImpactResult, binary_impact
+    refdem.model     the paper: one named function per equation (imports only NumPy/SciPy)
+    refdem.run       the step loop, packing, simulate, results, analysis, sweeps
+    refdem.backends  the backend protocol, the reference, a plain-loop version, the conformance kit
+    refdem.studies   refdem bench: speed, precision, shortcuts, LAMMPS comparison
+    refdem.interop   LAMMPS input export
+    refdem.figures   the paper's figures, plotting
+    refdem.cli       the refdem command
+
+The names a user needs are exported here.
+"""
 
 __version__ = "0.1.0"
 
-__all__ = ["contact", "params", "presets", "binary_impact", "ImpactResult", "__version__"]
+from refdem.model import contact, params, presets  # noqa: E402
+from refdem.model.impact import ImpactResult, binary_impact  # noqa: E402
+from refdem.model.params import DamperConfig  # noqa: E402
+from refdem.model.presets import saeki2005  # noqa: E402
+from refdem.run.simulate import SimulationResult, simulate, simulate_batch  # noqa: E402
+from refdem.run.sweep import SweepResult, sweep, sweep_points  # noqa: E402
+
+__all__ = ["contact", "params", "presets", "binary_impact", "ImpactResult", "DamperConfig",
+           "saeki2005", "simulate", "simulate_batch", "SimulationResult", "sweep",
+           "sweep_points", "SweepResult", "__version__"]

@@ -1,7 +1,7 @@
 """A deliberately simple second implementation of the force function: plain Python loops.
 
 Written from the paper's equations (4)-(8), (12), (13) and docs/theory.md,
-not from refdem.forces: one contact at a time with Python floats and the
+not from refdem.model.forces: one contact at a time with Python floats and the
 math module, no NumPy vectorisation. It exists to show that the
 conformance kit accepts a correct independent implementation; its switches
 (``broken=...``) make it deliberately wrong, to show that the kit rejects
@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from refdem.forces import Forces
+from refdem.model.forces import Forces
 
 BROKEN = (None, "friction_sign", "missing_multiplier", "missing_damping_quarter_power",
           "torque_sign", "gravity_twice")

@@ -2,11 +2,11 @@
 
 import numpy as np
 
-from refdem.integrate import INTEGRATORS
-from refdem.ledger import EnergyLedger
-from refdem.neighbors import VerletList
-from refdem.presets import saeki2005, table1_contact_model
-from refdem.state import State, scene_from_configs
+from refdem.model.integrate import INTEGRATORS
+from refdem.model.energy import EnergyLedger
+from refdem.model.neighbors import VerletList
+from refdem.model.presets import saeki2005, table1_contact_model
+from refdem.model.state import State, scene_from_configs
 
 
 def soft_contacts(scale=0.01, **changes):

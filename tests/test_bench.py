@@ -10,7 +10,7 @@ import math
 
 import pytest
 
-from refdem import bench
+from refdem.studies import speed as bench
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +79,8 @@ def test_quick_profile_and_markdown(cache, tmp_path, monkeypatch, capsys):
     table = md.read_text()
     assert "| case |" in table and "| phase |" in table
     # the profiled functions are put back
-    from refdem import forces, integrate
+    from refdem.model import forces
+    from refdem.model import integrate
     import numpy as np
     assert forces.np is np
     assert not hasattr(integrate.compute_forces, "__wrapped__")

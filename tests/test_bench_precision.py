@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from refdem import bench_precision as bp
-from refdem.integrate import INTEGRATORS
+from refdem.studies import precision as bp
+from refdem.model.integrate import INTEGRATORS
 
 
 def test_quick_study_structure_convergence_and_resume(tmp_path, capsys, monkeypatch):

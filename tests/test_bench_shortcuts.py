@@ -11,8 +11,9 @@ import math
 
 import pytest
 
-from refdem import bench, bench_shortcuts
-from refdem.contact import cylinder_stiffness_factor
+from refdem.studies import speed as bench
+from refdem.studies import shortcuts as bench_shortcuts
+from refdem.model.contact import cylinder_stiffness_factor
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from refdem.cli import contact_table, main
+from refdem.cli.main import contact_table, main
 
 
 def test_table_prints_table1(capsys):
@@ -29,6 +29,6 @@ def test_bad_argument_is_a_clear_error(capsys):
 
 
 def test_console_script_help():
-    out = subprocess.run([sys.executable, "-m", "refdem.cli", "run", "--help"], capture_output=True,
+    out = subprocess.run([sys.executable, "-m", "refdem.cli.main", "run", "--help"], capture_output=True,
                          text=True, check=True).stdout
     assert "--no-attraction" in out

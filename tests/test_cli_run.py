@@ -1,4 +1,4 @@
-"""``refdem run`` (the main job), ``refdem bench`` forwarding and refdem.plotting.
+"""``refdem run`` (the main job), ``refdem bench`` forwarding and refdem.figures.plotting.
 
 Every simulation here is tiny (8 grains in one cavity, 0.02 s of shaking,
 a coarse time step of t_c/10) and the settled packing is cached in a
@@ -14,10 +14,10 @@ import types
 import numpy as np
 import pytest
 
-from refdem.cli import main
-from refdem.plotting import linear_response, linear_response_signal
-from refdem.presets import saeki2005
-from refdem.simulate import SimulationError, SimulationResult
+from refdem.cli.main import main
+from refdem.figures.plotting import linear_response, linear_response_signal
+from refdem.model.presets import saeki2005
+from refdem.run.simulate import SimulationError, SimulationResult
 
 TINY = ["--per-cavity", "8", "--duration", "0.02", "--cavities", "1", "--no-progress",
         "--set", "numerics.steps_per_contact=10"]
@@ -179,7 +179,7 @@ def test_help_is_useful(capsys):
 
 
 def test_checkpoint_saves_a_partial_result(tmp_path, cache, monkeypatch, capsys):
-    import refdem.simulate as sim
+    import refdem.run.simulate as sim
     original = sim.simulate
     seen = []
     out_dir = tmp_path / "out"
@@ -204,7 +204,7 @@ def test_checkpoint_saves_a_partial_result(tmp_path, cache, monkeypatch, capsys)
 
 
 def test_simulation_error_exits_1(tmp_path, cache, monkeypatch, capsys):
-    import refdem.simulate as sim
+    import refdem.run.simulate as sim
 
     def boom(config, **kw):
         raise SimulationError("overlap reached 6 % of the particle radius; use dt <= 1e-6 s")
@@ -223,20 +223,20 @@ def test_table_subcommand_unchanged(capsys):
 
 def test_bench_forwards_its_arguments(monkeypatch):
     calls = []
-    fake = types.ModuleType("refdem.bench")
+    fake = types.ModuleType("refdem.studies.speed")
     fake.main = lambda argv: calls.append(argv) or 0
-    monkeypatch.setitem(sys.modules, "refdem.bench", fake)
+    monkeypatch.setitem(sys.modules, "refdem.studies.speed", fake)
     assert main(["bench", "--quick", "--cases", "q32"]) == 0
     assert calls == [["--quick", "--cases", "q32"]]
 
 
 def test_bench_missing_is_a_clear_error(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "refdem.bench", None)  # import fails as if absent
+    monkeypatch.setitem(sys.modules, "refdem.studies.speed", None)  # import fails as if absent
     assert main(["bench"]) == 1
-    assert "refdem.bench" in capsys.readouterr().err
+    assert "refdem.studies.speed" in capsys.readouterr().err
 
 
-# --- the primary-alone reference of refdem.plotting --------------------------
+# --- the primary-alone reference of refdem.figures.plotting --------------------------
 
 @pytest.mark.parametrize("phase", ["cos", "sin"])
 @pytest.mark.parametrize("added", [0.0, 0.13])

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from refdem.cli import main
+from refdem.cli.main import main
 
 # soft contacts (K / 100) keep the time step large and the tests fast
 TINY = ["--per-cavity", "6", "--duration", "0.03", "--cavities", "1", "--no-progress",

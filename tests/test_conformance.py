@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from refdem.backend import REFERENCE, ReferenceBackend, load_backend
-from refdem.cli import main
-from refdem.conformance import GOLDEN_DIR, all_cases, check, load_golden, passed, regenerate, report
-from refdem.forces import compute_forces
+from refdem.backends.protocol import REFERENCE, ReferenceBackend, load_backend
+from refdem.cli.main import main
+from refdem.backends.conformance import GOLDEN_DIR, all_cases, check, load_golden, passed, regenerate, report
+from refdem.model.forces import compute_forces
 
 from .loop_backend import BROKEN, LoopBackend
 
@@ -161,7 +161,7 @@ def test_force_only_backend_is_integrated_by_reference_verlet_bitwise():
         compute_forces = staticmethod(compute_forces)
     assert not hasattr(ForcesOnly, "step")
     spec = next(s for s in all_cases() if s.name == "trajectory_bed_200")
-    from refdem.conformance.kit import run_case
+    from refdem.backends.conformance.kit import run_case
     a = run_case(ForcesOnly(), spec)
     b = run_case(REFERENCE, spec)
     for k in a:
@@ -194,12 +194,12 @@ def test_load_backend_errors_name_the_problem():
     with pytest.raises(ValueError, match="module:attribute"):
         load_backend("a:b:c")
     with pytest.raises(AttributeError, match="no attribute"):
-        load_backend("refdem.backend:NoSuchThing")
+        load_backend("refdem.backends.protocol:NoSuchThing")
     with pytest.raises(TypeError, match="compute_forces"):
-        load_backend("refdem.backend:backend_name")
+        load_backend("refdem.backends.protocol:backend_name")
     with pytest.raises(ValueError, match="integrator"):
         ReferenceBackend("leapfrog-ish")
-    assert load_backend("refdem.backend:REFERENCE") is REFERENCE
+    assert load_backend("refdem.backends.protocol:REFERENCE") is REFERENCE
     assert isinstance(load_backend("tests.loop_backend:LoopBackend"), LoopBackend)
 
 

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from refdem.contact import alpha_from_restitution, lammps_tsuji_alpha, restitution_from_alpha
+from refdem.model.contact import alpha_from_restitution, lammps_tsuji_alpha, restitution_from_alpha
 
 from .reference import tsuji_impact_reference
 

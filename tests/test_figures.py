@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from refdem import figures
-from refdem.figures import PAPER_FREQUENCIES, PEAK_START, next_frequencies, peak_search
+from refdem.figures import paper as figures
+from refdem.figures.paper import PAPER_FREQUENCIES, PEAK_START, next_frequencies, peak_search
 
 GRID = list(PAPER_FREQUENCIES)
 RADII = [0.026, 0.030, 0.034, 0.038]
@@ -65,8 +65,8 @@ def test_next_frequencies_steps_outwards_only_from_an_end():
 
 
 def _fake_sweep_points(rms, runs=None):
-    """A stand-in for refdem.sweep.sweep_points: rms(config) per point, no simulation."""
-    from refdem.sweep import SweepResult
+    """A stand-in for refdem.run.sweep.sweep_points: rms(config) per point, no simulation."""
+    from refdem.run.sweep import SweepResult
 
     def fake(points, out, progress, **kw):
         if runs is not None:
@@ -138,7 +138,7 @@ def test_a_radius_whose_bed_does_not_fit_is_left_out_and_reported(tmp_path, monk
         assert c.cavities.radius != 0.026 or c.particles_per_cavity < 300
         return 1.0 - (c.excitation.frequency - 8.0) ** 2
 
-    def fits(cfg, progress, store=None):   # the rule of refdem.packing, without settling
+    def fits(cfg, progress, store=None):   # the rule of refdem.run.packing, without settling
         if cfg.particles_per_cavity > 300 and cfg.cavities.radius < 0.028:
             return "Filling: 320 particles per cavity do not fit under the lid"
         return None
@@ -161,7 +161,7 @@ def test_a_radius_whose_bed_does_not_fit_is_left_out_and_reported(tmp_path, monk
 
 
 def test_does_not_fit_reads_the_packing_verdict():
-    from refdem.presets import saeki2005
+    from refdem.model.presets import saeki2005
     tiny = saeki2005(per_cavity=2, radius=0.01, height=0.007)
     assert figures._does_not_fit(tiny, False) is None
     crowded = saeki2005(per_cavity=10, radius=0.01, height=0.007)
@@ -171,8 +171,8 @@ def test_does_not_fit_reads_the_packing_verdict():
 def test_a_bed_that_does_not_fit_is_settled_once_per_store(tmp_path, monkeypatch):
     """The verdict is kept in the store (named by config + code hash): a second figure run
     reads it instead of settling the bed again; another configuration is settled anew."""
-    from refdem import packing
-    from refdem.presets import saeki2005
+    from refdem.run import packing
+    from refdem.model.presets import saeki2005
     crowded = saeki2005(per_cavity=10, radius=0.01, height=0.007)
     why = figures._does_not_fit(crowded, False, store=tmp_path)
     assert "do not fit under the lid" in why
@@ -189,9 +189,9 @@ def test_a_bed_that_does_not_fit_is_settled_once_per_store(tmp_path, monkeypatch
 def test_a_bed_that_does_not_come_to_rest_is_left_out_with_its_reason(tmp_path, monkeypatch):
     """packing's SimulationError 'did not settle' is a verdict like 'does not fit' (reported,
     kept in the store); any other error of packing still stops the figure."""
-    from refdem import packing
-    from refdem.errors import SimulationError
-    from refdem.presets import saeki2005
+    from refdem.run import packing
+    from refdem.model.errors import SimulationError
+    from refdem.model.presets import saeki2005
     cfg = saeki2005(per_cavity=2, radius=0.01, height=0.007)
 
     def restless(*a, **kw):
@@ -210,7 +210,7 @@ def test_a_bed_that_does_not_come_to_rest_is_left_out_with_its_reason(tmp_path, 
 def test_beds_are_checked_in_parallel_on_a_process_pool(tmp_path, monkeypatch):
     """The real settling on two worker processes gives the serial verdicts."""
     from concurrent.futures import ProcessPoolExecutor
-    from refdem.presets import saeki2005
+    from refdem.model.presets import saeki2005
     monkeypatch.setenv("REFDEM_CACHE", str(tmp_path / "cache"))
     tiny = saeki2005(per_cavity=2, radius=0.01, height=0.007)
     beds = {("tiny", 0.01): tiny, ("crowded", 0.01): saeki2005(per_cavity=10, radius=0.01,

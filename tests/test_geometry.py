@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from refdem import geometry
+from refdem.model import geometry
 
 
 def test_side_wall_overlap_and_normal_in_xz_plane():

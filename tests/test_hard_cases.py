@@ -12,15 +12,15 @@ import math
 import numpy as np
 import pytest
 
-from refdem import geometry
-from refdem.contact import (alpha_from_restitution, contact_time, max_overlap_elastic,
+from refdem.model import geometry
+from refdem.model.contact import (alpha_from_restitution, contact_time, max_overlap_elastic,
                             restitution_from_alpha)
-from refdem.errors import SimulationError
-from refdem.impact import binary_impact
-from refdem.ledger import total_energy
-from refdem.presets import table1_contact_model, table1_particle
-from refdem.simulate import check_overlap, simulate
-from refdem.state import scene_from_configs
+from refdem.model.errors import SimulationError
+from refdem.model.impact import binary_impact
+from refdem.model.energy import total_energy
+from refdem.model.presets import table1_contact_model, table1_particle
+from refdem.run.simulate import check_overlap, simulate
+from refdem.model.state import scene_from_configs
 
 from .simhelpers import manual_run, small_config, soft_contacts
 
@@ -65,7 +65,7 @@ def drop(cfg, v, y0=None, steps=None, vx=0.0, record=None):
 @pytest.mark.parametrize("no_attraction", [False, True])
 def test_binary_impact_at_the_largest_accepted_step_stays_accurate(no_attraction):
     """dt = t_c/10 (the largest binary_impact accepts): |e - e_exact| < 0.01 for
-    alpha up to 1.85 (e = 0.01 with attraction allowed), as refdem.impact.MAX_DT_FRACTION
+    alpha up to 1.85 (e = 0.01 with attraction allowed), as refdem.model.impact.MAX_DT_FRACTION
     promises (measured worst 0.0094, at alpha = 1 with attraction: docs/hard_cases.md)."""
     alpha = np.array([0.0, 0.077, 0.3, 1.0, 1.5, 1.85])
     tc = contact_time(M, K_PW, 1.0)
@@ -189,7 +189,7 @@ def test_dense_bed_at_rest_creeps_only_at_the_regularised_friction_speed():
     so the drift is the documented creep, not an instability; the total energy never
     increases (friction never creates energy) and the ledger residual is < 5e-3 of m g d per
     grain (measured 1.6e-3: friction is booked to first order in dt)."""
-    from refdem.packing import settled_packing
+    from refdem.run.packing import settled_packing
     cfg = dense_bed_config(amplitude=0.0)
     pos = settled_packing(cfg)
     n = len(pos)
@@ -328,7 +328,7 @@ def test_pyramid_held_by_friction_and_collapses_without():
     Coulomb law while the load builds up and its creep afterwards); with mu = 0 it
     collapses (sinks 4.1 mm).
     Total energy never increases in either."""
-    from refdem.ledger import total_energy as E_tot
+    from refdem.model.energy import total_energy as E_tot
     gap = 5e-4
     a = (2 * R_P + gap) / math.sqrt(3.0)                 # circumradius of the base triangle
     base = np.array([[a * math.cos(t), R_P, a * math.sin(t)] for t in (0, 2 * math.pi / 3, 4 * math.pi / 3)])
@@ -511,7 +511,7 @@ def test_lid_reached_at_high_amplitude():
     grains hit the lid (a lid contact in > 1 % of the steps; measured 4 %), none passes it (largest lid
     overlap < 10 % of r with these soft contacts; measured 5.1 %), and the energy balance
     closes to 5e-3 (measured 7e-4)."""
-    from refdem.packing import settled_packing
+    from refdem.run.packing import settled_packing
     a = 0.005
     cfg = small_config(per_cavity=12, radius=0.012, height=0.015, amplitude=a, frequency=15.0,
                        model="prescribed")

@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from scipy.optimize import brentq
 from scipy.special import ellipe, ellipk
 
-from refdem.contact import (SQRT_128_9, ZetaTable, combined_modulus, cylinder_stiffness_factor,
+from refdem.model.contact import (SQRT_128_9, ZetaTable, combined_modulus, cylinder_stiffness_factor,
                             ellipse_aspect, hertz_sphere_cylinder, hertz_sphere_plane,
                             hertz_sphere_sphere, zeta, zeta_flat)
 

@@ -7,8 +7,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from refdem import binary_impact
-from refdem.impact import IncompleteImpactError, impact_summary
-from refdem.contact import contact_time, max_overlap_elastic, restitution_from_alpha
+from refdem.model.impact import IncompleteImpactError, impact_summary
+from refdem.model.contact import contact_time, max_overlap_elastic, restitution_from_alpha
 
 from .reference import tsuji_impact_reference
 

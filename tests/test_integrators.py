@@ -1,4 +1,4 @@
-"""The integrators of refdem.integrate: order of convergence on problems with known answers,
+"""The integrators of refdem.model.integrate: order of convergence on problems with known answers,
 energy on an elastic frictionless bed, force evaluations per step, tiny damper runs, batching."""
 
 import math
@@ -6,16 +6,16 @@ import math
 import numpy as np
 import pytest
 
-from refdem import params
-from refdem.analysis import sdof_transfer
-from refdem.contact.timestep import contact_time
-from refdem.forces import compute_forces
-from refdem.integrate import INTEGRATORS, GearHistory, gear_history_start
-from refdem.ledger import total_energy
-from refdem.neighbors import VerletList
-from refdem.presets import saeki2005, table1_contact_model
-from refdem.simulate import simulate, simulate_batch
-from refdem.state import State, scene_from_configs
+from refdem.model import params
+from refdem.run.analysis import sdof_transfer
+from refdem.model.contact.timestep import contact_time
+from refdem.model.forces import compute_forces
+from refdem.model.integrate import INTEGRATORS, GearHistory, gear_history_start
+from refdem.model.energy import total_energy
+from refdem.model.neighbors import VerletList
+from refdem.model.presets import saeki2005, table1_contact_model
+from refdem.run.simulate import simulate, simulate_batch
+from refdem.model.state import State, scene_from_configs
 
 from .simhelpers import small_config
 
@@ -72,7 +72,7 @@ def test_force_evaluations_per_step(name, evaluations):
 
 def exact_primary(config, t):
     """x(t) of the primary system alone from rest at x = 0: M x'' + c(x' - u') + k(x - u) = 0,
-    u = a cos(wt): the steady response of refdem.analysis.sdof_transfer plus the free decay
+    u = a cos(wt): the steady response of refdem.run.analysis.sdof_transfer plus the free decay
     that meets x(0) = x'(0) = 0."""
     M, c, k = config.primary.mass, config.primary.damping, config.primary.stiffness
     a, w = config.excitation.amplitude, config.excitation.angular_frequency

@@ -1,11 +1,11 @@
-"""The LAMMPS export (refdem.lammps): the mapping's numbers, and LAMMPS runs of them.
+"""The LAMMPS export (refdem.interop.lammps): the mapping's numbers, and LAMMPS runs of them.
 
 Pure tests (always run): conversions round-trip, the Tsuji polynomial is
 inverted exactly, the script and data file carry the mapped numbers, a
 coupled model is refused. LAMMPS tests (skipped when no LAMMPS executable
 is installed, e.g. in CI without ``apt-get install lammps``): binary impacts
 run by LAMMPS from the exported contact lines give refdem's restitution,
-contact time and peak overlap (refdem.impact.binary_impact) for grain-grain,
+contact time and peak overlap (refdem.model.impact.binary_impact) for grain-grain,
 grain-floor and grain-cylinder-side contacts, and a whole exported scene
 without friction follows refdem's kinetic energy.
 """
@@ -16,16 +16,16 @@ import re
 import numpy as np
 import pytest
 
-from refdem import lammps as L
-from refdem.contact import cylinder_stiffness_factor, restitution_from_alpha
-from refdem.contact.damping import lammps_tsuji_alpha
-from refdem.contact.laws import FRICTION_RAMP_FACTOR, ROLLING_SPHERE_MASS_FACTOR
-from refdem.impact import binary_impact
-from refdem.presets import saeki2005, table1_contact_model
+from refdem.interop import lammps as L
+from refdem.model.contact import cylinder_stiffness_factor, restitution_from_alpha
+from refdem.model.contact.damping import lammps_tsuji_alpha
+from refdem.model.contact.laws import FRICTION_RAMP_FACTOR, ROLLING_SPHERE_MASS_FACTOR
+from refdem.model.impact import binary_impact
+from refdem.model.presets import saeki2005, table1_contact_model
 
 LAMMPS = L.find_lammps()
 #: the LAMMPS tests need an executable with the GRANULAR package (pair_style granular,
-#: fix wall/gran/region granular, fix nve/sphere), as refdem.lammps.lammps_info reports it
+#: fix wall/gran/region granular, fix nve/sphere), as refdem.interop.lammps.lammps_info reports it
 LAMMPS_GRANULAR = LAMMPS is not None and L.lammps_info(LAMMPS)["granular"]
 needs_lammps = pytest.mark.skipif(
     not LAMMPS_GRANULAR,
@@ -97,7 +97,7 @@ def test_mapping_conventions():
     assert mp.particle_particle.K_lammps == pytest.approx(1.0e7, rel=1e-14)
     assert mp.floor_lid.K_lammps == pytest.approx(1.3e7, rel=1e-14)
     cm = table1_contact_model()
-    from refdem.presets import table1_particle
+    from refdem.model.presets import table1_particle
     k_exact = cm.wall_stiffness(table1_particle(), 0.03)
     assert mp.side.K_lammps == pytest.approx(k_exact, rel=1e-14)        # "match"
     native = L.mapping(scene_config(), side_wall="native")
@@ -138,7 +138,7 @@ def _numbers(line):
 
 
 def test_script_carries_the_mapped_numbers():
-    from refdem.state import State
+    from refdem.model.state import State
     configs = [scene_config(frequency=f) for f in (7.0, 9.0)]
     mp = L.mapping(configs[0])
     n = 4
@@ -178,7 +178,7 @@ def test_coupled_model_refused():
 
 
 def test_cli_export(tmp_path, monkeypatch):
-    from refdem.cli import main
+    from refdem.cli.main import main
     monkeypatch.setenv("REFDEM_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "exp"
     status = main(["export-lammps", "--per-cavity", "32", "--radius", "0.015", "--cavities", "1",
@@ -243,7 +243,7 @@ def test_lammps_native_side_wall_uses_minus_2R_curvature(tmp_path):
 def test_exported_scene_without_friction_follows_refdem(tmp_path, monkeypatch):
     """A whole exported scene (32 grains, moving cavity, gravity): kinetic energy within 1e-3."""
     monkeypatch.setenv("REFDEM_CACHE", str(tmp_path / "cache"))
-    from refdem.bench_lammps import build_refdem_run
+    from refdem.studies.lammps import build_refdem_run
     pw = table1_contact_model().particle_wall
     pp = table1_contact_model().particle_particle
     cm = table1_contact_model().with_(particle_particle=pp.__class__(pp.stiffness, pp.alpha, 0.0),
@@ -268,7 +268,7 @@ def test_exported_scene_without_friction_follows_refdem(tmp_path, monkeypatch):
 def test_bench_lammps_quick(tmp_path, monkeypatch, capsys):
     """``refdem bench lammps --quick`` runs both codes and writes well-formed JSON (no speed assertion)."""
     import json
-    from refdem import bench
+    from refdem.studies import speed as bench
     monkeypatch.setenv("REFDEM_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "lammps.json"
     assert bench.main(["lammps", "--quick", "--output", str(out)]) == 0

@@ -7,9 +7,9 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
-from refdem.contact import (contact_forces, damping_coefficient, friction_force, normal_force,
+from refdem.model.contact import (contact_forces, damping_coefficient, friction_force, normal_force,
                             pair_geometry, stable_slip_speed, sum_per_particle)
-from refdem.contact.laws import ROLLING_SPHERE_MASS_FACTOR
+from refdem.model.contact.laws import ROLLING_SPHERE_MASS_FACTOR
 
 K = 1.0e7
 M = 1.3459e-4

@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from refdem.neighbors import VerletList, brute_force_pairs
+from refdem.model.neighbors import VerletList, brute_force_pairs
 
 
 @given(seed=st.integers(0, 10 ** 6), n=st.integers(0, 300), groups=st.integers(1, 4))

@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from refdem.contact import cylinder_stiffness_factor
-from refdem.params import (ContactModel, ContactParams, Particle, ParticleMaterial, WallMaterial,
+from refdem.model.contact import cylinder_stiffness_factor
+from refdem.model.params import (ContactModel, ContactParams, Particle, ParticleMaterial, WallMaterial,
                            contact_params_from_materials)
-from refdem.presets import table1_contact_model, table1_particle
+from refdem.model.presets import table1_contact_model, table1_particle
 
 
 def test_table1_values():
@@ -91,7 +91,7 @@ def test_wall_may_be_rigid():
 
 
 def test_contact_model_scaled():
-    from refdem.presets import table1_contact_model
+    from refdem.model.presets import table1_contact_model
     base = table1_contact_model()
     soft = base.scaled(0.01, friction=0.0)
     assert soft.particle_particle.stiffness == pytest.approx(1e5)

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from refdem.contact import restitution_from_alpha
-from refdem.neighbors import VerletList, brute_force_pairs
-from refdem.params import Numerics
-from refdem.simulate import SimulationError, SimulationResult, simulate, simulate_batch
+from refdem.model.contact import restitution_from_alpha
+from refdem.model.neighbors import VerletList, brute_force_pairs
+from refdem.model.params import Numerics
+from refdem.run.simulate import SimulationError, SimulationResult, simulate, simulate_batch
 
 from .simhelpers import manual_run, small_config, soft_contacts
 
@@ -48,8 +48,8 @@ def test_momentum_exchange_conserves_total_momentum():
 
 def test_energy_never_increases_without_excitation_and_the_ledger_closes():
     """No support motion: the total energy E (primary + N_U x grains) only decreases."""
-    from refdem.ledger import total_energy
-    from refdem.state import scene_from_configs
+    from refdem.model.energy import total_energy
+    from refdem.model.state import scene_from_configs
     cfg = small_config(per_cavity=25, amplitude=0.0)
     scene = scene_from_configs([cfg], cfg.time_step())
     rng = np.random.default_rng(3)
@@ -114,7 +114,7 @@ def test_neighbour_list_finds_exactly_the_brute_force_contacts():
     r = 0.003
     # the run's own list (skin 0.2 r, rebuilt when needed) is checked every 50 steps
     state, forces, ledger, _, scene = manual_run(cfg, pos, vel, omega, steps=1)
-    from refdem.integrate import INTEGRATORS
+    from refdem.model.integrate import INTEGRATORS
     integ = INTEGRATORS["velocity_verlet"]
     nl = VerletList(2 * r, 0.2 * r, 1.0)
     forces = integ.init(state, scene, nl)
@@ -144,8 +144,8 @@ def test_full_model_has_one_packing_per_cavity_and_reduced_multiplies():
 
 def test_full_model_with_identical_cavities_equals_reduced_model():
     """Eq. (2) with N_U copies of one bed is Eq. (3): the paper's reduction is exact then."""
-    from refdem.integrate import INTEGRATORS
-    from refdem.state import State, scene_from_configs
+    from refdem.model.integrate import INTEGRATORS
+    from refdem.model.state import State, scene_from_configs
     cfg = small_config(per_cavity=20, amplitude=0.003, frequency=12.0, n_cavities=3)
     rng = np.random.default_rng(7)
     pos, vel, omega = random_gas(20, rng)
@@ -187,7 +187,7 @@ def test_shaken_ledger_closes_and_rms_is_plausible():
     assert 0.0 < res.rms_x < 0.05
     assert res.rms_relative > 0.0
     # the largest overlap and the impact speed it corresponds to (elastic Hertz, m/2, stiffest K)
-    from refdem.contact import max_overlap_elastic
+    from refdem.model.contact import max_overlap_elastic
     assert 0.0 < res.max_overlap < 0.05
     K = max(cfg.contacts.particle_particle.stiffness, cfg.contacts.particle_wall.stiffness * 1.03)
     assert max_overlap_elastic(cfg.particle.mass / 2, K, res.impact_speed_estimate) == pytest.approx(
@@ -216,7 +216,7 @@ def test_overlap_guard_names_time_and_fix():
     """A 3 m/s impact on soft contacts overlaps > 5 % of r. With a step too coarse to resolve
     the impact that reaches 5 % (10 steps per contact) it is stopped with the dt that would
     resolve it; at the default rule the overlap is called physical (tests/test_hard_cases.py)."""
-    from refdem.simulate import check_overlap
+    from refdem.run.simulate import check_overlap
     cfg = small_config(per_cavity=1, gravity=0.0, model="prescribed", amplitude=0.0,
                        steps_per_contact=10.0)
     pos = np.array([[0.0, 0.0035, 0.0]])
@@ -225,7 +225,7 @@ def test_overlap_guard_names_time_and_fix():
     def guard(state, forces):
         steps.append(0)
         check_overlap(state, scene_box[0], forces, len(steps))
-    from refdem.state import scene_from_configs
+    from refdem.model.state import scene_from_configs
     scene_box = [scene_from_configs([cfg], cfg.time_step())]
     with pytest.raises(SimulationError, match=r"overlap reached .* % of the particle radius .* "
                                               r"at t = .* s \(step \d+\).* use dt <= "):
@@ -259,7 +259,7 @@ def test_bad_configurations_refused(changes, match):
 
 
 def test_filling_needs_exactly_one_count():
-    from refdem.params import Filling
+    from refdem.model.params import Filling
     with pytest.raises(ValueError, match="exactly one of mass_ratio and per_cavity"):
         Filling(mass_ratio=0.1, per_cavity=10)
     with pytest.raises(ValueError, match="exactly one"):
@@ -267,7 +267,7 @@ def test_filling_needs_exactly_one_count():
 
 
 def test_mass_ratio_rounding_rule():
-    from refdem.presets import saeki2005
+    from refdem.model.presets import saeki2005
     cfg = saeki2005(n_cavities=5, mass_ratio=0.098)
     assert cfg.particles_per_cavity == 192 and cfg.total_particles == 960
     assert cfg.mass_ratio == pytest.approx(0.09795, abs=1e-5)
@@ -287,9 +287,9 @@ def test_numerics_defaults_are_valid():
 
 
 def test_on_axis_and_coincident_particles_give_finite_forces():
-    from refdem.forces import compute_forces
-    from refdem.neighbors import VerletList
-    from refdem.state import State, scene_from_configs
+    from refdem.model.forces import compute_forces
+    from refdem.model.neighbors import VerletList
+    from refdem.model.state import State, scene_from_configs
     cfg = small_config(per_cavity=3)
     scene = scene_from_configs([cfg], cfg.time_step())
     pos = np.array([[0.0, 0.01, 0.0], [0.0, 0.01, 0.0], [0.0, 0.02, 0.0]])  # on the axis, two coincide
@@ -306,7 +306,7 @@ def test_on_axis_and_coincident_particles_give_finite_forces():
 
 def test_settled_bed_does_not_depend_on_the_integrator():
     # the packing cache key does not name the integrator, so settling must not use it
-    from refdem.packing import settled_packing
+    from refdem.run.packing import settled_packing
     cfg = small_config(per_cavity=6)
     a = settled_packing(cfg, cache=False)
     b = settled_packing(cfg.replace(**{"numerics.integrator": "symplectic_euler"}), cache=False)
@@ -314,7 +314,7 @@ def test_settled_bed_does_not_depend_on_the_integrator():
 
 
 def test_initial_state_is_taken_as_given_and_checked():
-    from refdem.simulate import initial_state
+    from refdem.run.simulate import initial_state
     cfg = small_config(per_cavity=6, duration=0.004, model="prescribed")
     dt = cfg.time_step()
     fresh = simulate(cfg, progress=False)
@@ -337,8 +337,8 @@ def test_overlap_guard_advice_uses_the_runs_steps_per_contact():
     # following the advice (impact_speed >= v with the run's own steps per contact) must give
     # a dt below the one the message asks for
     import re
-    from refdem.simulate import check_overlap
-    from refdem.state import scene_from_configs
+    from refdem.run.simulate import check_overlap
+    from refdem.model.state import scene_from_configs
     cfg = small_config(per_cavity=1, gravity=0.0, model="prescribed", amplitude=0.0,
                        steps_per_contact=8.0)
     scene = scene_from_configs([cfg], cfg.time_step())

@@ -6,9 +6,9 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
-from refdem.analysis import envelope_steady_start, period_rms, sdof_amplitude, steady_rms
-from refdem.simulate import simulate
-from refdem.sweep import CheckpointError, expand, plan_batches, point_id, sweep, sweep_points
+from refdem.run.analysis import envelope_steady_start, period_rms, sdof_amplitude, steady_rms
+from refdem.run.simulate import simulate
+from refdem.run.sweep import CheckpointError, expand, plan_batches, point_id, sweep, sweep_points
 
 from .simhelpers import small_config
 
@@ -63,7 +63,7 @@ def test_sweep_equals_points_run_alone(base, serial):
 
 
 def test_interrupted_sweep_resumes_to_the_same_result(base, serial, tmp_path, monkeypatch):
-    import refdem.sweep as sw
+    import refdem.run.sweep as sw
     calls = []
     real = sw.simulate_batch
 
@@ -91,7 +91,7 @@ def test_interrupted_sweep_resumes_to_the_same_result(base, serial, tmp_path, mo
 
 def test_sweeps_sharing_a_point_store_reuse_each_others_points(base, serial, tmp_path,
                                                                 monkeypatch):
-    import refdem.sweep as sw
+    import refdem.run.sweep as sw
     store = tmp_path / "store"
     first = sweep(base, frequencies=FREQS[:2], out=tmp_path / "a", points_dir=store,
                   progress=False)
@@ -177,7 +177,7 @@ def test_process_pool_shows_the_progress_of_running_batches(base, serial, tmp_pa
 
 
 def test_progress_files_are_best_effort(tmp_path):
-    from refdem.sweep import _read_progress, _write_progress
+    from refdem.run.sweep import _read_progress, _write_progress
     assert _read_progress(tmp_path / "missing.json") == 0.0
     (tmp_path / "bad.json").write_text("{not json")
     assert _read_progress(tmp_path / "bad.json") == 0.0
@@ -223,8 +223,8 @@ def test_sdof_reference():
 
 
 def test_a_failed_batch_does_not_lose_the_others(base, tmp_path, monkeypatch):
-    import refdem.sweep as sw
-    from refdem.errors import SimulationError
+    import refdem.run.sweep as sw
+    from refdem.model.errors import SimulationError
     real = sw.simulate_batch
 
     def failing_at_8_5(configs, **kw):
@@ -238,7 +238,7 @@ def test_a_failed_batch_does_not_lose_the_others(base, tmp_path, monkeypatch):
 
 
 def test_bed_activity_of_a_resting_bed(base):
-    from refdem.analysis import bed_activity
+    from refdem.run.analysis import bed_activity
     res = simulate(base.replace(**{"excitation.amplitude": 0.0}), progress=False,
                    snapshot_times=[0.05, 0.1])
     act = bed_activity(res)

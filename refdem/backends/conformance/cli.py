@@ -1,0 +1,69 @@
+"""``refdem conformance``: run the golden cases against a backend, or regenerate them."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict
+
+from refdem.backends.protocol import REFERENCE, backend_name, load_backend
+from refdem.backends.conformance.kit import PRECISIONS, check, load_golden, passed, regenerate, report
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="refdem conformance",
+        description="Check a backend against the golden cases of refdem's reference backend: "
+                    "forces and torques for given states (hard cases included), single steps, "
+                    "short trajectories and binary impacts. Prints each case, its error norm, the "
+                    "tolerances (float64 and float32 columns) and pass/fail; exit status 0 if "
+                    "every case passes, 1 if one fails, 2 for bad input.")
+    p.add_argument("--backend", metavar="MODULE:ATTRIBUTE", default=None,
+                   help="the backend to check (default: the NumPy reference); MODULE may also be "
+                        "a path to a .py file; the current directory is searched for MODULE")
+    p.add_argument("--precision", choices=PRECISIONS, default=None,
+                   help="tolerance column (default: the backend's 'precision' attribute, else "
+                        "float64)")
+    p.add_argument("--cases", nargs="+", metavar="NAME", help="run only these cases")
+    p.add_argument("--list", action="store_true", help="list the golden cases and exit")
+    p.add_argument("--verbose", action="store_true", help="one line per case and quantity")
+    p.add_argument("--golden", metavar="DIR", default=None,
+                   help="directory of the golden cases (default: the ones installed with refdem)")
+    p.add_argument("--output", metavar="FILE.json", help="write every row as JSON")
+    p.add_argument("--regenerate", action="store_true",
+                   help="recompute the references with the reference backend, write them to "
+                        "--golden (default: the package's golden/ directory) and say what changed")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.regenerate:
+            if args.backend:
+                raise ValueError("--regenerate always uses the reference backend; drop --backend")
+            for line in regenerate(args.golden, cases=args.cases):
+                print(line)
+            return 0
+        if args.list:
+            for spec, refs in load_golden(args.golden):
+                print(f"{spec.name:40s} {spec.kind:7s} {spec.description}  [{', '.join(refs)}]")
+            return 0
+        backend = load_backend(args.backend) if args.backend else REFERENCE
+        precision = args.precision or getattr(backend, "precision", "float64")
+        rows = check(backend, precision=precision, cases=args.cases, directory=args.golden)
+    except (ValueError, TypeError, ImportError, AttributeError, FileNotFoundError) as exc:
+        print(f"refdem conformance: error: {exc}", file=sys.stderr)
+        return 2
+    print(report(rows, backend=backend, precision=precision, verbose=args.verbose))
+    if args.output:
+        with open(args.output, "w") as fh:
+            json.dump({"backend": backend_name(backend), "precision": precision,
+                       "passed": passed(rows), "rows": [asdict(r) for r in rows]}, fh, indent=1,
+                      default=float)
+    return 0 if passed(rows) else 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""The ``refdem`` command (refdem.cli.main:main)."""

@@ -1,0 +1,520 @@
+"""The paper's figures, each reproduced by one call: ``make_figure(name, out_dir)``.
+
+Every figure is a :class:`Figure`: a description, the sweeps that produce
+its data (run with refdem.run.sweep, so they are batched, checkpointed and
+resumable, and can run on any executor), and a plot. Each has a default
+resolution matching the paper's and a ``quick`` variant that runs in
+minutes on a laptop (fewer points and shorter runs: quick results are for
+checking the pipeline, not for quoting).
+
+Interpretations, where the paper is not explicit, are written in each
+figure's description and in docs/validation.md (e.g. "maximum rms" in
+Figs. 14-15 is taken as the largest rms over the frequency grid, found by a
+peak search, and the rms at the captions' 8.3 Hz is drawn beside it).
+
+All figures written to one output directory share one store of points
+(DIR/points): Figs. 14 and 15 have two curves in common, and any point is
+computed once.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from concurrent.futures import as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from refdem.run.analysis import sdof_rms
+from refdem.model.contact import cylinder_stiffness_factor, zeta, zeta_flat
+from refdem.model.errors import SimulationError
+from refdem.model.presets import TABLE1_K_PARTICLE_WALL, saeki2005
+from refdem.run.sweep import point_id, sweep, sweep_points, write_table
+
+#: Frequencies of the paper's response curves (Hz): around the primary
+#: system's 8.19 Hz, as in Figs. 7-9 and 12-13.
+PAPER_FREQUENCIES = tuple(np.round(np.arange(7.0, 9.61, 0.2), 2))
+QUICK_FREQUENCIES = (7.4, 8.0, 8.6, 9.2)
+#: Cavity radii of Figs. 14-15 (m), 2 mm apart (a 4 mm grid put every
+#: optimum at 0.034 m and could not show its shift with the unit number).
+#: H = 0.03 m is kept, so the fullest filling (320 grains per cavity: 3
+#: cavities at lambda = 0.098) does not fit under the lid at R = 0.026 m
+#: (the settled bed reaches 0.0357 m) nor at 0.028 m (0.0324 m); a radius
+#: whose bed does not fit, or does not come to rest, is left out of that
+#: curve and reported.
+PAPER_RADII = (0.026, 0.028, 0.030, 0.032, 0.034, 0.036, 0.038)
+#: Quick radii: two of the paper's, whose beds all settle and fit (at 0.029 m
+#: the 320-grain bed does not come to rest within packing's 2 s, which cost a
+#: quick run minutes for a left-out radius), and are shared with the full figure.
+QUICK_RADII = (0.030, 0.034)
+#: Figs. 14-15 need the largest rms over the frequency grid for each radius:
+#: the peak search (:func:`peak_search`) starts at these grid frequencies
+#: (every measured peak of Figs. 8, 9, 12, 13 lies at 7.8 or 8.0 Hz) and
+#: steps outwards along the grid while the largest rms sits at an end (so
+#: the peak's two neighbours on the grid are always computed).
+PEAK_START = (7.8, 8.0)
+QUICK_PEAK_START = (8.0, 8.6)
+#: The captions of Figs. 14-15 say "f = 8.3 Hz": the rms there is computed
+#: too, for the other reading of the captions.
+CAPTION_FREQUENCY = 8.3
+#: Simulated times (s): default and quick.
+DURATION = 3.0
+QUICK_DURATION = 0.6
+
+
+@dataclass
+class Figure:
+    """One of the paper's figures: what it shows, how to compute it, how to draw it."""
+
+    name: str
+    title: str
+    description: str
+    compute: callable            # (out_dir, quick, sweep keywords, progress) -> data dict
+    plot: callable               # (data, path) -> None
+    extra: dict = field(default_factory=dict)
+
+
+def _numerics(quick):
+    return {"duration": QUICK_DURATION if quick else DURATION}
+
+
+def _response_curves(out_dir, quick, sweep_kw, progress, curves):
+    """Run one frequency sweep per curve spec (label, saeki2005 kwargs); rms versus f."""
+    freqs = QUICK_FREQUENCIES if quick else PAPER_FREQUENCIES
+    data = {"curves": []}
+    for label, kwargs in curves:
+        cfg = saeki2005(**kwargs, **_numerics(quick))
+        res = sweep(cfg, frequencies=freqs, out=Path(out_dir) / _slug(label), progress=progress,
+                    **sweep_kw)
+        f_ref = np.linspace(min(freqs) - 0.3, max(freqs) + 0.3, 400)
+        data["curves"].append({
+            "label": label, "frequency": res.column("excitation_frequency").tolist(),
+            "rms_x": res.column("rms_x").tolist(), "rms_x_stderr": res.column("rms_x_stderr").tolist(),
+            "mass_ratio": cfg.mass_ratio, "particles_per_cavity": cfg.particles_per_cavity,
+            "reference_f": f_ref.tolist(),
+            "primary_alone": np.asarray(sdof_rms(cfg, f_ref)).tolist(),
+            "rigid_grains": np.asarray(sdof_rms(cfg, f_ref, rigid_grains=True)).tolist()})
+    return data
+
+
+def _subplots(nrows=1, ncols=1, **kw):
+    """A figure and its axes drawn with the Agg canvas (no pyplot, no global backend change)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure as MplFigure
+    fig = MplFigure(figsize=kw.pop("figsize", None))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, ncols, **kw)
+    return fig, axes
+
+
+def _save(fig, path, dpi=130):
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+
+
+def _slug(label):
+    return "".join(c if c.isalnum() else "_" for c in label).strip("_")
+
+
+def _plot_response(data, path, title):
+    fig, ax = _subplots(figsize=(6.4, 4.4))
+    for k, c in enumerate(data["curves"]):
+        color = f"C{k}"
+        ax.errorbar(c["frequency"], 1e3 * np.asarray(c["rms_x"]),
+                    yerr=1e3 * np.nan_to_num(np.asarray(c["rms_x_stderr"], float)),
+                    fmt="o-", color=color, ms=4, capsize=2, label=f"refdem: {c['label']}")
+    c0 = data["curves"][0]
+    ax.plot(c0["reference_f"], 1e3 * np.asarray(c0["primary_alone"]), "k--", lw=1,
+            label="primary system alone")
+    for k, c in enumerate(data["curves"]):
+        ax.plot(c["reference_f"], 1e3 * np.asarray(c["rigid_grains"]), ":", color=f"C{k}", lw=1,
+                label=f"grains as rigid mass ({c['label']})")
+    ax.set_xlabel("frequency f (Hz)")
+    ax.set_ylabel("rms of x (mm)")
+    ax.set_title(title, fontsize=10)
+    ax.set_ylim(0, 1.1e3 * max(max(np.nanmax(c["rms_x"]) for c in data["curves"]),
+                               0.3 * max(np.max(c["primary_alone"]) for c in data["curves"])))
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
+def _zeta_data(out_dir, quick, sweep_kw, progress):
+    r = 0.003
+    R = np.geomspace(0.0035, 0.06, 300)
+    return {"R": R.tolist(), "zeta": zeta(r, R).tolist(), "zeta_flat": float(zeta_flat(r)),
+            "k_cylinder": (TABLE1_K_PARTICLE_WALL * cylinder_stiffness_factor(r, R)).tolist(),
+            "k_flat": TABLE1_K_PARTICLE_WALL}
+
+
+def _plot_fig2(data, path):
+    fig, ax = _subplots(figsize=(5.5, 4))
+    ax.plot(1e3 * np.asarray(data["R"]), data["zeta"], label="exact Hertz, Eq. (11)")
+    ax.axhline(data["zeta_flat"], color="k", ls="--", lw=1, label="flat wall, sqrt(r/8)")
+    ax.set_xlabel("cavity radius R (mm)")
+    ax.set_ylabel("zeta (m^1/2)")
+    ax.set_title("Fig. 2: zeta versus cavity radius (r = 3 mm)", fontsize=10)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
+def _plot_fig3(data, path):
+    fig, ax = _subplots(figsize=(5.5, 4))
+    ax.plot(1e3 * np.asarray(data["R"]), np.asarray(data["k_cylinder"]) / 1e7,
+            label="sphere in cylinder, Eq. (11)")
+    ax.axhline(data["k_flat"] / 1e7, color="k", ls="--", lw=1, label="flat wall, Eq. (10)")
+    ax.set_xlabel("cavity radius R (mm)")
+    ax.set_ylabel("k_n (1e7 N/m^1.5)")
+    ax.set_title("Fig. 3: wall stiffness versus cavity radius (K_pw = 1.3e7, r = 3 mm)",
+                 fontsize=10)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
+def _time_history(out_dir, quick, sweep_kw, progress):
+    cfg = saeki2005(**_numerics(quick))
+    res = sweep(cfg, frequencies=[8.3], out=Path(out_dir) / "run", progress=progress, **sweep_kw)
+    r = res.results[0]
+    return {"t": r.t.tolist(), "x": r.x.tolist(), "u": r.u.tolist(), "rms_x": res.rows[0]["rms_x"],
+            "steady_start": res.rows[0]["steady_start"],
+            "primary_alone_rms": float(sdof_rms(cfg))}
+
+
+def _plot_fig6(data, path):
+    t = np.asarray(data["t"])
+    x = np.asarray(data["x"])
+    u = np.asarray(data["u"])
+    sel = t >= t[-1] - 4 / 8.3
+    fig, ax = _subplots(figsize=(6.4, 3.6))
+    ax.plot(t[sel], 1e3 * x[sel], label=f"x (rms {1e3 * data['rms_x']:.2f} mm)")
+    ax.plot(t[sel], 1e3 * u[sel], "k:", lw=1, label="support u")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("displacement (mm)")
+    ax.set_title("Fig. 6: a = 1 mm, f = 8.3 Hz, 5 cavities, lambda = 0.098", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
+def _snapshots(mass_ratio):
+    def compute(out_dir, quick, sweep_kw, progress):
+        from refdem.run.simulate import simulate
+        cfg = saeki2005(mass_ratio=mass_ratio, **_numerics(quick))
+        period = 1.0 / cfg.excitation.frequency
+        t_end = cfg.numerics.duration
+        times = [t_end - period + k * period / 4 for k in range(4)]
+        res = simulate(cfg, snapshot_times=times, progress=progress)
+        res.save(Path(out_dir) / "run.npz")
+        return {"R": cfg.cavities.radius, "H": cfg.cavities.height, "r": cfg.particle.radius,
+                "snapshots": [{"t": s["t"], "x": s["pos"][:, 0].tolist(), "y": s["pos"][:, 1].tolist()}
+                              for s in res.snapshots], "mass_ratio": cfg.mass_ratio}
+    return compute
+
+
+def _plot_snapshots(title):
+    def plot(data, path):
+        from matplotlib.patches import Circle
+        snaps = data["snapshots"]
+        fig, axes = _subplots(1, len(snaps), figsize=(3 * len(snaps), 2.6), sharey=True)
+        R, H, r = data["R"], data["H"], data["r"]
+        for ax, s in zip(np.atleast_1d(axes), snaps):
+            ax.plot([-R, -R, R, R], [H, 0, 0, H], "k-", lw=1)
+            ax.plot([-R, R], [H, H], "k--", lw=0.5)
+            for x, y in zip(s["x"], s["y"]):
+                ax.add_patch(Circle((x, y), r, fc="C0", ec="k", lw=0.3, alpha=0.8))
+            ax.set_xlim(-1.1 * R, 1.1 * R)
+            ax.set_ylim(-0.05 * H, 1.05 * H)
+            ax.set_aspect("equal")
+            ax.set_title(f"t = {s['t']:.3f} s", fontsize=9)
+            ax.set_xlabel("x (m)")
+        np.atleast_1d(axes)[0].set_ylabel("y (m)")
+        fig.suptitle(title, fontsize=10)
+        _save(fig, path)
+    return plot
+
+
+def next_frequencies(sampled, grid):
+    """One step of the peak search: the grid frequencies to sample next.
+
+    sampled: {frequency: rms} known so far (frequencies of grid); grid: the
+    frequencies allowed. If the largest rms sits at the low (high) end of
+    the sampled range and the grid goes on below (above), the next grid
+    frequency beyond that end; nothing when the maximum is inside the
+    sampled range or at the end of the grid. For a response with a single
+    maximum over the grid this ends at the maximum of the whole grid.
+    """
+    grid = sorted(float(f) for f in grid)
+    freqs = sorted(float(f) for f in sampled)
+    if not freqs or any(f not in grid for f in freqs):
+        raise ValueError(f"sampled frequencies {freqs} must be a non-empty subset of the grid {grid}")
+    best = _argmax(sampled)
+    k = grid.index(best)
+    out = []
+    if best == freqs[0] and k > 0:
+        out.append(grid[k - 1])
+    if best == freqs[-1] and k < len(grid) - 1:
+        out.append(grid[k + 1])
+    return [f for f in out if f not in freqs]
+
+
+def _argmax(sampled):
+    """The frequency of the largest rms (the lowest frequency on ties; NaN, a point
+    without a steady state, never counts as the largest)."""
+    finite = [f for f in sorted(sampled) if np.isfinite(sampled[f])]
+    if not finite:
+        raise ValueError(f"no finite rms among the sampled frequencies {sorted(sampled)}")
+    return max(finite, key=lambda f: (sampled[f], -f))
+
+
+def peak_search(rms_at, grid, start):
+    """Largest rms of a single-peaked response over a frequency grid, with few points.
+
+    rms_at(frequencies) -> rms per frequency (one call per round); start:
+    the first round (a subset of grid); then :func:`next_frequencies` until
+    it returns nothing. Returns (peak frequency, peak rms, {f: rms} sampled).
+    """
+    sampled = {}
+    todo = sorted(float(f) for f in start)
+    while todo:
+        sampled.update(zip(todo, (float(v) for v in rms_at(todo))))
+        todo = next_frequencies(sampled, grid)
+    best = _argmax(sampled)
+    return best, sampled[best], sampled
+
+
+def _does_not_fit(cfg, progress, store=None):
+    """Why the bed of cfg cannot be prepared, or None if it can.
+
+    Settles the first cavity's bed (refdem.run.packing.settled_packing, cached,
+    so the run that follows reuses it) at the run's time step. Two verdicts
+    leave a radius out of a figure: the settled grains do not fit under the
+    lid (a ValueError of packing), or the bed does not come to rest within
+    packing's SETTLE_MAX_TIME (a SimulationError of packing: grains still
+    rolling over the surface of a tall bed). Packing caches only beds that
+    settle and fit; with ``store`` (a directory, the figures' store of
+    points) a verdict is kept there as unfit-<point id>.txt, named by the
+    hash of the configuration and of the simulator's code like the points,
+    so a later run does not settle that bed again.
+    """
+    from refdem.run.packing import settled_packing
+    verdict = Path(store) / f"unfit-{point_id(cfg)}.txt" if store is not None else None
+    if verdict is not None and verdict.exists():
+        return verdict.read_text()
+    report = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else None
+    try:
+        settled_packing(cfg, cavity_index=0, dt=cfg.time_step(), progress=report)
+    except (ValueError, SimulationError) as exc:
+        if not any(why in str(exc) for why in ("do not fit under the lid", "did not settle")):
+            raise
+        if verdict is not None:
+            verdict.parent.mkdir(parents=True, exist_ok=True)
+            tmp = verdict.with_suffix(".tmp")
+            tmp.write_text(str(exc))
+            tmp.replace(verdict)
+        return str(exc)
+    return None
+
+
+def _bed_verdicts(beds, executor, progress, store):
+    """{key: why the bed of beds[key] cannot be prepared, or None} (:func:`_does_not_fit`).
+
+    With an executor the beds are settled in parallel on its workers (each
+    settled bed lands in packing's cache on disk, where the sweeps that
+    follow find it), and each verdict is reported as it arrives; without
+    one, in this process, with packing's progress lines.
+    """
+    if executor is None:
+        verdicts = {key: _does_not_fit(cfg, progress, store=store) for key, cfg in beds.items()}
+    else:
+        if progress:
+            print(f"preparing {len(beds)} beds (settled in parallel; cached beds load at once)",
+                  file=sys.stderr, flush=True)
+        futures = {executor.submit(_does_not_fit, cfg, False, store): key
+                   for key, cfg in beds.items()}
+        verdicts = {}
+        for k, fut in enumerate(as_completed(futures), 1):
+            verdicts[futures[fut]] = fut.result()
+            if progress:
+                print(f"bed {k}/{len(beds)} checked: {futures[fut][0]}, R = {futures[fut][1]:g} m",
+                      file=sys.stderr, flush=True)
+    for (label, R), why in verdicts.items():
+        if why and progress:
+            print(f"{label}: R = {R:g} m left out: {why}", file=sys.stderr, flush=True)
+    return verdicts
+
+
+def _peak_vs_radius(curves):
+    """Per curve and cavity radius: the largest rms over the paper's frequency grid (found by
+    :func:`peak_search` from PEAK_START) and the rms at the captions' f = 8.3 Hz.
+
+    The search runs in rounds over all curves and radii together: a round's points (every
+    (curve, R, f) that :func:`next_frequencies` asks for) are one refdem.run.sweep.sweep_points
+    call, so they are batched and spread over the workers together, and a round with one
+    point per curve does not leave a core idle while another curve waits. Every point run
+    is listed in ``sampled.csv`` (curve, R, f, rms, its standard error, the round).
+    """
+    def compute(out_dir, quick, sweep_kw, progress):
+        all_radii = QUICK_RADII if quick else PAPER_RADII
+        grid = QUICK_FREQUENCIES if quick else PAPER_FREQUENCIES
+        start = QUICK_PEAK_START if quick else PEAK_START
+        base = {label: saeki2005(**kwargs, **_numerics(quick)) for label, kwargs in curves}
+        verdicts = _bed_verdicts({(label, R): cfg.replace(**{"cavities.radius": R})
+                                  for label, cfg in base.items() for R in all_radii},
+                                 sweep_kw.get("executor"), progress, sweep_kw.get("points_dir"))
+        left_out = {label: {R: verdicts[label, R] for R in all_radii if verdicts[label, R]}
+                    for label in base}
+        radii = {label: [R for R in all_radii if R not in left_out[label]] for label in base}
+        found = {(label, R): {} for label in base for R in radii[label]}  # -> {f: row}
+        todo = {key: sorted(set(start) | {CAPTION_FREQUENCY}) for key in found}
+        for rnd in range(len(grid) + 1):
+            points = [({"curve": label, "cavities.radius": R, "excitation.frequency": float(f)},
+                       base[label].replace(**{"cavities.radius": R, "excitation.frequency": float(f)}))
+                      for (label, R), fs in todo.items() for f in fs]
+            if not points:
+                break
+            if progress:
+                print(f"peak search, round {rnd}: {len(points)} points", file=sys.stderr, flush=True)
+            # named by the points' ids (configuration + simulator code): a changed simulator
+            # gets a new directory instead of a "different sweep" error in the old one
+            tag = hashlib.sha256(" ".join(point_id(p[1]) for p in points).encode()).hexdigest()[:8]
+            res = sweep_points(points, progress=progress,
+                               out=Path(out_dir) / f"round{rnd}-{len(points)}points-{tag}", **sweep_kw)
+            for (changes, cfg), row in zip(points, res.rows):
+                found[changes["curve"], cfg.cavities.radius][cfg.excitation.frequency] = {
+                    **row, "round": rnd}
+            todo = {key: next_frequencies({f: r["rms_x"] for f, r in rows.items() if f in grid},
+                                          grid) for key, rows in found.items()}
+        _write_sampled(Path(out_dir) / "sampled.csv", found)
+        data = {"curves": [], "caption_frequency": CAPTION_FREQUENCY, "grid": list(grid)}
+        for label in base:
+            curve = {"label": label, "R": list(radii[label]), "peak_rms": [],
+                     "peak_rms_stderr": [], "peak_frequency": [], "caption_rms": [],
+                     "caption_rms_stderr": [], "sampled": [],
+                     "left_out": {f"{R:g}": why for R, why in left_out[label].items()}}
+            for R in radii[label]:
+                rows = found[label, R]
+                f_peak = _argmax({f: r["rms_x"] for f, r in rows.items() if f in grid})
+                curve["peak_frequency"].append(f_peak)
+                curve["peak_rms"].append(rows[f_peak]["rms_x"])
+                curve["peak_rms_stderr"].append(rows[f_peak]["rms_x_stderr"])
+                curve["caption_rms"].append(rows[CAPTION_FREQUENCY]["rms_x"])
+                curve["caption_rms_stderr"].append(rows[CAPTION_FREQUENCY]["rms_x_stderr"])
+                curve["sampled"].append({"frequency": sorted(rows),
+                                         "rms_x": [rows[f]["rms_x"] for f in sorted(rows)]})
+            data["curves"].append(curve)
+        return data
+    return compute
+
+
+#: Columns of a peak figure's sampled.csv.
+SAMPLED_COLUMNS = ("curve", "R", "frequency", "rms_x", "rms_x_stderr", "settled",
+                   "energy_relative_residual", "round")
+
+
+def _write_sampled(path, found):
+    """Every point of a peak search, one row each: found {(curve, R): {f: sweep row}}."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_table(path, [{**rows[f], "curve": label, "R": R, "frequency": f}
+                       for (label, R), rows in found.items() for f in sorted(rows)],
+                names=SAMPLED_COLUMNS)
+
+
+def _plot_peak(title):
+    def plot(data, path):
+        fig, axes = _subplots(1, 2, figsize=(10, 4.2), sharey=True)
+        for k, c in enumerate(data["curves"]):
+            R = 1e3 * np.asarray(c["R"])
+            axes[0].errorbar(R, 1e3 * np.asarray(c["peak_rms"]),
+                             yerr=1e3 * np.nan_to_num(np.asarray(c["peak_rms_stderr"], float)),
+                             fmt="o-", color=f"C{k}", capsize=2, label=c["label"])
+            axes[1].errorbar(R, 1e3 * np.asarray(c["caption_rms"]),
+                             yerr=1e3 * np.nan_to_num(np.asarray(c["caption_rms_stderr"], float)),
+                             fmt="s--", color=f"C{k}", capsize=2, label=c["label"])
+        axes[0].set_title("largest rms over the frequency grid", fontsize=9)
+        axes[1].set_title(f"rms at f = {data['caption_frequency']:g} Hz (the captions' f)",
+                          fontsize=9)
+        axes[0].set_ylabel("rms of x (mm)")
+        for ax in axes:
+            ax.set_xlabel("cavity radius R (mm)")
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=8)
+        fig.suptitle(title, fontsize=10)
+        _save(fig, path)
+    return plot
+
+
+def _response_figure(name, title, curves, description):
+    return Figure(name, title, description,
+                  compute=lambda out, quick, kw, prog: _response_curves(out, quick, kw, prog, curves),
+                  plot=lambda data, path: _plot_response(data, path, title))
+
+
+FIGURES = {
+    "fig2": Figure("fig2", "zeta versus R", "zeta(r, R) of Eq. (11), exact Hertz, r = 3 mm.",
+                   _zeta_data, _plot_fig2),
+    "fig3": Figure("fig3", "stiffness versus R", "Side-wall and flat-wall Hertz constants, "
+                   "K_pw = 1.3e7 N/m^1.5 (Table 1) for the flat wall.", _zeta_data, _plot_fig3),
+    "fig6": Figure("fig6", "time history", "x(t) in the steady state, a = 1 mm, f = 8.3 Hz, "
+                   "5 cavities, lambda = 0.098 (reduced model).", _time_history, _plot_fig6),
+    "fig7": _response_figure("fig7", "Fig. 7: a = 1 mm, 4 cavities, lambda = 0.098",
+                             [("4 cavities, lambda 0.098", dict(n_cavities=4, mass_ratio=0.098))],
+                             "rms of x versus f."),
+    "fig8": _response_figure("fig8", "Fig. 8: a = 1 mm, 5 cavities",
+                             [("lambda 0.058", dict(mass_ratio=0.058)),
+                              ("lambda 0.098", dict(mass_ratio=0.098))], "rms of x versus f."),
+    "fig9": _response_figure("fig9", "Fig. 9: a = 0.5 mm, 5 cavities, lambda = 0.098",
+                             [("a 0.5 mm", dict(amplitude=0.0005))], "rms of x versus f."),
+    "fig10": Figure("fig10", "snapshots, lambda = 0.058", "Grains in one cavity over the last "
+                    "period, side view (x-y), 5 cavities, R = 0.03 m.", _snapshots(0.058),
+                    _plot_snapshots("Fig. 10: lambda = 0.058, R = 0.03 m")),
+    "fig11": Figure("fig11", "snapshots, lambda = 0.098", "As fig10 with lambda = 0.098.",
+                    _snapshots(0.098), _plot_snapshots("Fig. 11: lambda = 0.098, R = 0.03 m")),
+    "fig12": _response_figure("fig12", "Fig. 12: a = 1 mm, 3 cavities, R = 0.03 m",
+                              [("lambda 0.058", dict(n_cavities=3, mass_ratio=0.058)),
+                               ("lambda 0.098", dict(n_cavities=3, mass_ratio=0.098))],
+                              "rms of x versus f."),
+    "fig13": _response_figure("fig13", "Fig. 13: a = 1 mm, 3 cavities, R = 0.038 m",
+                              [("lambda 0.058", dict(n_cavities=3, mass_ratio=0.058, radius=0.038)),
+                               ("lambda 0.098", dict(n_cavities=3, mass_ratio=0.098, radius=0.038))],
+                              "rms of x versus f."),
+    "fig14": Figure("fig14", "peak rms versus R", "Largest rms over the frequency grid (peak "
+                    "search) and rms at 8.3 Hz versus R, 3 and 5 cavities, both mass ratios.",
+                    _peak_vs_radius([(f"{n} cavities, lambda {lam}", dict(n_cavities=n, mass_ratio=lam))
+                                     for n in (3, 5) for lam in (0.058, 0.098)]),
+                    _plot_peak("Fig. 14: a = 1 mm")),
+    "fig15": Figure("fig15", "peak rms versus R per cavity count", "Largest rms over the frequency "
+                    "grid (peak search) and rms at 8.3 Hz versus R for 3, 4 and 5 cavities (the "
+                    "paper's unit numbers), lambda = 0.098.",
+                    _peak_vs_radius([(f"{n} cavities", dict(n_cavities=n, mass_ratio=0.098))
+                                     for n in (3, 4, 5)]),
+                    _plot_peak("Fig. 15: a = 1 mm, lambda = 0.098")),
+}
+
+
+def make_figure(name, out_dir, quick=False, executor=None, progress=True, max_batch=None):
+    """Compute (or resume) and draw one figure; writes NAME.png and NAME.json in out_dir.
+
+    executor and max_batch are passed to refdem.run.sweep.sweep.
+    """
+    if name not in FIGURES:
+        raise ValueError(f"figure = {name!r} is not allowed: must be one of {sorted(FIGURES)}")
+    fig = FIGURES[name]
+    out = Path(out_dir) / (name + ("-quick" if quick else ""))
+    out.mkdir(parents=True, exist_ok=True)
+    if progress:
+        print(f"{name}: {fig.title} ({'quick' if quick else 'paper resolution'}) -> {out}",
+              file=sys.stderr, flush=True)
+    # one store of points for every figure under out_dir: a point (named by the hash of its
+    # configuration and of the simulator's code) computed for one figure serves all others
+    sweep_kw = {"executor": executor, "points_dir": Path(out_dir) / "points"}
+    if max_batch is not None:
+        sweep_kw["max_batch"] = max_batch
+    data = fig.compute(out, quick, sweep_kw, progress)
+    (out / f"{name}.json").write_text(json.dumps(data, default=float))
+    fig.plot(data, out / f"{name}.png")
+    return out / f"{name}.png", data

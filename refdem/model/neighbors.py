@@ -1,0 +1,129 @@
+"""Neighbour search: a Verlet list with a skin, and its brute-force oracle.
+
+Candidate pairs are all pairs of particles of the same cavity whose centres
+are closer than ``cutoff + skin`` when the list is built (scipy's cKDTree).
+A pair can only come into contact after the two particles have moved,
+together, by more than ``skin``; so the list stays complete until some
+particle has moved more than skin/2 since the build, and is rebuilt only
+then.
+
+Displacements are measured relative to each particle's cavity axis (the
+positions minus the primary system's displacement): pair distances do not
+change when a whole cavity moves, so a bed that rides with the primary does
+not force rebuilds.
+
+Particles of different cavities (or systems) never interact. The tree is
+built on positions shifted by group * spacing along z, with spacing larger
+than any cavity, so no cross-group pair is found; :func:`brute_force_pairs`
+checks group membership directly.
+
+Pairs are returned as an (n, 2) int array with i < j, sorted by (i, j). The
+sort makes the order of contacts, and so every floating-point sum over them,
+independent of which other systems share the arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from refdem.model.errors import SimulationError
+
+
+def _sorted_pairs(pairs):
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if len(pairs) == 0:
+        return pairs
+    pairs = np.sort(pairs, axis=1)
+    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+    return pairs[order]
+
+
+def brute_force_pairs(pos, group, cutoff):
+    """All pairs (i < j) of the same group with |p_i - p_j| < cutoff, by all-pairs distances.
+
+    O(n^2) memory and time: the oracle of the Verlet list in the tests.
+    """
+    pos = np.asarray(pos, float)
+    group = np.asarray(group)
+    d = pos[:, None, :] - pos[None, :, :]
+    dist2 = np.einsum("ijk,ijk->ij", d, d)
+    close = (dist2 < cutoff * cutoff) & (group[:, None] == group[None, :])
+    i, j = np.nonzero(np.triu(close, k=1))
+    return _sorted_pairs(np.stack([i, j], axis=1))
+
+
+class VerletList:
+    """Verlet neighbour list with a skin.
+
+    cutoff: contact distance (m), 2r for equal spheres.
+    skin: extra distance (m, > 0) kept in the list.
+    group_spacing: z shift (m) between groups for the tree; must exceed the
+        size of a cavity plus cutoff + skin.
+    """
+
+    def __init__(self, cutoff: float, skin: float, group_spacing: float):
+        if not skin > 0:
+            raise ValueError(f"skin = {skin!r} is out of range: must be > 0 (m)")
+        self.cutoff = float(cutoff)
+        self.skin = float(skin)
+        self.group_spacing = float(group_spacing)
+        self.pairs = np.zeros((0, 2), np.int64)
+        self._ref = None
+        self.builds = 0
+
+    @classmethod
+    def for_scene(cls, scene, skin_fraction: float) -> "VerletList":
+        """The list of a run: cutoff 2r, skin = skin_fraction x 2r (Numerics.skin), groups
+        spaced by 2 max(R) + 10 r along z (wider than any cavity plus cutoff and skin)."""
+        r = scene.r
+        return cls(2.0 * r, skin_fraction * 2.0 * r, 2.0 * float(np.max(scene.cavity_radius)) + 10.0 * r)
+
+    def build(self, rel_pos, group):
+        """Rebuild from positions relative to each cavity axis, (n, 3), and group (n,).
+
+        Raises SimulationError if a position is not finite or lies farther than
+        half the group spacing from its axis in x or z (the list's own
+        precondition): the integration blew up (a time step beyond the stability
+        limit) or a grain escaped, and a cKDTree of such positions would fail
+        with an unrelated message or find pairs across cavities.
+        """
+        self._check_positions(rel_pos)
+        shifted = np.array(rel_pos, dtype=float, copy=True)
+        shifted[:, 2] += np.asarray(group) * self.group_spacing
+        tree = cKDTree(shifted)
+        pairs = tree.query_pairs(self.cutoff + self.skin, output_type="ndarray")
+        self.pairs = _sorted_pairs(pairs)
+        self._ref = np.array(rel_pos, dtype=float, copy=True)
+        self.builds += 1
+        return self.pairs
+
+    def _check_positions(self, rel_pos):
+        rel_pos = np.asarray(rel_pos, float)
+        if len(rel_pos) == 0:
+            return
+        half = 0.5 * self.group_spacing
+        far = np.maximum(np.abs(rel_pos[:, 0]), np.abs(rel_pos[:, 2]))
+        bad = ~((far < half) & np.isfinite(rel_pos[:, 1]) & (np.abs(rel_pos[:, 1]) < 1e100))
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise SimulationError(
+                f"neighbour-list rebuild: particle {i} is at {rel_pos[i].tolist()} m relative to "
+                f"its cavity axis, not finite or beyond half the group spacing ({half:.3g} m): the "
+                "integration blew up or a grain escaped its cavity; the time step is probably "
+                "beyond the stability limit of the stiffest contact (about t_c/2; refdem's rule "
+                "Numerics.dt = None takes t_c/50): reduce it")
+
+    def needs_rebuild(self, rel_pos) -> bool:
+        """True if some particle moved more than skin/2 since the last build."""
+        if self._ref is None or len(self._ref) != len(rel_pos):
+            return True
+        d = rel_pos - self._ref
+        return bool(np.max(d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2, initial=0.0)
+                    > (0.5 * self.skin) ** 2)
+
+    def update(self, rel_pos, group):
+        """The current candidate pairs, rebuilding first if needed."""
+        if self.needs_rebuild(rel_pos):
+            self.build(rel_pos, group)
+        return self.pairs

@@ -1,0 +1,516 @@
+"""Frozen, validated parameter dataclasses (SI units, float64).
+
+Every field is checked on construction; a bad value raises a ValueError that
+names the class and field, the value and the allowed range, e.g.::
+
+    ValueError: Particle.diameter = -0.006 is out of range: must be > 0 (m)
+
+The damper as a whole (primary system, excitation, cavities) is configured in
+later modules; this one holds the particle, wall and contact parameters the
+contact physics needs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from refdem.model._validate import check_choice, check_int, check_range
+from refdem.model.contact.hertz import (combined_modulus, cylinder_stiffness_factor, hertz_sphere_plane,
+                            hertz_sphere_sphere)
+
+#: How the Tsuji damping coefficient c_n = alpha sqrt(m K) picks its mass m.
+DAMPING_MASS_CONVENTIONS = ("reduced", "particle")
+
+
+def _field_range(obj, name, lo=None, hi=None, **kw):
+    value = getattr(obj, name)
+    checked = check_range(f"{type(obj).__name__}.{name}", value, lo, hi, **kw)
+    object.__setattr__(obj, name, checked)
+
+
+@dataclass(frozen=True)
+class ParticleMaterial:
+    """Material of the grains.
+
+    density (kg/m^3, > 0); youngs_modulus (Pa, > 0) and poisson_ratio (in
+    (-1, 0.5]) are optional: the paper gives Hertz constants K directly
+    (Table 1), and the moduli are needed only to derive K from Eqs. (9)-(11).
+    """
+
+    density: float
+    youngs_modulus: float | None = None
+    poisson_ratio: float | None = None
+    name: str = ""
+
+    def __post_init__(self):
+        _field_range(self, "density", 0.0, lo_open=True, unit="kg/m^3")
+        if self.youngs_modulus is not None:
+            _field_range(self, "youngs_modulus", 0.0, lo_open=True, unit="Pa")
+        if self.poisson_ratio is not None:
+            _field_range(self, "poisson_ratio", -1.0, 0.5, lo_open=True)
+
+
+@dataclass(frozen=True)
+class WallMaterial:
+    """Material of the cavity walls: youngs_modulus (Pa, > 0; ``math.inf`` = rigid)
+    and poisson_ratio (in (-1, 0.5])."""
+
+    youngs_modulus: float
+    poisson_ratio: float
+    name: str = ""
+
+    def __post_init__(self):
+        _field_range(self, "youngs_modulus", 0.0, lo_open=True, unit="Pa", allow_inf=True)
+        _field_range(self, "poisson_ratio", -1.0, 0.5, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Particle:
+    """A spherical grain: diameter (m, > 0) and material.
+
+    Derived: radius r = d/2, mass m = (pi/6) d^3 rho, moment of inertia
+    I = (2/5) m r^2 (uniform sphere).
+    """
+
+    diameter: float
+    material: ParticleMaterial
+
+    def __post_init__(self):
+        _field_range(self, "diameter", 0.0, lo_open=True, unit="m")
+        if not isinstance(self.material, ParticleMaterial):
+            raise ValueError(f"Particle.material = {self.material!r} is not allowed: "
+                             "must be a ParticleMaterial")
+
+    @property
+    def radius(self) -> float:
+        """r = d/2 (m)."""
+        return 0.5 * self.diameter
+
+    @property
+    def mass(self) -> float:
+        """m = (pi/6) d^3 rho (kg)."""
+        return math.pi / 6.0 * self.diameter ** 3 * self.material.density
+
+    @property
+    def moment_of_inertia(self) -> float:
+        """I = (2/5) m r^2 (kg m^2)."""
+        return 0.4 * self.mass * self.radius ** 2
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    """Parameters of one kind of contact (particle-particle or particle-wall).
+
+    stiffness: Hertz constant K of F = K delta^(3/2) (N/m^1.5, > 0); for the
+        particle-wall kind, that of a flat wall (Eq. 10): the cylinder's is
+        K times cylinder_stiffness_factor(r, R) (Eq. 11).
+    alpha: Tsuji damping constant (dimensionless, >= 0) of
+        c_n = alpha sqrt(m K) delta^(1/4) (Eq. 4).
+    friction: Coulomb coefficient mu (>= 0) of Eq. (5).
+    """
+
+    stiffness: float
+    alpha: float
+    friction: float
+
+    def __post_init__(self):
+        _field_range(self, "stiffness", 0.0, lo_open=True, unit="N/m^1.5")
+        _field_range(self, "alpha", 0.0)
+        _field_range(self, "friction", 0.0)
+
+
+@dataclass(frozen=True)
+class ContactModel:
+    """The contact laws of the damper: both kinds of contact and the conventions.
+
+    particle_particle, particle_wall: :class:`ContactParams`.
+    no_attraction: clamp the normal force of Eq. (4) at zero (False: Eq. 4
+        taken literally, the force may turn attractive at the end of a
+        contact). The alpha <-> e map depends on it (refdem.model.contact.damping).
+    damping_mass: "reduced" uses m_eff = m_i m_j/(m_i + m_j) in
+        c_n = alpha sqrt(m K) (m/2 for two equal grains, m for a wall);
+        "particle" uses the particle mass m as Tsuji et al. (1992) did, which
+        multiplies the particle-particle damping by sqrt(2).
+    cylinder_stiffness: "exact" uses zeta(R) of Eq. (11) for the side wall;
+        "flat" uses the flat-wall constant of Eq. (10), as the paper does for
+        R > 0.02 m.
+    slip_speed: regularisation speed of Coulomb friction (m/s, > 0), or None
+        for the implicit Coulomb law, whose slip speed is set per contact and
+        step by refdem.model.contact.laws.stable_slip_speed.
+    """
+
+    particle_particle: ContactParams
+    particle_wall: ContactParams
+    no_attraction: bool = False
+    damping_mass: str = "reduced"
+    cylinder_stiffness: str = "exact"
+    slip_speed: float | None = None
+
+    def __post_init__(self):
+        for name in ("particle_particle", "particle_wall"):
+            if not isinstance(getattr(self, name), ContactParams):
+                raise ValueError(f"ContactModel.{name} = {getattr(self, name)!r} is not allowed: "
+                                 "must be a ContactParams")
+        if not isinstance(self.no_attraction, bool):
+            raise ValueError(f"ContactModel.no_attraction = {self.no_attraction!r} is not "
+                             "allowed: must be True or False")
+        check_choice("ContactModel.damping_mass", self.damping_mass, DAMPING_MASS_CONVENTIONS)
+        check_choice("ContactModel.cylinder_stiffness", self.cylinder_stiffness, ("exact", "flat"))
+        if self.slip_speed is not None:
+            _field_range(self, "slip_speed", 0.0, lo_open=True, unit="m/s")
+
+    def damping_masses(self, particle: Particle) -> tuple[float, float]:
+        """Masses (kg) used in c_n = alpha sqrt(m K): (particle-particle, particle-wall)."""
+        m = particle.mass
+        return (0.5 * m if self.damping_mass == "reduced" else m), m
+
+    def wall_stiffness(self, particle: Particle, cavity_radius: float) -> float:
+        """Hertz constant (N/m^1.5) of the cylindrical side wall of radius R (m).
+
+        particle_wall.stiffness times zeta(r, R)/sqrt(r/8) ("exact", Eq. 11),
+        or the flat-wall constant itself ("flat", Eq. 10).
+        """
+        k_flat = self.particle_wall.stiffness
+        if self.cylinder_stiffness == "flat":
+            check_range("cavity_radius", cavity_radius, particle.radius, lo_open=True, unit="m")
+            return k_flat
+        return float(k_flat * cylinder_stiffness_factor(particle.radius, cavity_radius))
+
+    def with_(self, **changes) -> "ContactModel":
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+    def scaled(self, stiffness_scale: float = 1.0, alpha=None, friction=None,
+               **changes) -> "ContactModel":
+        """Both contact kinds with every Hertz constant times ``stiffness_scale`` and, if
+        given, the same ``alpha`` and ``friction`` (mu); other keywords as :meth:`with_`.
+
+        E.g. ``table1_contact_model().scaled(0.01)`` (soft contacts, K / 100) or
+        ``.scaled(alpha=0.0, friction=0.0)`` (elastic, frictionless).
+        """
+        check_range("ContactModel.scaled stiffness_scale", stiffness_scale, 0.0, lo_open=True)
+
+        def one(c):
+            return ContactParams(c.stiffness * stiffness_scale, c.alpha if alpha is None else alpha,
+                                 c.friction if friction is None else friction)
+        return replace(self, particle_particle=one(self.particle_particle),
+                       particle_wall=one(self.particle_wall), **changes)
+
+
+def contact_params_from_materials(particle: Particle, wall: WallMaterial, alpha: float,
+                                  friction: float) -> tuple[ContactParams, ContactParams]:
+    """Particle-particle and flat particle-wall ContactParams from elastic moduli.
+
+    K_pp from Eq. (9) (hertz_sphere_sphere with equal radii) and K_pw from
+    Eq. (10) (hertz_sphere_plane); needs the particle material's Young's
+    modulus and Poisson ratio.
+    """
+    mat = particle.material
+    if mat.youngs_modulus is None or mat.poisson_ratio is None:
+        raise ValueError("ParticleMaterial.youngs_modulus and poisson_ratio are needed to derive "
+                         f"Hertz constants; got {mat.youngs_modulus!r} and {mat.poisson_ratio!r}")
+    r = particle.radius
+    e_pp = combined_modulus(mat.youngs_modulus, mat.poisson_ratio, mat.youngs_modulus,
+                            mat.poisson_ratio)
+    e_pw = combined_modulus(mat.youngs_modulus, mat.poisson_ratio, wall.youngs_modulus,
+                            wall.poisson_ratio)
+    pp = ContactParams(float(hertz_sphere_sphere(r, r, e_pp)), alpha, friction)
+    pw = ContactParams(float(hertz_sphere_plane(r, e_pw)), alpha, friction)
+    return pp, pw
+
+
+
+
+# ---------------------------------------------------------------------------
+# The damper: primary system, excitation, cavities, filling, numerics
+# ---------------------------------------------------------------------------
+
+#: Models of the coupled system (paper Sections 2-3).
+MODELS = ("reduced", "full", "prescribed")
+#: Phase of the support motion: u = a cos(wt) (Eq. 2) or a sin(wt) (Section 5).
+PHASES = ("cos", "sin")
+#: Integrators available to the damper simulator.
+INTEGRATORS = ("velocity_verlet", "symplectic_euler", "gear", "rk4")  # refdem.model.integrate.INTEGRATORS
+
+
+@dataclass(frozen=True)
+class PrimarySystem:
+    """Single-degree-of-freedom primary system of Eq. (2): mass (M, kg, > 0),
+    damping (c, N s/m, >= 0) and stiffness (k, N/m, >= 0)."""
+
+    mass: float
+    damping: float
+    stiffness: float
+
+    def __post_init__(self):
+        _field_range(self, "mass", 0.0, lo_open=True, unit="kg")
+        _field_range(self, "damping", 0.0, unit="N s/m")
+        _field_range(self, "stiffness", 0.0, unit="N/m")
+
+    @property
+    def natural_frequency(self) -> float:
+        """f_n = sqrt(k/M)/(2 pi) (Hz) of the primary system alone."""
+        return math.sqrt(self.stiffness / self.mass) / (2.0 * math.pi)
+
+    @property
+    def damping_ratio(self) -> float:
+        """c/(2 sqrt(k M)); inf when k = 0."""
+        denom = 2.0 * math.sqrt(self.stiffness * self.mass)
+        return self.damping / denom if denom > 0 else math.inf
+
+
+@dataclass(frozen=True)
+class Excitation:
+    """Harmonic support motion u = a cos(wt) or a sin(wt), w = 2 pi f.
+
+    amplitude a (m, >= 0), frequency f (Hz, > 0), phase "cos" (Eq. 2,
+    default) or "sin" (Section 5). In the "prescribed" model the cavity
+    itself follows x = a cos(wt) (or sin).
+    """
+
+    amplitude: float
+    frequency: float
+    phase: str = "cos"
+
+    def __post_init__(self):
+        _field_range(self, "amplitude", 0.0, unit="m")
+        _field_range(self, "frequency", 0.0, lo_open=True, unit="Hz")
+        check_choice("Excitation.phase", self.phase, PHASES)
+
+    @property
+    def angular_frequency(self) -> float:
+        """w = 2 pi f (rad/s)."""
+        return 2.0 * math.pi * self.frequency
+
+
+@dataclass(frozen=True)
+class Cavities:
+    """The vertical cylindrical cavities: count N_U (>= 1), radius R (m, > 0)
+    and height H of the lid above the floor (m, > 0; the highest point a
+    particle can reach, paper Section 4)."""
+
+    count: int
+    radius: float
+    height: float
+
+    def __post_init__(self):
+        object.__setattr__(self, "count", check_int("Cavities.count", self.count, 1))
+        _field_range(self, "radius", 0.0, lo_open=True, unit="m")
+        _field_range(self, "height", 0.0, lo_open=True, unit="m")
+
+
+@dataclass(frozen=True)
+class Filling:
+    """How many grains: give exactly one of mass_ratio (lambda = total
+    particle mass / M, > 0) or per_cavity (grains in each cavity, >= 1).
+
+    From lambda the total count is round(lambda M / m) and each cavity gets
+    round(total / N_U) grains, so when the total does not divide evenly the
+    realised mass ratio differs slightly; DamperConfig.mass_ratio reports the
+    realised value.
+    """
+
+    mass_ratio: float | None = None
+    per_cavity: int | None = None
+
+    def __post_init__(self):
+        if (self.mass_ratio is None) == (self.per_cavity is None):
+            raise ValueError(f"Filling: give exactly one of mass_ratio and per_cavity "
+                             f"(got mass_ratio = {self.mass_ratio!r}, per_cavity = {self.per_cavity!r})")
+        if self.mass_ratio is not None:
+            _field_range(self, "mass_ratio", 0.0, lo_open=True)
+        else:
+            object.__setattr__(self, "per_cavity", check_int("Filling.per_cavity", self.per_cavity, 1))
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """Time integration settings.
+
+    dt: time step (s, > 0), or None for the rule dt = t_c(impact_speed) /
+        steps_per_contact of the stiffest contact (refdem.model.contact.time_step).
+    impact_speed: the impact speed (m/s, > 0) the rule assumes.
+    steps_per_contact: steps per elastic contact time in the rule (>= 5).
+    duration: simulated time after settling (s, > 0).
+    transient: time discarded before the steady-state statistics (s, >= 0
+        and < duration; None: the envelope rule of
+        refdem.run.analysis.envelope_steady_start, see refdem.run.simulate).
+    model: "reduced" (one cavity, force times N_U, Eq. 3), "full" (every
+        cavity with its own packing, Eq. 2) or "prescribed" (the cavity
+        follows x = a cos(wt) exactly).
+    integrator: "velocity_verlet" (default), "symplectic_euler", "gear" or
+        "rk4" (refdem.model.integrate; docs/performance.md compares them). With
+        "gear" the energy ledger reads the forces at Gear's predicted state
+        (its only evaluation), so its residual is large (5 % at 50 steps
+        per contact) and the 5 % energy guard may stop the run: use it to
+        study the integrator, not for validation runs.
+    seed: random seed of the filling (int >= 0).
+    gravity: g (m/s^2, >= 0), acting along -y.
+    skin: Verlet-list skin as a fraction of the particle diameter (> 0).
+    record_every: store x and u every this many steps (>= 1).
+    """
+
+    dt: float | None = None
+    impact_speed: float = 1.0
+    steps_per_contact: float = 50.0
+    duration: float = 3.0
+    transient: float | None = None
+    model: str = "reduced"
+    integrator: str = "velocity_verlet"
+    seed: int = 0
+    gravity: float = 9.81
+    skin: float = 0.1
+    record_every: int = 10
+
+    def __post_init__(self):
+        if self.dt is not None:
+            _field_range(self, "dt", 0.0, lo_open=True, unit="s")
+        _field_range(self, "impact_speed", 0.0, lo_open=True, unit="m/s")
+        _field_range(self, "steps_per_contact", 5.0)
+        _field_range(self, "duration", 0.0, lo_open=True, unit="s")
+        if self.transient is not None:
+            _field_range(self, "transient", 0.0, self.duration, hi_open=True, unit="s")
+        check_choice("Numerics.model", self.model, MODELS)
+        check_choice("Numerics.integrator", self.integrator, INTEGRATORS)
+        object.__setattr__(self, "seed", check_int("Numerics.seed", self.seed, 0))
+        _field_range(self, "gravity", 0.0, unit="m/s^2")
+        _field_range(self, "skin", 0.0, 2.0, lo_open=True)
+        object.__setattr__(self, "record_every", check_int("Numerics.record_every", self.record_every, 1))
+
+
+#: Densest packing fraction a random settled bed is assumed to reach when
+#: checking that the grains fit under the lid (random close packing ~0.64;
+#: a bed in a narrow cylinder is looser, so this is the optimistic bound).
+MAX_PACKING_FRACTION = 0.64
+
+
+@dataclass(frozen=True)
+class DamperConfig:
+    """The whole multi-unit particle damper (frozen, validated).
+
+    Checks across fields on construction: R > r, H > 2r, and the grains of
+    one cavity fit under the lid even at a packing fraction of
+    MAX_PACKING_FRACTION (a configuration that cannot exist is refused
+    before anything runs).
+    """
+
+    primary: PrimarySystem
+    excitation: Excitation
+    cavities: Cavities
+    particle: Particle
+    contacts: ContactModel
+    filling: Filling
+    numerics: Numerics = Numerics()
+
+    def __post_init__(self):
+        for name, cls in (("primary", PrimarySystem), ("excitation", Excitation),
+                          ("cavities", Cavities), ("particle", Particle),
+                          ("contacts", ContactModel), ("filling", Filling),
+                          ("numerics", Numerics)):
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"DamperConfig.{name} = {getattr(self, name)!r} is not allowed: "
+                                 f"must be a {cls.__name__}")
+        r = self.particle.radius
+        R, H = self.cavities.radius, self.cavities.height
+        if not R > r:
+            raise ValueError(f"Cavities.radius = {R!r} is out of range: must be > the particle "
+                             f"radius r = {r!r} (m)")
+        if not H > 2.0 * r:
+            raise ValueError(f"Cavities.height = {H!r} is out of range: must be > the particle "
+                             f"diameter {2 * r!r} (m)")
+        n = self.particles_per_cavity
+        bed_volume = n * (math.pi / 6.0) * self.particle.diameter ** 3 / MAX_PACKING_FRACTION
+        cavity_volume = math.pi * R ** 2 * H
+        if bed_volume > cavity_volume:
+            raise ValueError(
+                f"Filling: {n} particles per cavity do not fit under the lid: even at a packing "
+                f"fraction of {MAX_PACKING_FRACTION} they need {bed_volume:.4g} m^3 but the cavity "
+                f"(R = {R:g} m, H = {H:g} m) holds {cavity_volume:.4g} m^3")
+        if self.filling.mass_ratio is not None and n < 1:
+            raise ValueError(f"Filling.mass_ratio = {self.filling.mass_ratio!r} is out of range: it "
+                             f"gives no particle per cavity (need >= {self.particle.mass * self.cavities.count / self.primary.mass:.3g})")
+
+    @property
+    def particles_per_cavity(self) -> int:
+        """Grains in each cavity (see Filling for the rounding rule)."""
+        if self.filling.per_cavity is not None:
+            return self.filling.per_cavity
+        total = round(self.filling.mass_ratio * self.primary.mass / self.particle.mass)
+        return int(round(total / self.cavities.count))
+
+    @property
+    def total_particles(self) -> int:
+        """N_U times particles_per_cavity."""
+        return self.cavities.count * self.particles_per_cavity
+
+    @property
+    def mass_ratio(self) -> float:
+        """Realised lambda = total particle mass / M."""
+        return self.total_particles * self.particle.mass / self.primary.mass
+
+    def time_step(self) -> float:
+        """numerics.dt, or the default rule for the stiffest contact of the scene (s)."""
+        if self.numerics.dt is not None:
+            return self.numerics.dt
+        from refdem.model.contact.timestep import time_step
+        m = self.particle.mass
+        k_side = self.contacts.wall_stiffness(self.particle, self.cavities.radius)
+        k_wall = max(k_side, self.contacts.particle_wall.stiffness)
+        return float(min(time_step(0.5 * m, self.contacts.particle_particle.stiffness,
+                                   self.numerics.impact_speed, self.numerics.steps_per_contact),
+                         time_step(m, k_wall, self.numerics.impact_speed,
+                                   self.numerics.steps_per_contact)))
+
+    def replace(self, **changes) -> "DamperConfig":
+        """A copy with fields changed; dotted names reach into sections:
+        ``cfg.replace(**{"excitation.frequency": 9.0, "numerics.seed": 2})``."""
+        top = {}
+        nested: dict[str, dict] = {}
+        for key, value in changes.items():
+            if "." in key:
+                section, field_name = key.split(".", 1)
+                nested.setdefault(section, {})[field_name] = value
+            else:
+                top[key] = value
+        for section, fields in nested.items():
+            if not hasattr(self, section):
+                raise ValueError(f"DamperConfig has no section {section!r}")
+            obj = top.get(section, getattr(self, section))
+            sub_nested = {k: v for k, v in fields.items() if "." in k}
+            flat = {k: v for k, v in fields.items() if "." not in k}
+            for key, value in sub_nested.items():
+                sub, name = key.split(".", 1)
+                flat[sub] = replace(flat.get(sub, getattr(obj, sub)), **{name: value})
+            unknown = set(flat) - {f for f in obj.__dataclass_fields__}
+            if unknown:
+                raise ValueError(f"{type(obj).__name__} has no field {sorted(unknown)[0]!r}; "
+                                 f"fields: {sorted(obj.__dataclass_fields__)}")
+            if section == "filling" and ("mass_ratio" in flat) != ("per_cavity" in flat):
+                # setting one of the two replaces the other
+                flat.setdefault("per_cavity" if "mass_ratio" in flat else "mass_ratio", None)
+            top[section] = replace(obj, **flat)
+        return replace(self, **top)
+
+    def to_dict(self) -> dict:
+        """Plain nested dict (JSON-serialisable) of every field."""
+        from dataclasses import asdict
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "DamperConfig":
+        """Inverse of :meth:`to_dict`."""
+        p = data["particle"]
+        c = data["contacts"]
+        return cls(
+            primary=PrimarySystem(**data["primary"]),
+            excitation=Excitation(**data["excitation"]),
+            cavities=Cavities(**data["cavities"]),
+            particle=Particle(p["diameter"], ParticleMaterial(**p["material"])),
+            contacts=ContactModel(ContactParams(**c["particle_particle"]),
+                                  ContactParams(**c["particle_wall"]),
+                                  **{k: v for k, v in c.items()
+                                     if k not in ("particle_particle", "particle_wall")}),
+            filling=Filling(**data["filling"]),
+            numerics=Numerics(**data.get("numerics", {})),
+        )

@@ -1,0 +1,187 @@
+"""Steady state and rms of the primary system's response.
+
+The paper reports "the rms value of the primary system amplitude" after the
+transient has decayed. refdem decides when the transient is over from the
+run itself and attaches a statistical uncertainty to the rms:
+
+* :func:`period_rms` - the rms of x over each whole excitation period;
+* :func:`envelope_steady_start` - the envelope rule: the transient is over at
+  the first period from which the per-period rms stays within ``tolerance``
+  (relative) of the mean of the periods that follow, for the rest of the
+  run; the first ``min_periods`` periods are always discarded;
+* :func:`steady_rms` - the rms over the steady window, and its standard
+  error from ``n_blocks`` consecutive blocks of whole periods (the
+  block-to-block scatter over sqrt(n_blocks)); a granular bed's response
+  fluctuates from period to period, so this is the honest error bar of a
+  single run.
+
+Linear reference curves: :func:`sdof_rms` is the steady rms of the primary
+system alone (or with the grains as a rigid added mass).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from refdem.model._validate import check_int, check_range
+
+
+def period_rms(t, x, period, t0=0.0):
+    """Rms of x over each whole period [t0 + k P, t0 + (k+1) P) within the record.
+
+    t (T,) times (s, increasing, uniformly sampled), x (T,) values. Returns
+    (starts (K,), rms (K,)).
+    """
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    period = check_range("period", period, 0.0, lo_open=True, unit="s")
+    k = np.floor((t - t0) / period + 1e-9).astype(np.int64)
+    valid = k >= 0
+    # a period is whole when the samples reach its end, less one sampling interval
+    step = t[1] - t[0] if len(t) > 1 else 0.0
+    n_full = int(np.floor((t[-1] + step - t0) / period + 1e-9)) if len(t) else 0
+    valid &= k < n_full
+    if n_full <= 0 or not np.any(valid):
+        return np.zeros(0), np.zeros(0)
+    sums = np.bincount(k[valid], weights=x[valid] ** 2, minlength=n_full)
+    counts = np.bincount(k[valid], minlength=n_full)
+    ok = counts > 0
+    rms = np.sqrt(sums[ok] / counts[ok])
+    return t0 + period * np.flatnonzero(ok), rms
+
+
+def envelope_steady_start(t, x, period, tolerance=0.05, min_periods=2):
+    """Start (s) of the steady state by the envelope rule (module docstring).
+
+    Returns the start time, or NaN if the run never settles by the rule
+    (the last three periods always count as settled when they agree).
+    """
+    tolerance = check_range("tolerance", tolerance, 0.0, lo_open=True)
+    min_periods = check_int("min_periods", min_periods, 0)
+    starts, rms = period_rms(t, x, period)
+    K = len(rms)
+    if K < min_periods + 3:
+        return float("nan")
+    for k in range(min_periods, K - 2):
+        tail = rms[k:]
+        if np.all(np.abs(tail / tail.mean() - 1.0) <= tolerance):
+            return float(starts[k])
+    return float("nan")
+
+
+class SteadyRms(NamedTuple):
+    """rms over the steady window (m), its standard error (m), the window start (s), blocks used."""
+
+    rms: float
+    stderr: float
+    start: float
+    n_blocks: int
+
+
+def steady_rms(t, x, period, start, n_blocks=5):
+    """Rms of x over whole periods from ``start``, and its block standard error.
+
+    The window [start, end) is cut into ``n_blocks`` blocks of whole periods
+    (fewer if there are fewer periods); stderr = std(block rms, ddof=1) /
+    sqrt(blocks), NaN with a single block. A window shorter than one period
+    gives the plain rms of its samples, with no error estimate.
+    """
+    n_blocks = check_int("n_blocks", n_blocks, 1)
+    starts, rms = period_rms(t, x, period, t0=start)
+    K = len(rms)
+    if K == 0:
+        sel = np.asarray(t) >= start
+        value = float(np.sqrt(np.mean(np.asarray(x)[sel] ** 2))) if np.any(sel) else float("nan")
+        return SteadyRms(value, float("nan"), float(start), 0)
+    ms = rms ** 2
+    total = float(np.sqrt(ms.mean()))
+    b = min(n_blocks, K)
+    blocks = np.array_split(ms, b)
+    block_rms = np.array([np.sqrt(blk.mean()) for blk in blocks])
+    stderr = float(block_rms.std(ddof=1) / np.sqrt(b)) if b > 1 else float("nan")
+    return SteadyRms(total, stderr, float(start), b)
+
+
+def sdof_transfer(mass, damping, stiffness, frequency):
+    """Complex steady-state ratios X/a and (X - U)/a of the linear primary system.
+
+    M x'' + c (x' - u') + k (x - u) = 0 with u = a e^(i w t), w = 2 pi f::
+
+        X / a = (k + i c w) / (k - M w^2 + i c w),   (X - U) / a = M w^2 / (k - M w^2 + i c w)
+
+    mass (kg), damping (N s/m), stiffness (N/m), frequency (Hz, array ok).
+    """
+    w = 2.0 * np.pi * np.asarray(frequency, float)
+    den = (stiffness - mass * w * w) + 1j * damping * w
+    return (stiffness + 1j * damping * w) / den, (mass * w * w) / den
+
+
+def sdof_amplitude(mass, damping, stiffness, amplitude, frequency):
+    """Steady amplitude |X| (m) of the linear primary system (see :func:`sdof_transfer`)."""
+    return amplitude * np.abs(sdof_transfer(mass, damping, stiffness, frequency)[0])
+
+
+def linear_response(config, added_mass: float = 0.0, frequency=None):
+    """Steady state of the linear primary system under the support motion.
+
+    config: a DamperConfig (M, c, k; a, f). added_mass (kg, >= 0): 0 for the
+    primary system without grains; the grains' mass for grains moving
+    rigidly with it. frequency (Hz, array ok) defaults to the config's.
+    The response is x = |X| cos(wt + phi) (sin for the "sin" phase).
+
+    Returns a dict: amplitude |X| (m), phase phi = arg X/a (rad), rms_x =
+    |X|/sqrt(2) (m), amplitude_relative |X - U| (m) and rms_relative (m);
+    floats, or arrays over ``frequency``.
+    """
+    if not added_mass >= 0.0:
+        raise ValueError(f"added_mass = {added_mass!r} is out of range: must be >= 0 (kg)")
+    f = config.excitation.frequency if frequency is None else frequency
+    h, h_rel = sdof_transfer(config.primary.mass + added_mass, config.primary.damping,
+                             config.primary.stiffness, f)
+    a = config.excitation.amplitude
+    out = {"amplitude": a * np.abs(h), "phase": np.angle(h), "amplitude_relative": a * np.abs(h_rel)}
+    out["rms_x"] = out["amplitude"] / np.sqrt(2.0)
+    out["rms_relative"] = out["amplitude_relative"] / np.sqrt(2.0)
+    if np.ndim(f) == 0:
+        out = {k: float(v) for k, v in out.items()}
+    return out
+
+
+def sdof_rms(config, frequency=None, rigid_grains=False):
+    """Steady rms of x (m) of the primary system alone, or with the grains as rigid added mass.
+
+    ``config`` a DamperConfig; ``frequency`` (Hz) defaults to the config's.
+    """
+    added = config.total_particles * config.particle.mass if rigid_grains else 0.0
+    return linear_response(config, added, frequency)["rms_x"]
+
+
+def bed_activity(result, floor_tolerance=0.05, layer=0.3):
+    """How the grains move in a result's snapshots (the paper's Figs. 10-11 statements).
+
+    For each snapshot: the fraction of grains on the floor (centre below
+    (1 + floor_tolerance) r), and the mean speed of the grains relative to
+    the cavity (the cavity's velocity from the recorded x(t)) for all grains,
+    the top ``layer`` fraction by height and the bottom one. Returns the
+    means over the snapshots (fractions, m/s) and the number of grains.
+    """
+    r = result.config.particle.radius
+    V = np.gradient(result.x, result.t)
+    floor, top, bottom, every = [], [], [], []
+    for s in result.snapshots:
+        y = s["pos"][:, 1]
+        vrel = np.array(s["vel"], dtype=float, copy=True)
+        vrel[:, 0] -= np.interp(s["t"], result.t, V)
+        speed = np.linalg.norm(vrel, axis=1)
+        floor.append(np.mean(y < (1.0 + floor_tolerance) * r))
+        every.append(speed.mean())
+        top.append(speed[y >= np.quantile(y, 1.0 - layer)].mean())
+        bottom.append(speed[y <= np.quantile(y, layer)].mean())
+    if not floor:
+        raise ValueError("result has no snapshots: run with snapshot_times")
+    n = len(result.snapshots[0]["pos"])
+    return {"grains": n, "floor_fraction": float(np.mean(floor)),
+            "floor_grains": float(np.mean(floor) * n), "speed": float(np.mean(every)),
+            "speed_top": float(np.mean(top)), "speed_bottom": float(np.mean(bottom))}

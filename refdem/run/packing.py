@@ -1,0 +1,206 @@
+"""Filling a cavity: random non-overlapping insertion, then settling under gravity.
+
+1. Insertion: grain centres are drawn uniformly in the cylinder of radius
+   R - r and heights [r, top - r], one at a time, each kept only if it
+   overlaps no grain already placed (random sequential addition). ``top`` is
+   the lid height H, raised if needed so that the grains occupy at most
+   INSERTION_FRACTION of the insertion volume (a loose gas they can be
+   inserted into quickly); the lid is then only put back after settling.
+2. Settling: the grains fall under gravity with the scene's contact laws,
+   the cavity at rest, at SETTLE_DT_FACTOR times the run's time step, with
+   an added background damping of every velocity and spin at the rate
+   SETTLE_DAMPING_RATE (a numerical device of the
+   preparation only: the model has no rolling resistance, so a grain rolling
+   on the floor would never stop), until the fastest grain is slower than
+   SETTLE_SPEED and at least SETTLE_MIN_TIME has passed (SETTLE_MAX_TIME is
+   an error). Velocities are then set to zero.
+3. The settled bed must lie below the lid: a grain whose top is above H is
+   an error (the grains do not fit under the lid).
+
+Everything is deterministic for a given configuration, seed and cavity
+index. Settled packings are cached as .npz files keyed by a hash of
+everything they depend on (particle, contacts, R, H, count, seed, cavity
+index, gravity, time step, this module's settling constants and a hash of
+the source code that settling runs), in
+$REFDEM_CACHE or ~/.cache/refdem; pass ``cache=False`` to skip.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from refdem.model.errors import SimulationError
+from refdem.model.neighbors import VerletList
+from refdem.model.state import State, scene_from_configs
+
+INSERTION_FRACTION = 0.30
+INSERTION_ATTEMPTS = 2000
+SETTLE_SPEED = 2e-3      # m/s
+SETTLE_DAMPING_RATE = 40.0  # 1/s: velocities decay as exp(-rate t) besides the contact laws
+SETTLE_DT_FACTOR = 2.0      # settling uses twice the run's time step (25 steps per contact by default)
+SETTLE_MIN_TIME = 0.05   # s
+SETTLE_MAX_TIME = 2.0    # s
+SETTLE_CHECK_EVERY = 0.005  # s
+PACKING_VERSION = 1
+
+
+def random_insertion(n, cavity_radius, top, r, rng):
+    """n non-overlapping centres (n, 3) in the cylinder of radius R - r, heights [r, top - r].
+
+    Random sequential addition; raises ValueError if a grain cannot be
+    placed after INSERTION_ATTEMPTS tries.
+    """
+    pos = np.empty((n, 3))
+    placed = 0
+    rho_max = cavity_radius - r
+    min_d2 = (2.0 * r) ** 2
+    while placed < n:
+        # draw a batch of candidates and accept them one by one
+        for _ in range(INSERTION_ATTEMPTS):
+            rho = rho_max * np.sqrt(rng.uniform())
+            phi = rng.uniform(0.0, 2.0 * np.pi)
+            cand = np.array([rho * np.cos(phi), rng.uniform(r, top - r), rho * np.sin(phi)])
+            if placed == 0:
+                break
+            d = pos[:placed] - cand
+            if np.min(np.einsum("ij,ij->i", d, d)) >= min_d2:
+                break
+        else:
+            raise ValueError(f"could not insert grain {placed + 1} of {n} without overlap in a "
+                             f"cylinder of radius {cavity_radius:g} m and height {top:g} m")
+        pos[placed] = cand
+        placed += 1
+    return pos
+
+
+def insertion_height(n, cavity_radius, lid_height, r):
+    """Height of the insertion region: H, or more so that the fraction is <= INSERTION_FRACTION."""
+    grains = n * (4.0 / 3.0) * np.pi * r ** 3
+    needed = grains / (INSERTION_FRACTION * np.pi * (cavity_radius - r) ** 2) + 2 * r
+    return max(lid_height, needed)
+
+
+_CODE_HASH = None
+RUN_DIR = Path(__file__).resolve().parent
+PACKAGE_DIR = RUN_DIR.parent
+MODEL_DIR = PACKAGE_DIR / "model"
+
+
+def code_hash() -> str:
+    """Hash of the source a settled packing depends on: every module of the model
+    (refdem/model/**.py) and the run layer's packing and step loop, so that a change
+    of the code (not only of PACKING_VERSION) invalidates the cache."""
+    global _CODE_HASH
+    if _CODE_HASH is None:
+        _CODE_HASH = source_hash(MODEL_DIR.rglob("*.py"), RUN_DIR / "packing.py",
+                                 RUN_DIR / "loop.py")
+    return _CODE_HASH
+
+
+def source_hash(*sources) -> str:
+    """sha256 (16 hex digits) of the bytes of the given files (paths or iterables of
+    paths), in sorted order of their paths relative to the package."""
+    files = set()
+    for s in sources:
+        files.update([Path(s)] if isinstance(s, (str, Path)) else map(Path, s))
+    h = hashlib.sha256()
+    for f in sorted(files, key=lambda f: f.relative_to(PACKAGE_DIR).as_posix()):
+        if f.exists():
+            h.update(f.relative_to(PACKAGE_DIR).as_posix().encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _cache_key(config, cavity_index, dt):
+    data = {
+        "particle": config.to_dict()["particle"], "contacts": config.to_dict()["contacts"],
+        "R": config.cavities.radius, "H": config.cavities.height,
+        "n": config.particles_per_cavity, "seed": config.numerics.seed, "cavity": cavity_index,
+        "gravity": config.numerics.gravity, "dt": dt, "skin": config.numerics.skin,
+        "constants": [INSERTION_FRACTION, INSERTION_ATTEMPTS, SETTLE_SPEED, SETTLE_DAMPING_RATE,
+                      SETTLE_DT_FACTOR,
+                      SETTLE_MIN_TIME,
+                      SETTLE_MAX_TIME, SETTLE_CHECK_EVERY, PACKING_VERSION],
+        "code": code_hash(),
+    }
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:24]
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("REFDEM_CACHE", Path.home() / ".cache" / "refdem"))
+
+
+def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None):
+    """Settled grain centres (n, 3) of one cavity, relative to its axis (floor at y = 0).
+
+    Deterministic for (config, cavity_index); uses the cache unless
+    ``cache=False``. ``progress``: optional callable(message) for reporting.
+    """
+    from refdem.model.params import Numerics
+    if progress is False or progress is True:   # a flag instead of a callable: print or not
+        progress = (lambda msg: print(msg, flush=True)) if progress else None
+    dt = config.time_step() if dt is None else dt
+    key = _cache_key(config, cavity_index, dt)
+    path = cache_dir() / f"packing-{key}.npz"
+    if cache and path.exists():
+        try:
+            with np.load(path) as data:
+                return data["pos"].copy()
+        except (OSError, ValueError, KeyError):
+            pass  # unreadable cache entry: recompute and overwrite it
+    n = config.particles_per_cavity
+    r = config.particle.radius
+    R, H = config.cavities.radius, config.cavities.height
+    rng = np.random.default_rng([config.numerics.seed, cavity_index, 20050101])
+    top = insertion_height(n, R, H, r)
+    pos = random_insertion(n, R, top, r, rng)
+    # settle in a cavity at rest, lid raised to the insertion height
+    settle_cfg = config.replace(
+        cavities=config.cavities.__class__(1, R, top),
+        filling=config.filling.__class__(per_cavity=n),
+        excitation=config.excitation.__class__(0.0, config.excitation.frequency),
+        numerics=Numerics(**{**config.to_dict()["numerics"], "model": "prescribed"}))
+    scene = scene_from_configs([settle_cfg], SETTLE_DT_FACTOR * dt)
+    state = State(0.0, pos, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(1), np.zeros(1),
+                  np.zeros(n, np.int64), np.zeros(n, np.int64))
+    from refdem.model.integrate import INTEGRATORS
+    # always velocity Verlet: the settled bed is preparation, the same whatever integrator
+    # then shakes it (so integrators are compared from one bed, and the cache key, which
+    # does not name the integrator, is right)
+    integ = INTEGRATORS["velocity_verlet"]
+    nl = VerletList(2 * r, config.numerics.skin * 2 * r, 4 * R + 10 * r)
+    forces = integ.init(state, scene, nl)
+    steps_per_check = max(1, int(round(SETTLE_CHECK_EVERY / scene.dt)))
+    decay = float(np.exp(-SETTLE_DAMPING_RATE * scene.dt))
+    while True:
+        for _ in range(steps_per_check):
+            state, forces = integ.step(state, forces, scene, nl)
+            state = state.replace(vel=state.vel * decay, omega=state.omega * decay)
+        speed = float(np.sqrt(np.max(np.einsum("ij,ij->i", state.vel, state.vel))))
+        if not np.isfinite(speed):
+            raise SimulationError(f"settling produced NaN at t = {state.t:.4g} s; dt = {scene.dt:g} s "
+                                     "is too large for this scene")
+        if progress is not None:
+            progress(f"settling cavity {cavity_index} ({n} grains): t = {state.t:.3f} s, "
+                     f"max speed {speed:.3g} m/s")
+        if state.t >= SETTLE_MIN_TIME and speed < SETTLE_SPEED:
+            break
+        if state.t > SETTLE_MAX_TIME:
+            raise SimulationError(f"the bed did not settle within {SETTLE_MAX_TIME} s (max speed "
+                               f"{speed:.3g} m/s > {SETTLE_SPEED} m/s)")
+    pos = state.pos.copy()
+    highest = float(np.max(pos[:, 1])) + r
+    if highest > H:
+        raise ValueError(f"Filling: {n} particles per cavity do not fit under the lid: the settled "
+                         f"bed reaches y = {highest:.4g} m > H = {H:g} m")
+    if cache:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, pos=pos)
+        os.replace(tmp, path)
+    return pos

@@ -1,0 +1,447 @@
+"""Frequency and parameter sweeps: batching, checkpoints, executors.
+
+``sweep(config, frequencies=[...], radius=[0.02, 0.03], seed=[0, 1])`` runs
+the cartesian product of the values given (each keyword a DamperConfig
+field, dotted or by a short name of SHORTCUTS); ``sweep_points(points)``
+runs any list of (changes, DamperConfig) pairs the same way. Points that share a scene
+(see :func:`scene_key`) are integrated together as batched systems of one
+set of arrays (refdem.run.simulate.simulate_batch); the batching does not change
+the numbers (tests/test_simulate.py, tests/test_sweep.py).
+
+Long runs lose nothing: with ``out=DIR`` every finished point is written at
+once, atomically, to DIR/points/<id>.npz, where <id> is a hash of the
+point's full configuration and of the simulator's code, and DIR/sweep.json
+records the sweep's definition. Because the name says exactly what the
+file holds, several sweeps may share one store of points (``points_dir``):
+a point one sweep computed is loaded, not recomputed, by every other sweep
+that needs it (refdem.figures.paper shares one store among all figures). Started again with the same arguments, the sweep loads the
+points already done and runs only the others, so an interrupted sweep ends
+with the same result as an uninterrupted one. A checkpoint that cannot be
+read, or whose configuration is not the one its name promises, or a DIR
+holding a different sweep, raises :class:`CheckpointError` naming the file:
+nothing is silently mixed in.
+
+Parallel and distributed: ``executor`` may be any
+concurrent.futures.Executor (a ProcessPoolExecutor for the local cores, or
+``dask.distributed.Client(address).get_executor()`` for a cluster);
+batches are submitted to it and written as they complete. While they run,
+each worker writes the simulated time it has reached to
+DIR/.running-<k>.json every ``progress_every`` seconds (best effort:
+on a cluster without a shared file system only finished batches show), and
+the sweep prints the progress of every running batch with an estimate of
+the time left.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import itertools
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, Executor, wait
+from dataclasses import asdict, dataclass, field, is_dataclass
+from pathlib import Path
+
+import numpy as np
+
+from refdem.run.analysis import steady_rms
+from refdem.model.params import DamperConfig
+from refdem.model.errors import SimulationError
+from refdem.run.simulate import SimulationResult, simulate_batch
+from refdem.model._validate import check_int, check_range
+from refdem.model.state import BATCH_FIELDS
+
+#: Short names accepted by sweep() for the fields most often swept.
+SHORTCUTS = {
+    "frequency": "excitation.frequency", "frequencies": "excitation.frequency",
+    "amplitude": "excitation.amplitude", "phase": "excitation.phase",
+    "radius": "cavities.radius", "height": "cavities.height",
+    "n_cavities": "cavities.count", "cavities": "cavities.count",
+    "mass_ratio": "filling.mass_ratio", "per_cavity": "filling.per_cavity",
+    "seed": "numerics.seed", "model": "numerics.model", "duration": "numerics.duration",
+}
+#: Default largest number of systems integrated in one batch.
+MAX_BATCH = 20
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint file or directory that cannot be trusted."""
+
+
+def _field_name(name: str) -> str:
+    return SHORTCUTS.get(name, name)
+
+
+def _as_list(value):
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        return [value]
+    return list(value)
+
+
+def expand(config: DamperConfig, frequencies=None, **overrides):
+    """The sweep's points: a list of (changes dict, DamperConfig), cartesian product.
+
+    The frequency varies fastest. Every configuration is validated here,
+    before anything runs.
+    """
+    axes = [(_field_name(k), _as_list(v)) for k, v in overrides.items()]
+    if frequencies is not None:
+        axes.append(("excitation.frequency", [float(f) for f in _as_list(frequencies)]))
+    names = [a[0] for a in axes]
+    if len(set(names)) != len(names):
+        raise ValueError(f"a field is swept twice: {names}")
+    points = []
+    for values in itertools.product(*(a[1] for a in axes)):
+        changes = dict(zip(names, values))
+        points.append((changes, config.replace(**changes) if changes else config))
+    if not points:
+        raise ValueError("the sweep has no point")
+    return points
+
+
+def scene_key(config: DamperConfig) -> str:
+    """Points with equal keys can share one batch: the values of refdem.model.state.BATCH_FIELDS
+    (particle, contacts, model, gravity, time step, integrator, skin, record_every,
+    duration), the same rule simulate_batch enforces."""
+    def plain(v):
+        return v.to_dict() if hasattr(v, "to_dict") else asdict(v) if is_dataclass(v) else v
+    return json.dumps({name: plain(value(config)) for name, value in BATCH_FIELDS},
+                      sort_keys=True, default=str)
+
+
+def point_id(config: DamperConfig) -> str:
+    """Hash of the whole configuration and of the simulator's code: the name of the
+    point's checkpoint file (a changed simulator never reuses old checkpoints)."""
+    data = {"config": config.to_dict(), "code": simulator_code_hash()}
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def simulator_code_hash() -> str:
+    """Hash of the source of the modules a point's result depends on: the model and
+    the run layer (refdem/model/**, refdem/run/*.py)."""
+    from refdem.run.packing import MODEL_DIR, RUN_DIR, source_hash
+    return source_hash(MODEL_DIR.rglob("*.py"), RUN_DIR.glob("*.py"))
+
+
+def plan_batches(configs, max_batch=MAX_BATCH, min_batches=1):
+    """Group point indices by scene, then split into batches of at most max_batch.
+
+    With ``min_batches`` > 1 (parallel workers), large groups are split
+    further so that at least that many batches exist when possible.
+    """
+    groups: dict[str, list[int]] = {}
+    for i, c in enumerate(configs):
+        groups.setdefault(scene_key(c), []).append(i)
+    batches = []
+    n_points = len(configs)
+    target = max(1, min(max_batch, math.ceil(n_points / max(min_batches, 1))))
+    for idx in groups.values():
+        for k in range(0, len(idx), target):
+            batches.append(idx[k:k + target])
+    return batches
+
+
+def executor_workers(executor) -> int:
+    """How many batches an executor runs at once: a process pool's max_workers, a Dask
+    client's worker count (ClientExecutor), else 1."""
+    n = getattr(executor, "_max_workers", None)
+    if n:
+        return int(n)
+    client = getattr(executor, "_client", None)
+    if client is not None:
+        try:
+            return max(1, len(client.scheduler_info()["workers"]))
+        except Exception:  # an unreachable scheduler: let submit() report it
+            return 1
+    return 1
+
+
+#: Seconds between a worker's progress files, and between the sweep's progress lines.
+PROGRESS_EVERY = 30.0
+
+
+def _write_progress(path, partial_results):
+    """Write {"t": simulated time reached, "duration": ...} for a running batch, atomically."""
+    try:
+        res = partial_results[0]
+        t = float(res.t[-1]) if len(res.t) else 0.0
+        tmp = Path(path).with_name(Path(path).name + ".tmp")
+        tmp.write_text(json.dumps({"t": t, "duration": res.config.numerics.duration}))
+        os.replace(tmp, path)
+    except (OSError, IndexError, AttributeError):
+        pass  # progress is best effort: never stop a run for it
+
+
+def _read_progress(path) -> float:
+    """Fraction (0-1) of a running batch done, from its progress file; 0 if there is none yet."""
+    try:
+        data = json.loads(Path(path).read_text())
+        return min(max(float(data["t"]) / float(data["duration"]), 0.0), 1.0)
+    except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError):
+        return 0.0
+
+
+def _run_batch(configs, progress_file=None, progress_every=PROGRESS_EVERY):
+    """Worker entry point (module level, so that process pools can pickle it)."""
+    checkpoint = None
+    if progress_file is not None:
+        def checkpoint(partial):
+            _write_progress(progress_file, partial)
+    return simulate_batch(configs, progress=False, checkpoint=checkpoint,
+                          checkpoint_every=progress_every)
+
+
+def summarize(result: SimulationResult, n_blocks=5) -> dict:
+    """Steady-state numbers of one point, over the window the simulator chose
+    (refdem.run.simulate: the envelope rule, or its fallback; ``settled`` says which)."""
+    cfg = result.config
+    period = 1.0 / cfg.excitation.frequency
+    start = result.steady_start
+    sx = steady_rms(result.t, result.x, period, start, n_blocks)
+    sr = steady_rms(result.t, result.x - result.u, period, start, n_blocks)
+    return {
+        "rms_x": sx.rms, "rms_x_stderr": sx.stderr, "rms_relative": sr.rms,
+        "rms_relative_stderr": sr.stderr, "steady_start": start,
+        "settled": result.settled, "n_blocks": sx.n_blocks, "mean_power": result.mean_power,
+        "energy_relative_residual": result.ledger.get("relative_residual", float("nan")),
+    }
+
+
+def write_table(path, rows, names=None) -> Path:
+    """Write rows (dicts) as a CSV table, atomically; names: the columns (default: the
+    first row's keys)."""
+    path = Path(path)
+    names = list(rows[0].keys()) if names is None else list(names)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=names, extrasaction="ignore")
+        w.writeheader()
+        for row in rows:
+            w.writerow(row)
+    os.replace(tmp, path)
+    return path
+
+
+@dataclass
+class SweepResult:
+    """The points of a sweep, their results and a table of steady-state numbers."""
+
+    changes: list
+    configs: list
+    results: list
+    rows: list = field(default_factory=list)
+
+    def column(self, name):
+        return np.array([row[name] for row in self.rows])
+
+    def write_csv(self, path) -> Path:
+        return write_table(path, self.rows)
+
+    def save(self, path) -> Path:
+        """The table as .npz, with the configurations as JSON metadata."""
+        path = Path(path)
+        meta = {"configs": [c.to_dict() for c in self.configs], "changes": self.changes,
+                "format": "refdem-sweep-1"}
+        arrays = {}
+        for name in self.rows[0]:
+            values = self.column(name)
+            if values.dtype.kind in "fiub":
+                arrays[name] = values
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as fh:
+            np.savez(fh, meta=np.array(json.dumps(meta, default=str)), **arrays)
+        os.replace(tmp, path)
+        return path
+
+
+def _field_value(config: DamperConfig, name: str):
+    """The value of a dotted configuration field (e.g. "excitation.frequency"), or NaN if
+    name is not a field (a label such as a figure's "curve")."""
+    value = config
+    for part in name.split("."):
+        if not hasattr(value, part):
+            return float("nan")
+        value = getattr(value, part)
+    return value
+
+
+def _load_point(path: Path, config: DamperConfig) -> SimulationResult:
+    try:
+        res = SimulationResult.load(path)
+    except Exception as exc:  # any unreadable file is reported, never skipped
+        raise CheckpointError(f"checkpoint {path} cannot be read ({type(exc).__name__}: {exc}); "
+                              "delete it to recompute that point") from exc
+    if res.config != config or not res.complete:
+        raise CheckpointError(f"checkpoint {path} holds a different or incomplete run than its "
+                              "name says; delete it to recompute that point")
+    return res
+
+
+def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executor | None = None,
+          max_batch=MAX_BATCH, progress=True, n_blocks=5, progress_every=PROGRESS_EVERY,
+          points_dir=None, **overrides) -> SweepResult:
+    """Run a sweep (see the module docstring); returns a :class:`SweepResult`.
+
+    The points are the cartesian product of ``frequencies`` and the
+    ``overrides`` (:func:`expand`); :func:`sweep_points` runs any other list
+    of points. out: directory for checkpoints, sweep.json, sweep.csv and
+    sweep.npz (None: keep everything in memory). executor: run batches on it
+    (None: in this process). max_batch: largest batch. progress: report on
+    stderr (with an executor: every ``progress_every`` seconds, each running
+    batch's progress, read from the files its worker writes in DIR).
+    points_dir: where the point checkpoints are kept (default DIR/points);
+    may be shared by several sweeps (requires out).
+    """
+    points = expand(config, frequencies, **overrides)
+    definition = {"base": config.to_dict(), "frequencies": None if frequencies is None else
+                  [float(f) for f in _as_list(frequencies)],
+                  "overrides": {k: _as_list(v) for k, v in overrides.items()}}
+    return sweep_points(points, out=out, executor=executor, max_batch=max_batch,
+                        progress=progress, n_blocks=n_blocks, progress_every=progress_every,
+                        points_dir=points_dir, definition=definition)
+
+
+def sweep_points(points, *, out=None, executor: Executor | None = None, max_batch=MAX_BATCH,
+                 progress=True, n_blocks=5, progress_every=PROGRESS_EVERY, points_dir=None,
+                 definition=None) -> SweepResult:
+    """Run a given list of points: ``[(changes, DamperConfig), ...]``.
+
+    The points need not share a base configuration nor form a cartesian
+    product (:func:`expand` builds those; refdem.figures.paper runs one round of
+    a peak search over several curves this way, so that all its points are
+    batched and spread over the workers together). ``changes`` (a dict) is
+    what the table shows for the point (its columns: the union of the
+    points' keys). Batching, checkpoints, resuming, executors and progress
+    are those of :func:`sweep`, whose other arguments these are;
+    ``definition`` (JSON-able) is recorded in DIR/sweep.json.
+    """
+    check_int("sweep max_batch", max_batch, 1)
+    check_int("sweep n_blocks", n_blocks, 2)
+    check_range("sweep progress_every", progress_every, 0.0, lo_open=True, unit="s")
+    points = list(points)
+    if not points:
+        raise ValueError("the sweep has no point")
+    for k, point in enumerate(points):
+        if (not isinstance(point, tuple) or len(point) != 2 or not isinstance(point[0], dict)
+                or not isinstance(point[1], DamperConfig)):
+            raise ValueError(f"sweep point {k} = {point!r:.80} is not allowed: must be a "
+                             "(changes dict, DamperConfig) pair")
+    changes = [p[0] for p in points]
+    configs = [p[1] for p in points]
+    ids = [point_id(c) for c in configs]
+    results: list = [None] * len(configs)
+    out_dir = Path(out) if out is not None else None
+    if points_dir is not None and out_dir is None:
+        raise ValueError(f"sweep points_dir = {str(points_dir)!r} needs out (the sweep's directory); "
+                         "got out = None")
+    store_dir = None
+    if out_dir is not None:
+        store_dir = Path(points_dir) if points_dir is not None else out_dir / "points"
+        out_dir.mkdir(parents=True, exist_ok=True)
+        store_dir.mkdir(parents=True, exist_ok=True)
+        manifest = {**(definition if definition is not None else {"changes": changes}),
+                    "points": ids}
+        mpath = out_dir / "sweep.json"
+        if mpath.exists():
+            try:
+                old = json.loads(mpath.read_text())
+            except ValueError as exc:
+                raise CheckpointError(f"{mpath} is not valid JSON ({exc})") from exc
+            if old.get("points") != ids:
+                raise CheckpointError(f"{out_dir} holds a different sweep (its sweep.json lists other "
+                                      "points: other values, or results of another version of the "
+                                      "simulator); use another output directory")
+        else:
+            tmp = mpath.with_name("sweep.json.tmp")
+            tmp.write_text(json.dumps(manifest, indent=1, default=str))
+            os.replace(tmp, mpath)
+        for i, (pid, cfg) in enumerate(zip(ids, configs)):
+            path = store_dir / f"{pid}.npz"
+            if path.exists():
+                results[i] = _load_point(path, cfg)
+    todo = [i for i, r in enumerate(results) if r is None]
+    workers = executor_workers(executor) if executor is not None else 1
+    batches = [[todo[k] for k in b] for b in
+               plan_batches([configs[i] for i in todo], max_batch, workers if executor else 1)]
+    t_start = time.perf_counter()
+    done_points = len(configs) - len(todo)
+
+    def report(running=()):
+        """running: (points in the batch, fraction done) of each batch still running."""
+        if not progress:
+            return
+        elapsed = time.perf_counter() - t_start
+        new = done_points - (len(configs) - len(todo)) + sum(n * f for n, f in running)
+        remaining = len(configs) - done_points - sum(n * f for n, f in running)
+        left = f"{elapsed / new * remaining:.0f} s" if new > 0 else "unknown"
+        now = (", running: " + ", ".join(f"{n} points at {100 * f:.0f} %" for n, f in running)
+               if running else "")
+        print(f"sweep: {done_points}/{len(configs)} points done{now}, elapsed {elapsed:.0f} s, "
+              f"left ~{left}", file=sys.stderr, flush=True)
+
+    def store(batch, batch_results):
+        nonlocal done_points
+        for i, res in zip(batch, batch_results):
+            results[i] = res
+            if out_dir is not None:
+                res.save(store_dir / f"{ids[i]}.npz")
+            done_points += 1
+        report()
+
+    if progress:
+        print(f"sweep: {len(configs)} points, {len(configs) - len(todo)} already done, "
+              f"{len(batches)} batches to run", file=sys.stderr, flush=True)
+    failures = []   # a failed batch does not stop the others; the sweep reports it at the end
+    if executor is None:
+        for batch in batches:
+            try:
+                store(batch, simulate_batch([configs[i] for i in batch], progress=progress,
+                                            label=f"batch of {len(batch)}: "))
+            except (SimulationError, ValueError) as exc:
+                failures.append((batch, exc))
+    else:
+        progress_files = {}
+        futures = {}
+        for k, batch in enumerate(batches):
+            pfile = (out_dir / f".running-{k}.json") if out_dir is not None else None
+            fut = executor.submit(_run_batch, [configs[i] for i in batch], pfile, progress_every)
+            futures[fut] = batch
+            progress_files[fut] = pfile
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=progress_every, return_when=FIRST_COMPLETED)
+            for fut in done:
+                if progress_files[fut] is not None:
+                    progress_files[fut].unlink(missing_ok=True)
+                try:
+                    store(futures[fut], fut.result())
+                except (SimulationError, ValueError) as exc:
+                    # e.g. a bed that does not fit under the lid, found while settling: the
+                    # other batches go on and are saved, the failure is reported at the end
+                    failures.append((futures[fut], exc))
+            if not done and out_dir is not None:   # a batch counts as running once it writes
+                report([(len(futures[f]), _read_progress(progress_files[f])) for f in pending
+                        if progress_files[f].exists()])
+    if failures:
+        names = "; ".join(f"points {b} ({', '.join(f'{k}={v}' for k, v in changes[b[0]].items())}"
+                          f"{' ...' if len(b) > 1 else ''}): {exc}" for b, exc in failures)
+        raise SimulationError(f"{len(failures)} batch(es) of the sweep stopped, the other points "
+                              f"are {'saved in ' + str(out_dir) if out_dir else 'done'}: {names}")
+    rows = []
+    columns = list(dict.fromkeys(name for ch in changes for name in ch))   # union, in order
+    for k, (ch, cfg, res) in enumerate(zip(changes, configs, results)):
+        # a column a point's changes lack: the point's own value of that field, else NaN
+        row = {"point": k, **{name.replace(".", "_"): ch[name] if name in ch
+                              else _field_value(cfg, name) for name in columns}}
+        row.setdefault("excitation_frequency", cfg.excitation.frequency)
+        row.update(summarize(res, n_blocks=n_blocks))
+        rows.append(row)
+    out_result = SweepResult(changes=changes, configs=configs, results=results, rows=rows)
+    if out_dir is not None:
+        out_result.write_csv(out_dir / "sweep.csv")
+        out_result.save(out_dir / "sweep.npz")
+    return out_result
