@@ -52,7 +52,7 @@ from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 from refdem.model.forces import Forces, compute_forces
-from refdem.model.integrate import INTEGRATORS, Integrator, velocity_verlet_init, velocity_verlet_step
+from refdem.model.integrate import INTEGRATORS, Integrator, forces_init, velocity_verlet_step
 
 
 @runtime_checkable
@@ -154,6 +154,6 @@ def integrator_for(backend) -> Integrator:
     if callable(getattr(backend, "step", None)):
         return Integrator(backend.init, backend.step)
     compute = backend.compute_forces
-    return Integrator(lambda state, scene, nl: velocity_verlet_init(state, scene, nl, compute),
+    return Integrator(lambda state, scene, nl: forces_init(state, scene, nl, compute),
                       lambda state, forces, scene, nl: velocity_verlet_step(state, forces, scene, nl,
                                                                             compute))

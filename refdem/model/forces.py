@@ -1,24 +1,32 @@
 """The force computation: one pure function of (state, scene, candidate pairs).
 
 :func:`compute_forces` is the single place where forces are computed, and
-the function a faster backend replaces. It composes the fixed pipeline of
-refdem.model.contact.laws for every contact at once:
+the function a faster backend replaces. It composes the named functions of
+the paper's equations, for every contact at once, in a fixed pipeline:
 
-1. geometry: particle pairs from the Verlet candidates (Eq. 6), the side
-   wall (Eq. 8), the floor and the lid (Eq. 7) of each particle's cavity;
+1. geometry: particle pairs from the Verlet candidates,
+   :func:`refdem.model.contact.laws.pair_geometry` (Eq. 6); the walls of
+   each particle's cavity, :func:`wall_contacts` (side wall Eq. 8 and floor
+   and lid Eq. 7, :mod:`refdem.model.geometry`), moving with the primary
+   system, :func:`refdem.model.geometry.wall_relative_motion`;
 2. only contacts with overlap > 0 are kept; particle-pair and wall contacts
-   are concatenated into one set of arrays;
-3. one call of :func:`refdem.model.contact.laws.contact_forces`: normal force
-   (Eq. 4), Coulomb friction (Eq. 5), torques (Eq. 13);
-4. sums per particle with np.bincount (Eq. 12), gravity (Eq. 1), and the
-   x-force of the grains on the walls of each primary system (Eq. 3).
+   are concatenated into one set of arrays, each with its
+   :class:`refdem.model.state.ContactKind`;
+3. one call of :func:`refdem.model.contact.laws.contact_forces`: normal
+   force (Eq. 4, ``normal_force``), Coulomb friction (Eq. 5,
+   ``friction_force``), torques (Eq. 13, ``contact_torque``);
+4. sums per particle, :func:`refdem.model.contact.laws.sum_per_particle`
+   (Eq. 12), gravity (Eq. 1), the x-force of the grains on the walls of each
+   primary system (Eq. 3) and the elastic energy
+   (:func:`refdem.model.contact.laws.elastic_energy`).
 
 Model only what a scene needs: the lid and the side wall are only evaluated
 for particles that touch them; with mu = 0 (both contact kinds) only the
 normal law is evaluated: no spin gathers, no tangential velocity (the
 overlap rate is v_rel . n, the spin term (w x n) . n being zero), no
 tangential masses, no friction, and no torque sums (torques are exactly 0).
-The gains are measured by ``refdem bench shortcuts`` (docs/performance.md).
+The gains are measured by ``refdem bench shortcuts`` (docs/performance.md),
+which passes its own wall evaluations through ``walls=``.
 """
 
 from __future__ import annotations
@@ -28,8 +36,9 @@ from typing import NamedTuple
 import numpy as np
 
 from refdem.model import geometry
-from refdem.model.contact.laws import (PairGeometry, contact_forces, contact_kinematics, dot, pair_overlap,
-                           sum_per_particle)
+from refdem.model.contact.laws import (PairGeometry, concatenate_geometry, contact_forces, elastic_energy,
+                                       pair_geometry, sum_per_particle)
+from refdem.model.state import ContactKind, side_wall_kind
 
 
 def take(a, idx):
@@ -63,67 +72,69 @@ class Forces(NamedTuple):
     n_contacts: int
 
 
-def _wall_contacts(state, scene, lid="near", side="near"):
-    """Particle-wall contacts with overlap > 0: (particle index, overlap, normal, contact type).
+class WallContacts(NamedTuple):
+    """Particle-wall contacts with overlap > 0 (Eqs. 7-8); W contacts.
 
-    compute_forces uses the defaults: the side wall's square root only for
-    grains within r of it, the lid only for grains within r of it.
-    ``side="all"``, ``lid="all"`` evaluate every grain (the same contacts, in
-    the same order), and ``lid="skip"`` skips even the lid's test when the
-    highest grain is below min(H) - r: the variants ``refdem bench
-    shortcuts`` times against the defaults (docs/performance.md).
+    particle (W,) int: the particle of each contact; overlap (W,) m; normal
+    (W, 3) unit, from the particle towards the wall; kind (W,) int: the
+    contact's index in the Scene's tables (ContactKind.FLAT_WALL, or
+    ContactKind.SIDE_WALL + group).
+    """
+
+    particle: np.ndarray
+    overlap: np.ndarray
+    normal: np.ndarray
+    kind: np.ndarray
+
+
+def wall_contacts(state, scene) -> WallContacts:
+    """The particle-wall contacts of every cavity: side wall (Eq. 8), floor and lid (Eq. 7).
+
+    Model only what a scene needs: the side wall's square root is taken only
+    for grains within r of it, the lid only for grains within r of it. The
+    contacts come in the order side wall, floor, lid, each in particle order.
     """
     pos = state.pos
     r = scene.r
     g = state.group
     axis_x = take(state.x, state.system)
     R = take(scene.cavity_radius, g)
-    idx_parts, ov_parts, n_parts, type_parts = [], [], [], []
+    parts = []
     # side wall (Eq. 8): only particles within r of it need the square root
     dx = pos[:, 0] - axis_x
     dz = pos[:, 2]
-    near = (np.flatnonzero(dx * dx + dz * dz > (R - r) ** 2) if side == "near"
-            else np.arange(len(pos)))
+    near = np.flatnonzero(dx * dx + dz * dz > (R - r) ** 2)
     if len(near):
         ov, nrm = geometry.side_wall(take(pos, near), take(axis_x, near), 0.0, take(R, near), r)
         hit = ov > 0.0
         idx = near[hit]
-        idx_parts.append(idx), ov_parts.append(ov[hit]), n_parts.append(nrm[hit])
-        type_parts.append(2 + take(g, idx))
-    # floor and lid (Eq. 7): the lid only for particles that reach it
-    y = pos[:, 1]
-    idx = np.flatnonzero(y < r)
+        parts.append((idx, ov[hit], nrm[hit], side_wall_kind(take(g, idx))))
+    # floor (Eq. 7)
+    idx = np.flatnonzero(pos[:, 1] < r)
     if len(idx):
         ov, nrm = geometry.floor(take(pos, idx), r)
-        idx_parts.append(idx), ov_parts.append(ov), n_parts.append(nrm)
-        type_parts.append(np.ones(len(idx), np.int64))
-    if lid == "all":
-        ov, nrm = geometry.lid(pos, take(scene.lid_height, g), r)
-        idx = np.flatnonzero(ov > 0.0)
-        if len(idx):
-            idx_parts.append(idx), ov_parts.append(ov[idx]), n_parts.append(nrm[idx])
-            type_parts.append(np.ones(len(idx), np.int64))
-    elif lid == "near" or float(np.max(y, initial=-np.inf)) > float(np.min(scene.lid_height)) - r:
-        idx = np.flatnonzero(y > scene.lid_height[g] - r)
-        if len(idx):
-            ov, nrm = geometry.lid(take(pos, idx), take(scene.lid_height, take(g, idx)), r)
-            idx_parts.append(idx), ov_parts.append(ov), n_parts.append(nrm)
-            type_parts.append(np.ones(len(idx), np.int64))
-    if not idx_parts:
-        return None
-    if len(idx_parts) == 1:
-        return idx_parts[0], ov_parts[0], np.asarray(n_parts[0]), type_parts[0]
-    return (np.concatenate(idx_parts), np.concatenate(ov_parts), np.concatenate(n_parts),
-            np.concatenate(type_parts))
+        parts.append((idx, ov, nrm, np.full(len(idx), ContactKind.FLAT_WALL, np.int64)))
+    # lid (Eq. 7): only particles that reach it
+    idx = np.flatnonzero(pos[:, 1] > take(scene.lid_height, g) - r)
+    if len(idx):
+        ov, nrm = geometry.lid(take(pos, idx), take(scene.lid_height, take(g, idx)), r)
+        parts.append((idx, ov, nrm, np.full(len(idx), ContactKind.FLAT_WALL, np.int64)))
+    if not parts:
+        return WallContacts(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)),
+                            np.zeros(0, np.int64))
+    return WallContacts(*(np.concatenate([np.asarray(p[k]) for p in parts]) for k in range(4)))
 
 
-def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) -> Forces:
+def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None, *,
+                   walls=wall_contacts) -> Forces:
     """Forces, torques, force on the primary systems and energy rates.
 
     state: :class:`refdem.model.state.State`; scene: :class:`refdem.model.state.Scene`;
     pairs: (P, 2) candidate pairs (i < j, sorted) from the Verlet list.
     vel, omega, v_primary: velocities to use instead of the state's (the
     integrator passes predicted velocities); default the state's own.
+    walls: the wall evaluation, ``walls(state, scene) -> WallContacts``
+    (default :func:`wall_contacts`; ``refdem bench shortcuts`` passes variants).
     Pure: reads its arguments, returns a new :class:`Forces`.
     """
     vel = state.vel if vel is None else vel
@@ -142,39 +153,28 @@ def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) ->
     touching = np.flatnonzero(dist2 < (2.0 * r) ** 2)
     ci, cj = take(pi, touching), take(pj, touching)
     n_pp = len(ci)
-    overlap, normal = pair_overlap(take(d, touching), r, r)
-    v_rel = take(vel, ci) - take(vel, cj)
-    spin = None if frictionless else r * (take(omega, ci) + take(omega, cj))
-    ctype = np.zeros(n_pp, np.int64)
+    pair = pair_geometry(None, None, take(vel, ci), take(vel, cj),
+                         None if frictionless else take(omega, ci),
+                         None if frictionless else take(omega, cj), r, r,
+                         separation=take(d, touching))
     # ... and walls (Eqs. 7-8), which move with the primary system along x
-    walls = _wall_contacts(state, scene)
-    if walls is None:
-        wi = np.zeros(0, np.int64)
-    else:
-        wi, w_overlap, w_normal, w_type = walls
-        w_vrel = take(vel, wi)
-        w_vrel[:, 0] -= take(v_primary, take(state.system, wi))
-        overlap = np.concatenate([overlap, w_overlap])
-        normal = np.concatenate([normal, w_normal])
-        v_rel = np.concatenate([v_rel, w_vrel])
-        if not frictionless:
-            spin = np.concatenate([spin, r * take(omega, wi)])
-        ctype = np.concatenate([ctype, w_type])
-    if frictionless:   # mu = 0: the normal law only; (w x n) . n = 0
-        rate, v_t = dot(v_rel, normal), None
-    else:
-        rate, v_t = contact_kinematics(normal, v_rel, spin)
-    geom = PairGeometry(overlap, normal, rate, v_t)
+    wall = walls(state, scene)
+    wi = wall.particle
+    w_rate, w_vt = geometry.wall_relative_motion(
+        wall.normal, take(vel, wi), None if frictionless else take(omega, wi), r,
+        take(v_primary, take(state.system, wi)))
+    geom = concatenate_geometry(pair, PairGeometry(wall.overlap, wall.normal, w_rate, w_vt))
+    kind = np.concatenate([np.full(n_pp, ContactKind.PAIR, np.int64), wall.kind])
 
     # 2. the laws, once for every contact (Eqs. 4, 5, 13)
-    k = take(scene.type_k, ctype)
+    k = take(scene.type_k, kind)
     if frictionless:
-        cf = contact_forces(geom, k, take(scene.type_c, ctype), 0.0, scene.slip_speed, r, 0.0,
+        cf = contact_forces(geom, k, take(scene.type_c, kind), 0.0, scene.slip_speed, r, 0.0,
                             scene.no_attraction)
     else:
-        cf = contact_forces(geom, k, take(scene.type_c, ctype), take(scene.type_mu, ctype),
-                            scene.slip_speed, r, take(scene.type_r_j, ctype), scene.no_attraction,
-                            m_t=take(scene.type_m_t, ctype), dt=scene.dt)
+        cf = contact_forces(geom, k, take(scene.type_c, kind), take(scene.type_mu, kind),
+                            scene.slip_speed, r, take(scene.type_r_j, kind), scene.no_attraction,
+                            m_t=take(scene.type_m_t, kind), dt=scene.dt)
 
     # 3. sums per particle (Eq. 12): pair contacts act on i (+) and j (-), walls on i;
     # forces and torques of every contact end, component-major so that each
@@ -198,9 +198,9 @@ def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) ->
     primary_force = -np.bincount(w_sys, weights=cf.force[n_pp:, 0], minlength=S) * scene.multiplier
 
     sys_pp = take(state.system, ci)
-    delta = np.maximum(overlap, 0.0)
-    energy = 0.4 * k * delta * delta * np.sqrt(delta)
-    contact_energy = np.bincount(np.concatenate([sys_pp, w_sys]), weights=energy, minlength=S)
+    contact_system = np.concatenate([sys_pp, w_sys])
+    contact_energy = np.bincount(contact_system, weights=elastic_energy(geom.overlap, k),
+                                 minlength=S)
     return Forces(
         force=force, torque=torque, primary_force=primary_force,
         power_damping_pp=np.bincount(sys_pp, weights=cf.power_damping[:n_pp], minlength=S),
@@ -208,6 +208,6 @@ def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None) ->
         power_friction_pp=np.bincount(sys_pp, weights=cf.power_friction[:n_pp], minlength=S),
         power_friction_pw=np.bincount(w_sys, weights=cf.power_friction[n_pp:], minlength=S),
         contact_energy=contact_energy,
-        max_overlap=float(np.max(overlap, initial=0.0) / r),
-        n_contacts=len(overlap),
+        max_overlap=float(np.max(geom.overlap, initial=0.0) / r),
+        n_contacts=len(geom.overlap),
     )

@@ -73,11 +73,13 @@ def wall_relative_motion(normal, vel, omega, r, wall_velocity_x):
     wall_velocity_x (n,) the x-velocity of each contact's wall (the primary
     system's). The contact point moves at vel + omega x (r n); relative to
     the wall its velocity is that minus V ex. Returns (overlap_rate (n,),
-    positive approaching, tangential_velocity (n, 3)).
+    positive approaching, tangential_velocity (n, 3)). ``omega=None``
+    (frictionless walls): the spin cannot change the overlap rate, and the
+    tangential velocity is not computed (None).
     """
     v_rel = np.array(vel, dtype=float, copy=True)
     v_rel[:, 0] -= wall_velocity_x
-    return contact_kinematics(normal, v_rel, r * omega)
+    return contact_kinematics(normal, v_rel, None if omega is None else r * omega)
 
 
 def inside_cavity(pos, axis_x, axis_z, cavity_radius, lid_height, tolerance=0.0):

@@ -3,8 +3,8 @@
 The particles (Eq. 1, translation and rotation) and the primary systems
 (Eq. 3, or Eq. 2 in the full model) are advanced together. Write y = (p,
 v, w, x, V) for particle positions, velocities, spins and the primary
-displacements and velocities, and a(y, t), alpha(y, t), A(y, t) for the
-accelerations F/m, T/I and Eq. (3). In the "prescribed" model the primary
+displacements and velocities, and a(y, t), angular_acc(y, t), A(y, t)
+for the accelerations F/m, T/I (Eq. 1) and Eq. (3). In the "prescribed" model the primary
 system follows the support motion exactly in every method and at every
 stage: x = u(t), V = du/dt.
 
@@ -67,6 +67,7 @@ only pos, vel, omega, x, v and never need it.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -75,8 +76,11 @@ from refdem.model.forces import compute_forces
 
 
 def primary_acceleration(state, scene, forces, v=None):
-    """dv/dt of each primary system from Eq. (3): (F - c(v - du/dt) - k(x - u))/M, (S,).
+    """dv/dt of each primary system, paper Eq. (3) (Eq. 2 in the full model), (S,) in m/s^2.
 
+    M x'' + c (x' - u') + k (x - u) = N_U F_u: (F - c (v - du/dt) - k (x - u)) / M
+    with F = forces.primary_force (N, already times the scene's multiplier:
+    N_U in the reduced model, Eq. 3; 1 in the full model, Eq. 2).
     ``v`` (default state.v) is the velocity used in the dashpot term.
     """
     v = state.v if v is None else v
@@ -85,14 +89,25 @@ def primary_acceleration(state, scene, forces, v=None):
             - scene.primary_stiffness * (state.x - u)) / scene.primary_mass
 
 
-def _accelerations(state, scene, forces, v_primary=None):
-    a = forces.force / scene.m
-    alpha = forces.torque / scene.inertia
+def particle_accelerations(scene, forces):
+    """Accelerations of the grains, paper Eq. (1): (F/m, T/I), each (N, 3).
+
+    m p'' = F - m g and I phi' = T: forces.force already holds the contact
+    forces and gravity (N), forces.torque the torques (N m); m (kg) and
+    I = (2/5) m r^2 (kg m^2) are the scene's. Returns (m/s^2, rad/s^2).
+    """
+    return forces.force / scene.m, forces.torque / scene.inertia
+
+
+def accelerations(state, scene, forces, v_primary=None):
+    """(a, angular_acc, A): grains (Eq. 1) and primary systems (Eq. 3), or d^2u/dt^2
+    when the cavities are prescribed to follow the support."""
+    a, angular_acc = particle_accelerations(scene, forces)
     if scene.prescribed:
         A = scene.support_acceleration(state.t)
     else:
         A = primary_acceleration(state, scene, forces, v_primary)
-    return a, alpha, A
+    return a, angular_acc, A
 
 
 def _evaluate(state, scene, neighbors, compute, **velocities):
@@ -101,9 +116,8 @@ def _evaluate(state, scene, neighbors, compute, **velocities):
     return compute(state, scene, pairs, **velocities)
 
 
-def forces_init(state, scene, neighbors, compute=None):
+def forces_init(state, scene, neighbors, compute=compute_forces):
     """Forces at the initial state (builds the neighbour list); the init of every method."""
-    compute = compute_forces if compute is None else compute  # looked up at call time
     return _evaluate(state, scene, neighbors, compute)
 
 
@@ -111,24 +125,17 @@ def forces_init(state, scene, neighbors, compute=None):
 # Velocity Verlet
 # ---------------------------------------------------------------------------
 
-def velocity_verlet_init(state, scene, neighbors, compute=None):
-    """Forces at the initial state (builds the neighbour list)."""
-    compute = compute_forces if compute is None else compute  # looked up at call time
-    return forces_init(state, scene, neighbors, compute)
-
-
-def velocity_verlet_step(state, forces, scene, neighbors, compute=None):
+def velocity_verlet_step(state, forces, scene, neighbors, compute=compute_forces):
     """One velocity-Verlet step of the coupled system; returns (state, forces).
 
     Module docstring for the equations: 2nd order, 1 force evaluation per
     step, the velocity-dependent forces at the predicted velocity.
     """
-    compute = compute_forces if compute is None else compute  # looked up at call time
     dt = scene.dt
-    a, alpha, A = _accelerations(state, scene, forces)
+    a, angular_acc, A = accelerations(state, scene, forces)
     half = 0.5 * dt
     vel_h = state.vel + half * a
-    om_h = state.omega + half * alpha
+    om_h = state.omega + half * angular_acc
     t_new = state.t + dt
     pos_new = state.pos + dt * vel_h
     if scene.prescribed:
@@ -139,13 +146,13 @@ def velocity_verlet_step(state, forces, scene, neighbors, compute=None):
         x_new = state.x + dt * v_h
         v_pred = v_h + half * A
     vel_pred = vel_h + half * a
-    om_pred = om_h + half * alpha
+    om_pred = om_h + half * angular_acc
     mid = state.replace(t=t_new, pos=pos_new, vel=vel_h, omega=om_h, x=x_new, v=v_h)
     new_forces = _evaluate(mid, scene, neighbors, compute, vel=vel_pred, omega=om_pred,
                            v_primary=v_pred)
-    a_n, alpha_n, A_n = _accelerations(mid, scene, new_forces, v_pred)
+    a_n, angular_acc_n, A_n = accelerations(mid, scene, new_forces, v_pred)
     v_new = v_h if scene.prescribed else v_h + half * A_n
-    new_state = mid.replace(vel=vel_h + half * a_n, omega=om_h + half * alpha_n, v=v_new)
+    new_state = mid.replace(vel=vel_h + half * a_n, omega=om_h + half * angular_acc_n, v=v_new)
     return new_state, new_forces
 
 
@@ -153,20 +160,19 @@ def velocity_verlet_step(state, forces, scene, neighbors, compute=None):
 # Symplectic (semi-implicit) Euler
 # ---------------------------------------------------------------------------
 
-def symplectic_euler_step(state, forces, scene, neighbors, compute=None):
+def symplectic_euler_step(state, forces, scene, neighbors, compute=compute_forces):
     """One semi-implicit Euler step; returns (state, forces at the new state).
 
     v_n+1 = v_n + dt a(y_n, t_n), p_n+1 = p_n + dt v_n+1 for the particles'
-    velocities and positions, spins (w_n+1 = w_n + dt alpha_n) and the
+    velocities and positions, spins (w_n+1 = w_n + dt angular_acc_n) and the
     primary systems (V, x) alike. 1st order; 1 force evaluation per step
     (``forces`` must be those at ``state``, as init and every step return).
     """
-    compute = compute_forces if compute is None else compute  # looked up at call time
     dt = scene.dt
-    a, alpha, A = _accelerations(state, scene, forces)
+    a, angular_acc, A = accelerations(state, scene, forces)
     t_new = state.t + dt
     vel = state.vel + dt * a
-    omega = state.omega + dt * alpha
+    omega = state.omega + dt * angular_acc
     pos = state.pos + dt * vel
     if scene.prescribed:
         x, v = scene.support(t_new)
@@ -224,10 +230,10 @@ def gear_history_start(state, scene, forces) -> GearHistory:
     missing third and fourth derivatives cost a start-up error of the first
     few steps.
     """
-    a, alpha, A = _accelerations(state, scene, forces)
+    a, angular_acc, A = accelerations(state, scene, forces)
     A = np.zeros_like(state.x) if scene.prescribed else A
-    return GearHistory(a, np.zeros_like(a), np.zeros_like(a), alpha, np.zeros_like(alpha),
-                       np.zeros_like(alpha), A, np.zeros_like(A), np.zeros_like(A))
+    return GearHistory(a, np.zeros_like(a), np.zeros_like(a), angular_acc,
+                       np.zeros_like(angular_acc), np.zeros_like(angular_acc), A, np.zeros_like(A), np.zeros_like(A))
 
 
 def _gear_predict(r, v, a, b, c, dt):
@@ -245,7 +251,7 @@ def _gear_correct(r_p, v_p, a_p, b_p, c_p, a_eval, dt):
     return r, v_p + (g1 * dt / 2.0) * d, a_eval, b_p + (3.0 * g3 / dt) * d, c_p + (12.0 * g4 / dt ** 2) * d
 
 
-def gear_step(state, forces, scene, neighbors, compute=None):
+def gear_step(state, forces, scene, neighbors, compute=compute_forces):
     """One step of Gear's 5-value predictor-corrector; returns (state, forces at the prediction).
 
     Predict every value by its Taylor series to 4th order (the Pascal
@@ -280,7 +286,6 @@ def gear_step(state, forces, scene, neighbors, compute=None):
     the measured orders are lower (tests/test_integrators.py,
     docs/performance.md).
     """
-    compute = compute_forces if compute is None else compute  # looked up at call time
     dt = scene.dt
     h = state.integrator_state
     if not isinstance(h, GearHistory):
@@ -296,7 +301,7 @@ def gear_step(state, forces, scene, neighbors, compute=None):
                                                    h.primary_jerk, h.primary_snap, dt)
     pred = state.replace(t=t_new, pos=pos_p, vel=vel_p, omega=om_p, x=x_p, v=v_p)
     new_forces = _evaluate(pred, scene, neighbors, compute)
-    a_e, al_e, A_e = _accelerations(pred, scene, new_forces)
+    a_e, al_e, A_e = accelerations(pred, scene, new_forces)
     pos, vel, a, b, c = _gear_correct(pos_p, vel_p, a_p, b_p, c_p, a_e, dt)
     _, omega, al, alb, alc = _gear_correct(None, om_p, al_p, alb_p, alc_p, al_e, dt)
     if scene.prescribed:
@@ -314,25 +319,25 @@ def gear_step(state, forces, scene, neighbors, compute=None):
 # ---------------------------------------------------------------------------
 
 def _rk_stage(state, scene, dt_stage, k, t_stage):
-    """y_n + dt_stage * k at time t_stage; k = (vel, a, alpha, V, A) derivatives."""
-    vel, a, alpha, V, A = k
+    """y_n + dt_stage * k at time t_stage; k = (vel, a, angular_acc, V, A) derivatives."""
+    vel, a, angular_acc, V, A = k
     if scene.prescribed:
         x, v = scene.support(t_stage)
     else:
         x, v = state.x + dt_stage * V, state.v + dt_stage * A
     return state.replace(t=t_stage, pos=state.pos + dt_stage * vel, vel=state.vel + dt_stage * a,
-                         omega=state.omega + dt_stage * alpha, x=x, v=v)
+                         omega=state.omega + dt_stage * angular_acc, x=x, v=v)
 
 
 def _rk_slope(state, scene, forces):
-    a, alpha, A = _accelerations(state, scene, forces)
-    return state.vel, a, alpha, state.v, A
+    a, angular_acc, A = accelerations(state, scene, forces)
+    return state.vel, a, angular_acc, state.v, A
 
 
-def rk4_step(state, forces, scene, neighbors, compute=None):
+def rk4_step(state, forces, scene, neighbors, compute=compute_forces):
     """One classic 4th-order Runge-Kutta step; returns (state, forces at the new state).
 
-    For y' = f(y, t) with y = (p, v, w, x, V), f = (v, a, alpha, V, A)::
+    For y' = f(y, t) with y = (p, v, w, x, V), f = (v, a, angular_acc, V, A)::
 
         k1 = f(y_n, t_n)                    (``forces``: those at y_n)
         k2 = f(y_n + dt/2 k1, t_n + dt/2)
@@ -346,7 +351,6 @@ def rk4_step(state, forces, scene, neighbors, compute=None):
     4 force evaluations per step: k2, k3, k4 and the forces at y_n+1, which
     are returned and are the next step's k1. 4th order for smooth forces.
     """
-    compute = compute_forces if compute is None else compute  # looked up at call time
     dt = scene.dt
     t0 = state.t
     k1 = _rk_slope(state, scene, forces)
@@ -371,8 +375,73 @@ class Integrator(NamedTuple):
 
 
 INTEGRATORS = {
-    "velocity_verlet": Integrator(velocity_verlet_init, velocity_verlet_step, 1, 2),
+    "velocity_verlet": Integrator(forces_init, velocity_verlet_step, 1, 2),
     "symplectic_euler": Integrator(forces_init, symplectic_euler_step, 1, 1),
     "gear": Integrator(forces_init, gear_step, 1, 4),
     "rk4": Integrator(forces_init, rk4_step, 4, 4),
 }
+
+
+# ---------------------------------------------------------------------------
+# The step loop
+# ---------------------------------------------------------------------------
+
+class Observer(NamedTuple):
+    """A callable the step loop calls after every ``every``-th step (counted from the
+    loop's start: Stepping.steps), ``observe(stepping) -> bool | None``; True stops
+    the loop after this step. Recorders, guards, checkpoints, progress bars and end
+    conditions (refdem.run.observers) are observers; an exception raised by one
+    stops the loop and propagates."""
+
+    every: int
+    observe: callable
+
+
+@dataclass
+class Stepping:
+    """What the step loop advances: the state, the forces at it, its scene and
+    neighbour list, and the step function; ``steps`` counts the steps taken.
+
+    ``step(state, forces, scene, neighbors) -> (state, forces)`` is an
+    integrator's step (:data:`INTEGRATORS`) or a backend's.
+    """
+
+    state: object
+    forces: object
+    scene: object
+    neighbors: object
+    step: callable
+    steps: int = 0
+
+    @classmethod
+    def start(cls, state, scene, neighbors, integrator="velocity_verlet", compute=compute_forces):
+        """Stepping of ``state`` with one of :data:`INTEGRATORS` (a name, or an
+        :class:`Integrator`) and the force function ``compute``; evaluates the first forces."""
+        integ = INTEGRATORS[integrator] if isinstance(integrator, str) else integrator
+        if compute is compute_forces:
+            forces, step = integ.init(state, scene, neighbors), integ.step
+        else:
+            forces = integ.init(state, scene, neighbors, compute=compute)
+
+            def step(state, forces, scene, neighbors):
+                return integ.step(state, forces, scene, neighbors, compute=compute)
+        return cls(state, forces, scene, neighbors, step)
+
+
+def advance(stepping: Stepping, n_steps: int, observers=()) -> bool:
+    """The step loop: up to ``n_steps`` steps of ``stepping``, calling the observers.
+
+    After each step, every :class:`Observer` whose ``every`` divides
+    ``stepping.steps`` is called, in order. Returns True if an observer stopped
+    the loop, False after ``n_steps`` steps. The one loop of refdem: simulate,
+    packing, binary impacts, the conformance kit and the studies all run it.
+    """
+    scene, neighbors, step = stepping.scene, stepping.neighbors, stepping.step
+    for _ in range(n_steps):
+        # observers may replace the state (packing damps the velocities), so it is read back
+        stepping.state, stepping.forces = step(stepping.state, stepping.forces, scene, neighbors)
+        stepping.steps += 1
+        for every, observe in observers:
+            if stepping.steps % every == 0 and observe(stepping):
+                return True
+    return False

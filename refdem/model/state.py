@@ -14,6 +14,7 @@ systems' displacement and velocity are arrays over systems.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from enum import IntEnum
 
 import numpy as np
 
@@ -65,6 +66,26 @@ class State:
         rel = self.pos.copy()
         rel[:, 0] -= self.x[self.system]
         return rel
+
+
+class ContactKind(IntEnum):
+    """The kinds of contact, and the index of each in the Scene's per-kind tables.
+
+    PAIR: particle-particle (Eqs. 6, 9); FLAT_WALL: the floor or the lid of a
+    cavity (Eqs. 7, 10); SIDE_WALL: the cylinder side (Eqs. 8, 11), whose
+    stiffness depends on the cavity radius, so the side wall of group g
+    (cavity g of the batch) has the table index SIDE_WALL + g
+    (:func:`side_wall_kind`).
+    """
+
+    PAIR = 0
+    FLAT_WALL = 1
+    SIDE_WALL = 2
+
+
+def side_wall_kind(group):
+    """Table index of the side wall of cavity ``group`` (int or int array): SIDE_WALL + group."""
+    return ContactKind.SIDE_WALL + np.asarray(group, np.int64)
 
 
 @dataclass(frozen=True)
@@ -119,7 +140,7 @@ class Scene:
     gravity: float
     steps_per_contact: float = 50.0   # the time-step rule's (Numerics.steps_per_contact), for messages
 
-    # Per contact type: 0 particle pair, 1 floor or lid, 2 + g side wall of group g.
+    # Tables per contact kind, indexed by ContactKind (the side wall of group g: SIDE_WALL + g).
     @property
     def type_k(self) -> np.ndarray:
         """Hertz constant per contact type (N/m^1.5)."""

@@ -65,6 +65,17 @@ def normal_force(overlap, overlap_rate, k_n, c_n, no_attraction=False):
     return f_elastic, f_damping
 
 
+def elastic_energy(overlap, k_n):
+    """Elastic energy stored in a Hertz contact, (2/5) k_n delta^(5/2) (J).
+
+    The work of the elastic part of Eq. (4) from first touch: the integral of
+    k_n delta^(3/2) d(delta). ``overlap`` delta (m; <= 0 gives 0), ``k_n``
+    (N/m^1.5). Broadcasts.
+    """
+    delta = np.maximum(np.asarray(overlap, float), 0.0)
+    return 0.4 * np.asarray(k_n, float) * delta * delta * np.sqrt(delta)
+
+
 #: Width of the friction ramp in units of the one-step stopping speed
 #: mu f_n dt/m_t (see stable_slip_speed).
 FRICTION_RAMP_FACTOR = 2.0
@@ -121,8 +132,10 @@ def friction_force(f_n, tangential_velocity, mu, slip_speed):
 def contact_torque(radius, normal, f_t):
     """Torque of a tangential force about a sphere's centre, paper Eq. (13).
 
-    T = r n x f_t (N m, shape (n, 3)) for radius ``r`` (m, (n,) or scalar),
-    unit ``normal`` n towards the contact point and ``f_t`` (N, (n, 3)).
+    T = r n x f_t (N m, shape (..., n, 3)) for the lever arm ``r`` (m, scalar,
+    (n,), or (k, n) for k ends of each contact at once: n x f_t is computed
+    once), unit ``normal`` n towards the contact point (n, 3) and ``f_t``
+    (N, (n, 3)).
     """
     return np.asarray(radius, float)[..., None] * cross(normal, f_t)
 
@@ -178,20 +191,25 @@ FALLBACK_NORMAL = np.array([0.0, 1.0, 0.0])
 
 
 def pair_geometry(pos_i, pos_j, vel_i, vel_j, omega_i, omega_j, r_i, r_j, separation=None):
-    """Overlap, normal, overlap rate and tangential velocity of sphere pairs (Eq. 6).
+    """Overlap, normal, overlap rate and tangential velocity of sphere pairs, paper Eq. (6).
 
+    delta_n = r_i + r_j - |p_j - p_i| (m; Eq. 6 with r_i = r_j = r: 2r - |p_j - p_i|).
     Positions (m), velocities (m/s) and angular velocities (rad/s) are
     (n, 3); radii (m) are (n,) or scalars. The contact point of i is
     p_i + r_i n, so the relative contact-point velocity is
     v_i - v_j + (r_i w_i + r_j w_j) x n. Coincident centres use
     FALLBACK_NORMAL, so no NaN is produced. ``separation`` may pass
-    pos_j - pos_i when the caller has it already.
+    pos_j - pos_i when the caller has it already (then pos_i, pos_j are not
+    read). ``omega_i = omega_j = None`` (frictionless contacts, mu = 0):
+    the spins cannot change the overlap rate ((w x n) . n = 0) and no
+    tangential velocity is computed (``tangential_velocity`` is None).
     """
     d = np.asarray(pos_j, float) - np.asarray(pos_i, float) if separation is None else separation
     overlap, normal = pair_overlap(d, r_i, r_j)
     v_rel = np.asarray(vel_i, float) - np.asarray(vel_j, float)
-    spin = np.atleast_1d(np.asarray(r_i, float))[:, None] * omega_i + \
-        np.atleast_1d(np.asarray(r_j, float))[:, None] * omega_j
+    spin = None if omega_i is None else (
+        np.atleast_1d(np.asarray(r_i, float))[:, None] * omega_i
+        + np.atleast_1d(np.asarray(r_j, float))[:, None] * omega_j)
     overlap_rate, v_t = contact_kinematics(normal, v_rel, spin)
     return PairGeometry(overlap, normal, overlap_rate, v_t)
 
@@ -216,10 +234,24 @@ def contact_kinematics(normal, v_rel, spin):
     ``spin`` (n, 3) = r_i w_i + r_j w_j (r_j w_j = 0 for a wall). The contact
     point velocity of i relative to the partner's is v_c = v_rel + spin x n;
     returns (overlap_rate = v_c . n, tangential_velocity = v_c - (v_c . n) n).
+    ``spin=None`` (frictionless contacts): (v_rel . n, None), as (spin x n) . n = 0.
     """
+    if spin is None:
+        return dot(v_rel, normal), None
     v_c = v_rel + cross(spin, normal)
     rate = dot(v_c, normal)
     return rate, v_c - rate[:, None] * normal
+
+
+def concatenate_geometry(*parts: PairGeometry) -> PairGeometry:
+    """One PairGeometry of the contacts of several (particle pairs, then walls), in order."""
+    if len(parts) == 1:
+        return parts[0]
+    tangential = (None if parts[0].tangential_velocity is None
+                  else np.concatenate([g.tangential_velocity for g in parts]))
+    return PairGeometry(np.concatenate([g.overlap for g in parts]),
+                        np.concatenate([g.normal for g in parts]),
+                        np.concatenate([g.overlap_rate for g in parts]), tangential)
 
 
 class ContactForces(NamedTuple):
@@ -265,8 +297,9 @@ def contact_forces(geometry: PairGeometry, k_n, c_n, mu, slip_speed, r_i, r_j,
         slip_speed = stable_slip_speed(f_n, mu, m_t, dt)
     f_t = friction_force(f_n, geometry.tangential_velocity, mu, slip_speed)
     force = force + f_t
-    n_cross_f = cross(geometry.normal, f_t)          # Eq. (13) without the lever arm
-    torque_i = np.asarray(r_i, float)[..., None] * n_cross_f
-    torque_j = np.asarray(r_j, float)[..., None] * n_cross_f
+    # Eq. (13) at both ends: T_i = r_i n x f_t, and T_j = r_j (-n) x (-f_t) = r_j n x f_t
+    lever_arms = np.stack(np.broadcast_arrays(np.asarray(r_i, float), np.asarray(r_j, float),
+                                              f_n)[:2])
+    torque_i, torque_j = contact_torque(lever_arms, geometry.normal, f_t)
     power_friction = -dot(f_t, geometry.tangential_velocity)
     return ContactForces(f_e, f_d, f_t, force, torque_i, torque_j, power_damping, power_friction)
