@@ -55,14 +55,11 @@ MODEL_ALLOWED = set(sys.stdlib_module_names) | {"numpy", "scipy", "__future__"}
 #: entry must still be a real violation (test_known_violations_are_real), and
 #: nothing outside it may violate (test_tree_has_no_new_violations). Empty it
 #: as the modules are fixed; never add to it to make a new violation pass.
-KNOWN_VIOLATIONS = {
-    # refdem bench speed's profile wraps refdem.model.forces' functions, its np and
-    # refdem.model.integrate.compute_forces in timers (_phase_timers)
-    ("refdem/studies/speed.py", "patches refdem.model.forces|refdem.model.integrate (setattr)"),
-    ("refdem/studies/speed.py", "patches refdem.model.forces.np"),
-    # refdem bench shortcuts swaps refdem.model.forces._wall_contacts for its variants
-    ("refdem/studies/shortcuts.py", "patches refdem.model.forces._wall_contacts"),
-}
+#: Emptied once the last ones were fixed; they were, at commit 34a9bef:
+#:   ("refdem/studies/speed.py", "patches refdem.model.forces|refdem.model.integrate (setattr)"),
+#:   ("refdem/studies/speed.py", "patches refdem.model.forces.np")  (the profile's timers),
+#:   ("refdem/studies/shortcuts.py", "patches refdem.model.forces._wall_contacts").
+KNOWN_VIOLATIONS: set[tuple[str, str]] = set()
 
 
 @dataclass(frozen=True)
