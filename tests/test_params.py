@@ -101,3 +101,75 @@ def test_contact_model_scaled():
     assert base.scaled(no_attraction=True).no_attraction
     with pytest.raises(ValueError, match="stiffness_scale = -1"):
         base.scaled(-1.0)
+
+
+# --- structured errors: ParameterError -------------------------------------------------
+
+def _error(make):
+    with pytest.raises(ValueError) as info:
+        make()
+    return info.value
+
+
+@pytest.mark.parametrize("make, field, value, allowed, message", [
+    (lambda: Particle(-0.006, ParticleMaterial(1190.0)), "Particle.diameter", -0.006, "> 0 (m)",
+     "Particle.diameter = -0.006 is out of range: must be > 0 (m)"),
+    (lambda: ParticleMaterial("abc"), "ParticleMaterial.density", "abc", "a real number",
+     "ParticleMaterial.density = 'abc' is not allowed: must be a real number"),
+    (lambda: WallMaterial(1e9, 0.7), "WallMaterial.poisson_ratio", 0.7, "> -1 and <= 0.5",
+     "WallMaterial.poisson_ratio = 0.7 is out of range: must be > -1 and <= 0.5"),
+    (lambda: table1_contact_model(damping_mass="foo"), "ContactModel.damping_mass", "foo",
+     "one of ['particle', 'reduced']",
+     "ContactModel.damping_mass = 'foo' is not allowed: must be one of ['particle', 'reduced']"),
+    (lambda: ContactModel(ContactParams(1e7, 0.1, 0.5), ContactParams(1e7, 0.1, 0.5),
+                          no_attraction=1), "ContactModel.no_attraction", 1, "True or False",
+     "ContactModel.no_attraction = 1 is not allowed: must be True or False"),
+])
+def test_parameter_error_carries_field_value_and_allowed(make, field, value, allowed, message):
+    from refdem.model._validate import ParameterError
+    exc = _error(make)
+    assert isinstance(exc, ParameterError) and isinstance(exc, ValueError)
+    assert (exc.field, exc.value, exc.allowed) == (field, value, allowed)
+    assert str(exc) == message
+    assert exc.related == ()
+
+
+def test_parameter_error_of_the_damper_config():
+    from refdem.model._validate import ParameterError, check_int
+    from refdem.model.presets import saeki2005
+    cfg = saeki2005()
+    exc = _error(lambda: cfg.replace(**{"numerics.seed": 1.5}))
+    assert (exc.field, exc.value, exc.allowed) == ("Numerics.seed", 1.5, "an integer")
+    exc = _error(lambda: cfg.replace(**{"cavities.count": 0}))
+    assert (exc.field, exc.value, exc.allowed) == ("Cavities.count", 0, "an integer >= 1")
+    assert str(exc) == "Cavities.count = 0 is out of range: must be an integer >= 1"
+    exc = _error(lambda: cfg.replace(**{"numerics.transient": 5.0}))
+    assert (exc.field, exc.value, exc.allowed) == ("Numerics.transient", 5.0, ">= 0 and < 3 (s)")
+    # checks across fields: the class as the field, the fields it depends on as related
+    exc = _error(lambda: cfg.replace(**{"filling.per_cavity": 5000}))
+    assert isinstance(exc, ParameterError)
+    assert exc.field == "Filling" and exc.value == {"particles_per_cavity": 5000}
+    assert "Cavities.radius" in exc.related and "PrimarySystem.mass" not in exc.related
+    assert str(exc).startswith("Filling: 5000 particles per cavity do not fit under the lid")
+    exc = _error(lambda: cfg.replace(**{"cavities.radius": 0.002}))
+    assert (exc.field, exc.value) == ("Cavities.radius", 0.002)
+    assert exc.related == ("Particle.diameter",)
+    exc = _error(lambda: cfg.replace(**{"filling.per_cavity": None}))
+    assert exc.field == "Filling" and exc.value == {"mass_ratio": None, "per_cavity": None}
+    exc = _error(lambda: cfg.replace(**{"excitation.nosuch": 1}))
+    assert (exc.field, exc.value) == ("Excitation.nosuch", 1)
+    # a function argument: its name
+    exc = _error(lambda: check_int("n", 3, lo=5))
+    assert (exc.field, exc.value) == ("n", 3)
+
+
+def test_parameter_error_survives_pickling():
+    """A worker process of a sweep sends its errors back pickled."""
+    import pickle
+
+    from refdem.model._validate import check_range
+    exc = _error(lambda: check_range("v", np.array([1.0, -2.0]), 0.0, lo_open=True, unit="m/s"))
+    assert str(exc) == "v = -2.0 (element 1) is out of range: must be > 0 (m/s)"
+    back = pickle.loads(pickle.dumps(exc))
+    assert type(back) is type(exc) and str(back) == str(exc)
+    assert (back.field, back.value, back.allowed) == ("v", -2.0, "> 0 (m/s)")

@@ -1,9 +1,13 @@
 """Input checks shared by every public function and dataclass.
 
-Each check raises a ``ValueError`` whose message names the parameter, the
-offending value and the allowed range, e.g.::
+Each check raises a :class:`ParameterError` (a ``ValueError``) whose message
+names the parameter, the offending value and the allowed range, e.g.::
 
-    ValueError: Particle.diameter = -0.006 is out of range: must be > 0 (m)
+    ParameterError: Particle.diameter = -0.006 is out of range: must be > 0 (m)
+
+and whose attributes carry the same facts for a program to read:
+``field`` ("Particle.diameter"), ``value`` (-0.006) and ``allowed``
+("> 0 (m)").
 
 Array arguments are checked element-wise; the message then quotes the first
 offending element.
@@ -14,6 +18,33 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+
+class ParameterError(ValueError):
+    """A parameter out of its allowed range (or of the wrong kind).
+
+    field: the name of the parameter: "Class.field" for a dataclass field
+        (e.g. "Numerics.duration"), the class name alone for a check across
+        the fields of one class (e.g. "Filling"), or a function argument's
+        name (e.g. "v").
+    value: the offending value (for an array, its first offending element;
+        for a check across fields, a dict of the fields involved).
+    allowed: text of what is allowed, e.g. "> 0 (Hz)" or "one of ['cos', 'sin']".
+    related: other fields ("Class.field") the check depends on (for a check
+        across fields), else ().
+
+    The message (``str(exc)``) states the same in one line.
+    """
+
+    def __init__(self, message: str, *, field: str = "", value=None, allowed: str = "",
+                 related: tuple = ()):
+        # defaults only so that pickle (which calls ParameterError(message) and then
+        # restores the attributes) works: every raise site gives field and allowed
+        super().__init__(message)
+        self.field = field
+        self.value = value
+        self.allowed = allowed
+        self.related = tuple(related)
 
 
 def _describe_range(lo, hi, lo_open, hi_open) -> str:
@@ -30,13 +61,14 @@ def check_range(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=Fa
     """Return ``value`` as a float (or float array) after checking lo <= value <= hi.
 
     ``lo_open``/``hi_open`` make the bound strict. NaN is always refused and
-    infinity is refused unless ``allow_inf``. Raises ValueError naming
+    infinity is refused unless ``allow_inf``. Raises ParameterError naming
     ``name``, the value and the allowed range.
     """
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r} is not allowed: must be a real number") from None
+        raise ParameterError(f"{name} = {value!r} is not allowed: must be a real number",
+                             field=name, value=value, allowed="a real number") from None
     bad = np.isnan(arr)
     if not allow_inf:
         bad |= np.isinf(arr)
@@ -49,28 +81,33 @@ def check_range(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=Fa
         where = "" if arr.ndim == 0 else f" (element {int(np.flatnonzero(bad.ravel())[0])})"
         rng = _describe_range(lo, hi, lo_open, hi_open)
         unit_txt = f" ({unit})" if unit else ""
-        raise ValueError(f"{name} = {first!r}{where} is out of range: must be {rng}{unit_txt}")
+        raise ParameterError(f"{name} = {first!r}{where} is out of range: must be {rng}{unit_txt}",
+                             field=name, value=first, allowed=f"{rng}{unit_txt}")
     if arr.ndim == 0:
         return float(arr)
     return arr
 
 
 def check_choice(name: str, value, choices):
-    """Check that ``value`` is one of ``choices``; ValueError otherwise."""
+    """Check that ``value`` is one of ``choices``; ParameterError otherwise."""
     if value not in choices:
-        raise ValueError(f"{name} = {value!r} is not allowed: must be one of {sorted(choices)!r}")
+        allowed = f"one of {sorted(choices)!r}"
+        raise ParameterError(f"{name} = {value!r} is not allowed: must be {allowed}",
+                             field=name, value=value, allowed=allowed)
     return value
 
 
 def check_int(name: str, value, lo=None, hi=None):
-    """Check that ``value`` is an integer in [lo, hi]; ValueError otherwise."""
+    """Check that ``value`` is an integer in [lo, hi]; ParameterError otherwise."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         if isinstance(value, float) and math.isfinite(value) and value.is_integer():
             value = int(value)
         else:
-            raise ValueError(f"{name} = {value!r} is not allowed: must be an integer")
+            raise ParameterError(f"{name} = {value!r} is not allowed: must be an integer",
+                                 field=name, value=value, allowed="an integer")
     value = int(value)
     if (lo is not None and value < lo) or (hi is not None and value > hi):
-        rng = _describe_range(lo, hi, False, False)
-        raise ValueError(f"{name} = {value!r} is out of range: must be an integer {rng}")
+        allowed = f"an integer {_describe_range(lo, hi, False, False)}"
+        raise ParameterError(f"{name} = {value!r} is out of range: must be {allowed}",
+                             field=name, value=value, allowed=allowed)
     return value

@@ -1,9 +1,12 @@
 """Frozen, validated parameter dataclasses (SI units, float64).
 
-Every field is checked on construction; a bad value raises a ValueError that
-names the class and field, the value and the allowed range, e.g.::
+Every field is checked on construction; a bad value raises a
+refdem.model._validate.ParameterError (a ValueError) that names the class
+and field, the value and the allowed range, e.g.::
 
-    ValueError: Particle.diameter = -0.006 is out of range: must be > 0 (m)
+    ParameterError: Particle.diameter = -0.006 is out of range: must be > 0 (m)
+
+and carries them as its attributes ``field``, ``value`` and ``allowed``.
 
 The damper as a whole (primary system, excitation, cavities) is configured in
 later modules; this one holds the particle, wall and contact parameters the
@@ -15,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from refdem.model._validate import check_choice, check_int, check_range
+from refdem.model._validate import ParameterError, check_choice, check_int, check_range
 from refdem.model.contact.hertz import (combined_modulus, cylinder_stiffness_factor, hertz_sphere_plane,
                             hertz_sphere_sphere)
 
@@ -79,8 +82,9 @@ class Particle:
     def __post_init__(self):
         _field_range(self, "diameter", 0.0, lo_open=True, unit="m")
         if not isinstance(self.material, ParticleMaterial):
-            raise ValueError(f"Particle.material = {self.material!r} is not allowed: "
-                             "must be a ParticleMaterial")
+            raise ParameterError(f"Particle.material = {self.material!r} is not allowed: "
+                                 "must be a ParticleMaterial", field="Particle.material",
+                                 value=self.material, allowed="a ParticleMaterial")
 
     @property
     def radius(self) -> float:
@@ -150,11 +154,15 @@ class ContactModel:
     def __post_init__(self):
         for name in ("particle_particle", "particle_wall"):
             if not isinstance(getattr(self, name), ContactParams):
-                raise ValueError(f"ContactModel.{name} = {getattr(self, name)!r} is not allowed: "
-                                 "must be a ContactParams")
+                raise ParameterError(f"ContactModel.{name} = {getattr(self, name)!r} is not "
+                                     "allowed: must be a ContactParams",
+                                     field=f"ContactModel.{name}", value=getattr(self, name),
+                                     allowed="a ContactParams")
         if not isinstance(self.no_attraction, bool):
-            raise ValueError(f"ContactModel.no_attraction = {self.no_attraction!r} is not "
-                             "allowed: must be True or False")
+            raise ParameterError(f"ContactModel.no_attraction = {self.no_attraction!r} is not "
+                                 "allowed: must be True or False",
+                                 field="ContactModel.no_attraction", value=self.no_attraction,
+                                 allowed="True or False")
         check_choice("ContactModel.damping_mass", self.damping_mass, DAMPING_MASS_CONVENTIONS)
         check_choice("ContactModel.cylinder_stiffness", self.cylinder_stiffness, ("exact", "flat"))
         if self.slip_speed is not None:
@@ -208,8 +216,14 @@ def contact_params_from_materials(particle: Particle, wall: WallMaterial, alpha:
     """
     mat = particle.material
     if mat.youngs_modulus is None or mat.poisson_ratio is None:
-        raise ValueError("ParticleMaterial.youngs_modulus and poisson_ratio are needed to derive "
-                         f"Hertz constants; got {mat.youngs_modulus!r} and {mat.poisson_ratio!r}")
+        raise ParameterError("ParticleMaterial.youngs_modulus and poisson_ratio are needed to "
+                             f"derive Hertz constants; got {mat.youngs_modulus!r} and "
+                             f"{mat.poisson_ratio!r}",
+                             field="ParticleMaterial", allowed="both given (not None)",
+                             value={"youngs_modulus": mat.youngs_modulus,
+                                    "poisson_ratio": mat.poisson_ratio},
+                             related=("ParticleMaterial.youngs_modulus",
+                                      "ParticleMaterial.poisson_ratio"))
     r = particle.radius
     e_pp = combined_modulus(mat.youngs_modulus, mat.poisson_ratio, mat.youngs_modulus,
                             mat.poisson_ratio)
@@ -316,8 +330,13 @@ class Filling:
 
     def __post_init__(self):
         if (self.mass_ratio is None) == (self.per_cavity is None):
-            raise ValueError(f"Filling: give exactly one of mass_ratio and per_cavity "
-                             f"(got mass_ratio = {self.mass_ratio!r}, per_cavity = {self.per_cavity!r})")
+            raise ParameterError(f"Filling: give exactly one of mass_ratio and per_cavity "
+                                 f"(got mass_ratio = {self.mass_ratio!r}, per_cavity = "
+                                 f"{self.per_cavity!r})", field="Filling",
+                                 value={"mass_ratio": self.mass_ratio,
+                                        "per_cavity": self.per_cavity},
+                                 allowed="exactly one of mass_ratio and per_cavity",
+                                 related=("Filling.mass_ratio", "Filling.per_cavity"))
         if self.mass_ratio is not None:
             _field_range(self, "mass_ratio", 0.0, lo_open=True)
         else:
@@ -409,27 +428,44 @@ class DamperConfig:
                           ("contacts", ContactModel), ("filling", Filling),
                           ("numerics", Numerics)):
             if not isinstance(getattr(self, name), cls):
-                raise ValueError(f"DamperConfig.{name} = {getattr(self, name)!r} is not allowed: "
-                                 f"must be a {cls.__name__}")
+                raise ParameterError(f"DamperConfig.{name} = {getattr(self, name)!r} is not "
+                                     f"allowed: must be a {cls.__name__}",
+                                     field=f"DamperConfig.{name}", value=getattr(self, name),
+                                     allowed=f"a {cls.__name__}")
         r = self.particle.radius
         R, H = self.cavities.radius, self.cavities.height
         if not R > r:
-            raise ValueError(f"Cavities.radius = {R!r} is out of range: must be > the particle "
-                             f"radius r = {r!r} (m)")
+            raise ParameterError(f"Cavities.radius = {R!r} is out of range: must be > the "
+                                 f"particle radius r = {r!r} (m)", field="Cavities.radius",
+                                 value=R, allowed=f"> the particle radius r = {r!r} (m)",
+                                 related=("Particle.diameter",))
         if not H > 2.0 * r:
-            raise ValueError(f"Cavities.height = {H!r} is out of range: must be > the particle "
-                             f"diameter {2 * r!r} (m)")
+            raise ParameterError(f"Cavities.height = {H!r} is out of range: must be > the "
+                                 f"particle diameter {2 * r!r} (m)", field="Cavities.height",
+                                 value=H, allowed=f"> the particle diameter {2 * r!r} (m)",
+                                 related=("Particle.diameter",))
         n = self.particles_per_cavity
         bed_volume = n * (math.pi / 6.0) * self.particle.diameter ** 3 / MAX_PACKING_FRACTION
         cavity_volume = math.pi * R ** 2 * H
         if bed_volume > cavity_volume:
-            raise ValueError(
+            raise ParameterError(
                 f"Filling: {n} particles per cavity do not fit under the lid: even at a packing "
                 f"fraction of {MAX_PACKING_FRACTION} they need {bed_volume:.4g} m^3 but the cavity "
-                f"(R = {R:g} m, H = {H:g} m) holds {cavity_volume:.4g} m^3")
+                f"(R = {R:g} m, H = {H:g} m) holds {cavity_volume:.4g} m^3",
+                field="Filling", value={"particles_per_cavity": n},
+                allowed=f"a bed of at most {cavity_volume:.4g} m^3 (the cavity) at a packing "
+                        f"fraction of {MAX_PACKING_FRACTION}",
+                related=("Cavities.radius", "Cavities.height", "Particle.diameter")
+                + (() if self.filling.per_cavity is not None else
+                   ("Cavities.count", "PrimarySystem.mass", "ParticleMaterial.density")))
         if self.filling.mass_ratio is not None and n < 1:
-            raise ValueError(f"Filling.mass_ratio = {self.filling.mass_ratio!r} is out of range: it "
-                             f"gives no particle per cavity (need >= {self.particle.mass * self.cavities.count / self.primary.mass:.3g})")
+            need = self.particle.mass * self.cavities.count / self.primary.mass
+            raise ParameterError(f"Filling.mass_ratio = {self.filling.mass_ratio!r} is out of "
+                                 f"range: it gives no particle per cavity (need >= {need:.3g})",
+                                 field="Filling.mass_ratio", value=self.filling.mass_ratio,
+                                 allowed=f">= {need:.3g} (one particle per cavity)",
+                                 related=("Cavities.count", "PrimarySystem.mass",
+                                          "Particle.diameter", "ParticleMaterial.density"))
 
     @property
     def particles_per_cavity(self) -> int:
@@ -475,7 +511,10 @@ class DamperConfig:
                 top[key] = value
         for section, fields in nested.items():
             if not hasattr(self, section):
-                raise ValueError(f"DamperConfig has no section {section!r}")
+                raise ParameterError(f"DamperConfig has no section {section!r}",
+                                     field=f"DamperConfig.{section}", value=fields,
+                                     allowed="one of the sections "
+                                             f"{list(self.__dataclass_fields__)}")
             obj = top.get(section, getattr(self, section))
             sub_nested = {k: v for k, v in fields.items() if "." in k}
             flat = {k: v for k, v in fields.items() if "." not in k}
@@ -484,8 +523,11 @@ class DamperConfig:
                 flat[sub] = replace(flat.get(sub, getattr(obj, sub)), **{name: value})
             unknown = set(flat) - {f for f in obj.__dataclass_fields__}
             if unknown:
-                raise ValueError(f"{type(obj).__name__} has no field {sorted(unknown)[0]!r}; "
-                                 f"fields: {sorted(obj.__dataclass_fields__)}")
+                name = sorted(unknown)[0]
+                raise ParameterError(f"{type(obj).__name__} has no field {name!r}; "
+                                     f"fields: {sorted(obj.__dataclass_fields__)}",
+                                     field=f"{type(obj).__name__}.{name}", value=flat[name],
+                                     allowed=f"one of the fields {sorted(obj.__dataclass_fields__)}")
             if section == "filling" and ("mass_ratio" in flat) != ("per_cavity" in flat):
                 # setting one of the two replaces the other
                 flat.setdefault("per_cavity" if "mass_ratio" in flat else "mass_ratio", None)
