@@ -69,8 +69,10 @@ def test_quick_profile_and_markdown(cache, tmp_path, monkeypatch, capsys):
     assert [r["systems"] for r in data["runs"]] == [1, 2]
     for prof in data["profile"]:
         phases = prof["phases_s_per_step"]
-        for name in (bench.PHASE_STEP, bench.PHASE_FORCES, bench.PHASE_UPDATE):
+        for name in (bench.PHASE_STEP, bench.PHASE_FORCES, bench.PHASE_UPDATE, bench.PHASE_WALLS,
+                     bench.PHASE_LAW, bench.PHASE_PAIRS, bench.PHASE_BINCOUNT):
             assert _positive_finite(phases[name]), name
+        assert prof["not_found"] == []      # PHASE_OF names only functions the model defines
         assert all(math.isfinite(v) and v >= 0 for v in phases.values())
         # exclusive phase times add up to (at most) the timed step
         assert sum(phases.values()) <= prof["time_per_step_s"] * 1.001
@@ -78,13 +80,53 @@ def test_quick_profile_and_markdown(cache, tmp_path, monkeypatch, capsys):
     assert all(_positive_finite(row["calls_per_step"]) for row in data["cprofile"][0]["top"])
     table = md.read_text()
     assert "| case |" in table and "| phase |" in table
-    # the profiled functions are put back
+    # nothing was patched: the model's module attributes are its own
     from refdem.model import forces
     from refdem.model import integrate
     import numpy as np
     assert forces.np is np
     assert not hasattr(integrate.compute_forces, "__wrapped__")
     assert "cProfile" in capsys.readouterr().out
+
+
+def test_phase_times_attribute_own_times_by_module_and_name(tmp_path):
+    """cProfile's own times go to the phase of the function's code (module, name), a helper's
+    to its callers' phases in proportion to the time under each, the harness's nowhere."""
+    from pathlib import Path
+
+    def code(module):
+        return str(tmp_path / f"{module}.py")
+    modules = {Path(code(m)).resolve(): m for m in
+               ("refdem.model.forces", "refdem.model.integrate", "refdem.model.neighbors",
+                "refdem.studies.speed")}
+    adv = (code("refdem.model.integrate"), 1, "advance")
+    cf = (code("refdem.model.forces"), 2, "compute_forces")
+    wc = (code("refdem.model.forces"), 3, "wall_contacts")
+    take = (code("refdem.model.forces"), 4, "take")                  # the model's helper
+    np_take = ("/numpy/_core/fromnumeric.py", 5, "take")             # NumPy's, under it
+    builtin = ("~", 0, "<method 'take' of 'numpy.ndarray' objects>")
+    update = (code("refdem.model.neighbors"), 6, "update")           # co_name of VerletList.update
+    tally = (code("refdem.studies.speed"), 7, "count")              # the harness's observer
+    # func: (primitive calls, calls, own s, cumulative s, {caller: (calls, prim., own s, cum. s)})
+    stats = {
+        adv: (1, 1, 1.0, 20.0, {}),
+        cf: (1, 1, 2.0, 10.0, {adv: (1, 1, 2.0, 10.0)}),
+        wc: (1, 1, 3.0, 4.0, {cf: (1, 1, 3.0, 4.0)}),
+        take: (4, 4, 0.4, 1.6, {cf: (1, 1, 0.1, 0.4), wc: (3, 3, 0.3, 1.2)}),
+        np_take: (4, 4, 0.8, 1.2, {take: (4, 4, 0.8, 1.2)}),
+        builtin: (4, 4, 0.4, 0.4, {np_take: (4, 4, 0.4, 0.4)}),
+        update: (1, 1, 0.5, 0.5, {adv: (1, 1, 0.5, 0.5)}),
+        tally: (1, 1, 5.0, 6.0, {adv: (1, 1, 5.0, 6.0)}),
+        ("~", 0, "<built-in method time.perf_counter>"): (1, 1, 1.0, 1.0, {tally: (1, 1, 1.0, 1.0)}),
+    }
+    got = bench.phase_times(stats, modules)
+    # take's callers: compute_forces 0.4 s, wall_contacts 1.2 s under it: 1/4 and 3/4
+    assert got == pytest.approx({bench.PHASE_STEP: 1.0, bench.PHASE_UPDATE: 0.5,
+                                 bench.PHASE_FORCES: 2.0 + 0.1 + 0.25 * 1.2,
+                                 bench.PHASE_WALLS: 3.0 + 0.3 + 0.75 * 1.2})
+    assert sum(got.values()) <= sum(v[2] for v in stats.values())
+    # the table names what the model defines
+    assert bench.phases_not_found() == []
 
 
 def test_bad_arguments(capsys):

@@ -26,10 +26,12 @@ settled packing of refdem.run.packing (settled once, a minute or two for 192
 grains, then cached in $REFDEM_CACHE or ~/.cache/refdem), shakes for
 ``--warmup`` steps, and then ``--repeats`` blocks of ``--steps`` steps of
 ``INTEGRATORS['velocity_verlet'].step`` with a VerletList are timed with
-time.perf_counter, exactly the loop of refdem.run.simulate without recorders
-and guards. The blocks of all runs are interleaved (block 1 of every run,
-then block 2, ...), so that the batched/unbatched ratios compare runs that
-saw the same load on a shared machine.
+time.perf_counter around refdem.model.integrate.advance, the one step loop
+(refdem.run.simulate's), with one observer that sums the contacts and keeps
+the largest overlap instead of recorders and guards. The blocks of all runs
+are interleaved (block 1 of every run, then block 2, ...), so that the
+batched/unbatched ratios compare runs that saw the same load on a shared
+machine.
 
 Reported per run: median, min and max time per step; particle-steps per
 second (particles x steps / median block time) and per core (the code is
@@ -37,17 +39,21 @@ single-threaded NumPy: process CPU time / wall time is measured and should be
 about 1); contacts per step; Verlet-list rebuilds; and per case the batched /
 unbatched throughput ratio (median of the per-block ratios).
 
-``--profile`` adds a per-phase profile of the step (neighbour update and
-rebuilds, pair geometry, walls, contact law, scatter sums, the rest of
-compute_forces, integrator bookkeeping) from light timers wrapped around
-those functions, and cProfile's top functions.
+``--profile`` then runs ``--repeats`` more blocks of every run under cProfile
+(nothing in the model is replaced or wrapped) and groups the own time of
+each function by phase (neighbour update and rebuilds, pair geometry, walls,
+contact law, scatter sums, the rest of compute_forces, integrator
+bookkeeping; :data:`PHASE_OF` maps the model's functions, by module and
+name, to them), and prints cProfile's top functions. cProfile adds overhead
+to every call (the profiled step is slower than the timed one) and counts C
+work that is no call of its own (ufuncs, np.bincount behind NumPy's
+dispatcher) in the caller: the phase shares are approximate.
 """
 
 from __future__ import annotations
 
 import argparse
 import cProfile
-import functools
 import json
 import math
 import os
@@ -56,7 +62,6 @@ import pstats
 import subprocess
 import sys
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -122,22 +127,18 @@ def log_stderr(msg: str) -> None:
 class Stepper:
     """A state stepped in timed blocks: the timing core of every ``refdem bench`` study.
 
-    ``state`` (refdem.model.state.State) in ``scene`` (refdem.model.state.Scene) with its
-    ``neighbors`` (refdem.model.neighbors.VerletList), the last ``forces``
-    (refdem.model.forces.Forces) and ``step`` (``step(state, forces, scene, neighbors)
-    -> (state, forces)``, an integrator's step of refdem.model.integrate). Per timed
-    block (:meth:`timed`): ``block_wall``, its wall time (s, time.perf_counter),
-    ``block_cpu``, the process's CPU time (s, time.process_time), ``contacts``,
-    the active contacts summed over its steps, and ``rebuilds``, the Verlet-list
-    rebuilds; ``max_overlap``: the largest overlap / r of any step so far.
+    ``stepping`` (refdem.model.integrate.Stepping) holds the state
+    (refdem.model.state.State), the last forces (refdem.model.forces.Forces), the scene
+    (refdem.model.state.Scene), the Verlet list (refdem.model.neighbors.VerletList) and
+    the step; :meth:`advance` runs refdem.model.integrate.advance, the one step loop of
+    refdem. Per timed block (:meth:`timed`): ``block_wall``, its wall time (s,
+    time.perf_counter), ``block_cpu``, the process's CPU time (s, time.process_time),
+    ``contacts``, the active contacts summed over its steps, and ``rebuilds``, the
+    Verlet-list rebuilds; ``max_overlap``: the largest overlap / r of any step so far.
     """
 
     label: str
-    state: object
-    scene: object
-    neighbors: object
-    forces: object
-    step: object
+    stepping: object
     block_wall: list = field(default_factory=list)
     block_cpu: list = field(default_factory=list)
     contacts: list = field(default_factory=list)
@@ -151,47 +152,82 @@ class Stepper:
         The Verlet list is ``VerletList.for_scene(scene, config.numerics.skin)``
         (cutoff 2r, skin ``numerics.skin`` x 2r, m); ``integrator`` names one of
         refdem.model.integrate.INTEGRATORS (default ``config.numerics.integrator``),
-        whose ``init`` gives the first forces. ``compute``, if given, replaces
-        refdem.model.forces.compute_forces in ``init`` and in every step. ``fields``:
-        the further fields of a subclass.
+        whose ``init`` gives the first forces (refdem.model.integrate.Stepping.start).
+        ``compute``, if given, is the force function of ``init`` and of every step
+        instead of refdem.model.forces.compute_forces (e.g.
+        ``functools.partial(compute_forces, walls=...)``). ``fields``: the further
+        fields of a subclass.
         """
-        from refdem.model.integrate import INTEGRATORS
+        from refdem.model.forces import compute_forces
+        from refdem.model.integrate import Stepping
         from refdem.model.neighbors import VerletList
         nl = VerletList.for_scene(scene, config.numerics.skin)
-        integ = INTEGRATORS[config.numerics.integrator if integrator is None else integrator]
-        if compute is None:
-            forces, step = integ.init(state, scene, nl), integ.step
-        else:
-            forces = integ.init(state, scene, nl, compute=compute)
-            step = functools.partial(integ.step, compute=compute)
-        return cls(label, state, scene, nl, forces, step, **fields)
+        stepping = Stepping.start(state, scene, nl,
+                                  config.numerics.integrator if integrator is None else integrator,
+                                  compute=compute_forces if compute is None else compute)
+        return cls(label, stepping, **fields)
+
+    # the stepping's parts, as the studies read them
+    @property
+    def state(self):
+        return self.stepping.state
+
+    @state.setter
+    def state(self, value):
+        self.stepping.state = value
+
+    @property
+    def forces(self):
+        return self.stepping.forces
+
+    @forces.setter
+    def forces(self, value):
+        self.stepping.forces = value
+
+    @property
+    def scene(self):
+        return self.stepping.scene
+
+    @property
+    def neighbors(self):
+        return self.stepping.neighbors
+
+    @property
+    def step(self):
+        return self.stepping.step
 
     @property
     def particles(self) -> int:
         return self.state.n_particles
 
-    def advance(self, n_steps: int, observe=None) -> tuple[float, float, int, int]:
+    def advance(self, n_steps: int, observers=()) -> tuple[float, float, int, int]:
         """``n_steps`` steps; returns (wall s, CPU s, contacts summed over the steps, rebuilds).
 
-        ``observe(state, forces)``, if given, is called after every step, inside the timed loop.
+        Runs refdem.model.integrate.advance with an observer called after every step
+        that sums the contacts and keeps the largest overlap, then ``observers``
+        (refdem.model.integrate.Observer), all inside the timed call. The wall time is
+        time.perf_counter around the advance call.
         """
-        state, forces, nl, scene, step = self.state, self.forces, self.neighbors, self.scene, self.step
+        from refdem.model.integrate import Observer, advance
+        stepping = self.stepping
+        nl = stepping.neighbors
         builds0 = nl.builds
-        contacts = 0
-        max_overlap = self.max_overlap
+        tally = [0, self.max_overlap]
+
+        def count(stepping):
+            f = stepping.forces
+            tally[0] += f.n_contacts
+            if f.max_overlap > tally[1]:
+                tally[1] = f.max_overlap
+
+        watch = (Observer(1, count), *observers)
         cpu0 = time.process_time()
         t0 = time.perf_counter()
-        for _ in range(n_steps):
-            state, forces = step(state, forces, scene, nl)
-            contacts += forces.n_contacts
-            if forces.max_overlap > max_overlap:
-                max_overlap = forces.max_overlap
-            if observe is not None:
-                observe(state, forces)
+        advance(stepping, n_steps, watch)
         wall = time.perf_counter() - t0
         cpu = time.process_time() - cpu0
-        self.state, self.forces, self.max_overlap = state, forces, max_overlap
-        return wall, cpu, contacts, nl.builds - builds0
+        self.max_overlap = tally[1]
+        return wall, cpu, tally[0], nl.builds - builds0
 
     def timed(self, n_steps: int) -> None:
         """One timed block of ``n_steps`` steps, appended to block_wall, block_cpu, contacts, rebuilds."""
@@ -356,133 +392,204 @@ def ratio(single: Run, batch: Run) -> dict:
 # Profile
 # ---------------------------------------------------------------------------
 
-#: Phase of each function refdem.model.forces calls, by name. Every function that
-#: refdem.model.forces defines or imports from refdem is timed (exclusive of the
-#: timed functions it calls); one not listed here gets its own phase
-#: "forces: name()", so the profile follows refactorings of forces.py.
-PHASE_OF = {
-    "pair_geometry": "pair geometry",
-    "pair_overlap": "pair geometry",
-    "contact_kinematics": "contact kinematics (overlap rate, slip)",
-    "_wall_contacts": "walls",
-    "contact_forces": "contact law",
-    "sum_per_particle": "scatter sums (bincount)",
-}
-PHASE_FORCES = "forces: inline code (pair distances, gathers, concatenation, assembly, energies)"
-PHASE_BINCOUNT = "scatter sums (bincount)"
+PHASE_PAIRS = "pair geometry"
+PHASE_KINEMATICS = "contact kinematics (overlap rate, slip)"
+PHASE_WALLS = "walls"
+PHASE_LAW = "contact law"
+PHASE_BINCOUNT = "scatter sums (sum_per_particle)"
+PHASE_FORCES = ("forces: the rest of compute_forces (pair distances, gathers, concatenation, "
+                "assembly, per-system bincounts, energies)")
 PHASE_STEP = "integrator bookkeeping (Verlet kicks, State, relative positions)"
 PHASE_UPDATE = "neighbour check (Verlet list update)"
 PHASE_BUILD = "neighbour rebuild (cKDTree)"
 
-
-class _PhaseTimer:
-    """Exclusive wall time per phase of nested, wrapped calls."""
-
-    def __init__(self):
-        self.time: dict[str, float] = {}
-        self.calls: dict[str, int] = {}
-        self._stack: list[float] = []
-
-    def wrap(self, phase, fn):
-        perf = time.perf_counter
-
-        def timed(*args, **kwargs):
-            self._stack.append(0.0)
-            t0 = perf()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                elapsed = perf() - t0
-                inner = self._stack.pop()
-                self.time[phase] = self.time.get(phase, 0.0) + elapsed - inner
-                self.calls[phase] = self.calls.get(phase, 0) + 1
-                if self._stack:
-                    self._stack[-1] += elapsed
-        timed.__wrapped__ = fn
-        return timed
-
-
-class _NumpyWithTimedBincount:
-    """Stands in for ``np`` inside refdem.model.forces so that its np.bincount calls are timed."""
-
-    def __init__(self, bincount):
-        self.bincount = bincount
-
-    def __getattr__(self, name):
-        return getattr(np, name)
-
-
-@contextmanager
-def _phase_timers(run: Run, timer: _PhaseTimer):
-    """Wrap the step, the Verlet list, compute_forces and what it calls in timers."""
-    import inspect
-
-    from refdem.model import forces as forces_module
-    from refdem.model import integrate as integrate_module
-    undo, missing = [], []
-
-    def patch(module, name, phase):
-        undo.append((module, name, getattr(module, name)))
-        setattr(module, name, timer.wrap(phase, getattr(module, name)))
-
-    if callable(getattr(integrate_module, "compute_forces", None)):
-        patch(integrate_module, "compute_forces", PHASE_FORCES)
-    else:
-        missing.append("refdem.model.integrate.compute_forces")
-    for name, obj in list(vars(forces_module).items()):
-        if (inspect.isfunction(obj) and obj.__module__.startswith("refdem")
-                and name != "compute_forces"):
-            patch(forces_module, name, PHASE_OF.get(name, f"forces: {name}()"))
-    if getattr(forces_module, "np", None) is np:
-        undo.append((forces_module, "np", np))
-        forces_module.np = _NumpyWithTimedBincount(timer.wrap(PHASE_BINCOUNT, np.bincount))
-    nl = run.neighbors
-    nl.update = timer.wrap(PHASE_UPDATE, nl.update)
-    nl.build = timer.wrap(PHASE_BUILD, nl.build)
-    step = run.step
-    run.step = timer.wrap(PHASE_STEP, step)
-    try:
-        yield missing
-    finally:
-        for module, name, value in reversed(undo):
-            setattr(module, name, value)
-        del nl.update, nl.build  # back to the class's methods
-        run.step = step
+#: Phase of the model's functions, by the module and name of their code. The
+#: profile (:func:`profile_phases`) runs the steps under cProfile and gives each
+#: function's own time to its phase here; a function not listed here (a NumPy or
+#: SciPy function, a builtin, a helper of the model such as ``take`` or ``dot``)
+#: gives its own time to the phase of its callers, split by the time spent under
+#: each caller. A listed name that the model no longer defines is reported as
+#: ``not_found``, so the table follows refactorings of the model.
+PHASE_OF = {
+    ("refdem.model.contact.laws", "pair_geometry"): PHASE_PAIRS,
+    ("refdem.model.contact.laws", "pair_overlap"): PHASE_PAIRS,
+    ("refdem.model.contact.laws", "contact_kinematics"): PHASE_KINEMATICS,
+    ("refdem.model.forces", "wall_contacts"): PHASE_WALLS,
+    ("refdem.model.geometry", "side_wall"): PHASE_WALLS,
+    ("refdem.model.geometry", "floor"): PHASE_WALLS,
+    ("refdem.model.geometry", "lid"): PHASE_WALLS,
+    ("refdem.model.geometry", "wall_relative_motion"): PHASE_WALLS,
+    ("refdem.model.state", "side_wall_kind"): PHASE_WALLS,
+    ("refdem.model.contact.laws", "contact_forces"): PHASE_LAW,
+    ("refdem.model.contact.laws", "normal_force"): PHASE_LAW,
+    ("refdem.model.contact.laws", "friction_force"): PHASE_LAW,
+    ("refdem.model.contact.laws", "contact_torque"): PHASE_LAW,
+    ("refdem.model.contact.laws", "sum_per_particle"): PHASE_BINCOUNT,
+    ("refdem.model.contact.laws", "elastic_energy"): PHASE_FORCES,
+    ("refdem.model.contact.laws", "concatenate_geometry"): PHASE_FORCES,
+    ("refdem.model.forces", "compute_forces"): PHASE_FORCES,
+    ("refdem.model.neighbors", "VerletList.update"): PHASE_UPDATE,
+    ("refdem.model.neighbors", "VerletList.build"): PHASE_BUILD,
+}
+#: Phase of every other function of a module (integrate: the step loop, the
+#: integrators' kicks and accelerations).
+MODULE_PHASE = {"refdem.model.integrate": PHASE_STEP}
+#: Modules whose functions (and what they call) are left out of the phases: the
+#: harness's own per-step tally (Stepper.advance's observer) runs inside the
+#: profiled loop but is no part of the step.
+EXCLUDED_MODULES = ("refdem.studies.speed",)
 
 
-def profile_phases(run: Run, steps: int, repeats: int = 1) -> dict:
-    """Per-phase time per step (s) of a run, from wrapped timers: the median over
-    ``repeats`` blocks of ``steps`` steps (a shared machine is noisy)."""
-    blocks, walls = [], []
+def _profile_modules() -> dict:
+    """{resolved source path: module name} of the modules the phase tables name."""
+    import importlib
+    names = {m for m, _ in PHASE_OF} | set(MODULE_PHASE) | set(EXCLUDED_MODULES)
+    return {Path(importlib.import_module(m).__file__).resolve(): m for m in names}
+
+
+def phases_not_found() -> list[str]:
+    """The entries of :data:`PHASE_OF` the model does not define (renamed or removed)."""
+    import importlib
+    missing = []
+    for module, name in PHASE_OF:
+        obj = importlib.import_module(module)
+        for part in name.split("."):
+            obj = getattr(obj, part, None)
+        if not callable(obj):
+            missing.append(f"{module}.{name}")
+    return missing
+
+
+_EXCLUDED = object()
+
+
+def phase_times(stats: dict, modules: dict | None = None) -> dict:
+    """Own time (s) per phase from cProfile's statistics (``pstats.Stats(...).stats``).
+
+    A function whose code is in a module of :data:`PHASE_OF` under a listed name
+    (``name`` or ``Class.name``) counts its own time in that phase, one of a
+    :data:`MODULE_PHASE` module in that module's phase; any other function's own
+    time goes to the phases of its callers, each caller's share in proportion to
+    the cumulative time spent under it (cProfile keeps one level of callers, so
+    for a helper called from several phases through another helper the split is
+    an estimate). Functions of :data:`EXCLUDED_MODULES`, what only they call, and
+    functions reached from no phase are left out.
+    """
+    modules = _profile_modules() if modules is None else modules
+    resolved = {}
+
+    def direct(func):
+        filename, _, name = func
+        if filename == "~" or filename.startswith("<"):
+            return None
+        if filename not in resolved:
+            resolved[filename] = modules.get(Path(filename).resolve())
+        module = resolved[filename]
+        if module is None:
+            return None
+        if module in EXCLUDED_MODULES:
+            return _EXCLUDED
+        short = name.rsplit(".", 1)[-1]
+        for key in ((module, name), (module, short)):
+            if key in PHASE_OF:
+                return PHASE_OF[key]
+        for (mod, listed), phase in PHASE_OF.items():
+            if mod == module and listed.rsplit(".", 1)[-1] == short:
+                return phase   # co_name (Python 3.11) holds only the method's name
+        return MODULE_PHASE.get(module)
+
+    shares: dict = {}
+
+    def share(func, active):
+        """{phase: fraction} of a function's time: its own phase, or its callers'."""
+        if func in shares:
+            return shares[func]
+        phase = direct(func)
+        if phase is _EXCLUDED:
+            out = {}
+        elif phase is not None:
+            out = {phase: 1.0}
+        elif func in active or func not in stats:
+            return {}                      # recursion: left to the outer call
+        else:
+            callers = stats[func][4]
+            total = sum(edge[3] for edge in callers.values())
+            out = {}
+            active.add(func)
+            for caller, edge in callers.items():
+                w = edge[3] / total if total > 0 else 1.0 / len(callers)
+                for ph, f in share(caller, active).items():
+                    out[ph] = out.get(ph, 0.0) + w * f
+            active.discard(func)
+        shares[func] = out
+        return out
+
+    phases: dict = {}
+    for func, (_cc, _nc, tt, _ct, callers) in stats.items():
+        phase = direct(func)
+        if phase is _EXCLUDED:
+            continue
+        if phase is not None:
+            phases[phase] = phases.get(phase, 0.0) + tt
+            continue
+        for caller, edge in callers.items():   # edge: (calls, primitive calls, own s, cum. s)
+            for ph, f in share(caller, set()).items():
+                phases[ph] = phases.get(ph, 0.0) + edge[2] * f
+    return phases
+
+
+def _profiled_blocks(run: Stepper, steps: int, repeats: int):
+    """``repeats`` blocks of ``steps`` steps of ``run``, each under its own cProfile:
+    [(wall s of the block, its pstats.Stats)]. Nothing is replaced or wrapped."""
+    blocks = []
     for _ in range(repeats):
-        timer = _PhaseTimer()
-        with _phase_timers(run, timer) as missing:
-            wall, _, _, _ = run.advance(steps)
-        blocks.append(timer.time)
-        walls.append(wall)
-    names = {k for b in blocks for k in b}
-    phases = {k: float(np.median([b.get(k, 0.0) for b in blocks])) / steps for k in names}
+        prof = cProfile.Profile()
+        wall = prof.runcall(run.advance, steps)[0]
+        blocks.append((wall, pstats.Stats(prof)))
+    return blocks
+
+
+def profile_phases(run: Stepper, steps: int, repeats: int = 1, blocks=None) -> dict:
+    """Per-phase time per step (s) of a run under cProfile: the median over ``repeats``
+    blocks of ``steps`` steps (a shared machine is noisy) of :func:`phase_times`.
+
+    cProfile adds its own overhead to every Python and builtin call (tens of per
+    cent of a step made of a few hundred NumPy calls), and C work not seen as a
+    call (ufuncs, np.bincount's C code behind NumPy's dispatcher) counts in its
+    caller's own time: the phase shares are approximate, the step time
+    ``time_per_step_s`` is that of the profiled steps (inflated by cProfile).
+    ``blocks``: the output of :func:`_profiled_blocks` to read instead of profiling.
+    """
+    blocks = _profiled_blocks(run, steps, repeats) if blocks is None else blocks
+    modules = _profile_modules()
+    times = [phase_times(st.stats, modules) for _, st in blocks]
+    names = {k for t in times for k in t}
+    phases = {k: float(np.median([t.get(k, 0.0) for t in times])) / steps for k in names}
     phases = dict(sorted(phases.items(), key=lambda kv: -kv[1]))
-    return {"label": run.label, "particles": run.particles, "steps": steps, "blocks": repeats,
-            "time_per_step_s": float(np.median(walls)) / steps, "phases_s_per_step": phases,
-            "not_found": missing}
+    return {"label": run.label, "particles": run.particles, "steps": steps, "blocks": len(blocks),
+            "method": "cProfile own times per function, grouped by phase (approximate shares)",
+            "time_per_step_s": float(np.median([w for w, _ in blocks])) / steps,
+            "phases_s_per_step": phases, "not_found": phases_not_found()}
 
 
-def profile_cprofile(run: Run, steps: int, top: int = 15) -> dict:
-    """cProfile of ``steps`` steps: the ``top`` functions by own time."""
-    prof = cProfile.Profile()
-    prof.enable()
-    run.advance(steps)
-    prof.disable()
-    stats = pstats.Stats(prof)
+def profile_cprofile(run: Stepper, steps: int, top: int = 15, blocks=None) -> dict:
+    """cProfile of ``steps`` steps (or of the profiled ``blocks``, summed): the ``top``
+    functions by own time."""
+    blocks = _profiled_blocks(run, steps, 1) if blocks is None else blocks
+    summed: dict = {}
+    for _, st in blocks:
+        for func, (_cc, nc, tt, ct, _callers) in st.stats.items():
+            prev = summed.get(func, (0, 0.0, 0.0))
+            summed[func] = (prev[0] + nc, prev[1] + tt, prev[2] + ct)
+    n = steps * len(blocks)
     rows = []
-    for (filename, line, func), (cc, nc, tt, ct, _callers) in stats.stats.items():
+    for (filename, line, func), (nc, tt, ct) in summed.items():
         where = func if filename == "~" else f"{Path(filename).name}:{line}({func})"
-        rows.append({"function": where, "calls_per_step": nc / steps,
-                     "own_s_per_step": tt / steps, "cumulative_s_per_step": ct / steps})
+        rows.append({"function": where, "calls_per_step": nc / n,
+                     "own_s_per_step": tt / n, "cumulative_s_per_step": ct / n})
     rows.sort(key=lambda row: -row["own_s_per_step"])
     total = sum(row["own_s_per_step"] for row in rows)
-    return {"label": run.label, "steps": steps, "profiled_s_per_step": total, "top": rows[:top]}
+    return {"label": run.label, "steps": n, "profiled_s_per_step": total, "top": rows[:top]}
 
 
 # ---------------------------------------------------------------------------
@@ -511,7 +618,7 @@ def machine_info() -> dict:
 
 def git_info() -> dict:
     """Commit of the refdem source tree and whether it had uncommitted changes."""
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]   # the checkout: refdem/studies/speed.py
 
     def git(*args):
         return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True,
@@ -585,7 +692,7 @@ def phases_table(profiles: list[dict]) -> str:
             v = p["phases_s_per_step"].get(k, 0.0)
             cells.append(f"{1e6 * v:.1f} ({100 * v / p['time_per_step_s']:.0f} %)")
         lines.append(f"| {k} | " + " | ".join(cells) + " |")
-    lines.append("| whole step (median, timers on) | "
+    lines.append("| whole step (median, under cProfile) | "
                  + " | ".join(f"{1e6 * p['time_per_step_s']:.1f}" for p in profiles) + " |")
     return "\n".join(lines)
 
@@ -742,10 +849,13 @@ def bench(settings: dict, profile: bool = False, log=None) -> dict:
         "ratios": ratios,
     }
     if profile:
-        log("profiling")
-        result["profile"] = [profile_phases(r, steps, settings["repeats"]) for r in runs]
-        firsts = [r for r in runs if r.case == settings["cases"][0]]
-        result["cprofile"] = [profile_cprofile(r, steps) for r in firsts]
+        log("profiling (cProfile)")
+        result["profile"], result["cprofile"] = [], []
+        for run in runs:
+            blocks = _profiled_blocks(run, steps, settings["repeats"])
+            result["profile"].append(profile_phases(run, steps, blocks=blocks))
+            if run.case == settings["cases"][0]:
+                result["cprofile"].append(profile_cprofile(run, steps, blocks=blocks))
         for run in runs:
             run.check()
     return result
@@ -775,7 +885,8 @@ def report(result: dict) -> str:
                    f"{best['particle_steps_per_cpu_s'] / 1e6:.3f} M per CPU-second, "
                    f"{best['case']} x{best['systems']})")
     if "profile" in result:
-        out += ["", "per-phase profile (exclusive wall time of the wrapped functions, median of "
+        out += ["", "per-phase profile (cProfile's own time of each function, grouped by phase; "
+                "cProfile's overhead inflates the step and the shares are approximate; median of "
                 f"{s['repeats']} blocks of {s['steps']} steps):",
                 phases_table(result["profile"])]
         missing = sorted({n for p in result["profile"] for n in p["not_found"]})
