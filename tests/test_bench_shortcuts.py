@@ -103,3 +103,79 @@ def test_a_window_shorter_than_one_step_is_refused_before_any_packing(capsys):
     assert bench_shortcuts.main(["--window-periods", "1e-9"]) == 2
     err = capsys.readouterr().err
     assert "--window-periods = 1e-09 is out of range: must be >" in err
+
+
+def _wall_scene_and_states():
+    """A batch of 3 systems with unlike cavities (radius, lid) and states whose grains
+    touch the side wall, floor and lid, none of them, or only the floor (lid out of reach)."""
+    import numpy as np
+
+    from refdem.model.presets import saeki2005
+    from refdem.model.state import State, scene_from_configs
+    configs = [saeki2005(n_cavities=1, per_cavity=8, radius=R, height=H, steps_per_contact=10.0)
+               for R, H in ((0.015, 0.03), (0.02, 0.025), (0.015, 0.02))]
+    scene = scene_from_configs(configs, configs[0].time_step())
+    r = scene.r
+    rng = np.random.default_rng(11)
+    n = 600
+    group = rng.integers(0, 3, n).astype(np.int64)
+    system = group.copy()
+    x = np.array([0.004, -0.002, 0.0])
+    R, H = scene.cavity_radius[group], scene.lid_height[group]
+    rho = rng.uniform(0.0, R - r + 0.4 * r)
+    phi = rng.uniform(0.0, 2 * np.pi, n)
+    pos = np.column_stack([x[system] + rho * np.cos(phi), rng.uniform(r - 0.4 * r, H - r + 0.4 * r),
+                           rho * np.sin(phi)])
+    pos[0] = [x[0], 0.5 * scene.lid_height[0], 0.0]           # on the axis
+    zeros = np.zeros((n, 3))
+    states = {"side, floor and lid": State(0.0, pos, zeros, zeros, x, np.zeros(3), system, group)}
+    # no wall touched: every grain well inside its cavity
+    inside = pos.copy()
+    inside[:, 0] = x[system] + 0.5 * (pos[:, 0] - x[system]) * (R - r) / np.maximum(R, rho)
+    inside[:, 2] = 0.5 * pos[:, 2] * (R - r) / np.maximum(R, rho)
+    inside[:, 1] = 2 * r
+    states["no contact"] = State(0.0, inside, zeros, zeros, x, np.zeros(3), system, group)
+    # a low bed: the lid out of reach of every grain (lid-skip skips the test), floor touched
+    low = pos.copy()
+    low[:, 1] = np.minimum(pos[:, 1], np.min(scene.lid_height) - 2 * r)
+    states["lid out of reach"] = State(0.0, low, zeros, zeros, x, np.zeros(3), system, group)
+    return scene, states
+
+
+@pytest.mark.parametrize("variant", sorted(bench_shortcuts.WALL_VARIANTS))
+def test_wall_variants_give_the_model_s_contacts_in_its_order(variant):
+    """Each variant of the study is refdem.model.forces.wall_contacts without one filter:
+    the same contacts (particle, overlap, normal, kind), bit for bit, in the same order."""
+    import functools
+
+    import numpy as np
+
+    from refdem.model.forces import compute_forces, wall_contacts
+    from refdem.model.neighbors import VerletList
+    from refdem.model.state import ContactKind, side_wall_kind
+    fn = bench_shortcuts.WALL_VARIANTS[variant]
+    scene, states = _wall_scene_and_states()
+    for what, state in states.items():
+        ref, got = wall_contacts(state, scene), fn(state, scene)
+        assert got._fields == ref._fields
+        for name, a, b in zip(ref._fields, ref, got):
+            assert a.dtype == b.dtype and a.shape == b.shape, (what, name)
+            assert np.array_equal(a, b), (what, name)
+        flat = ref.kind == ContactKind.FLAT_WALL
+        y, H = state.pos[ref.particle, 1], scene.lid_height[state.group[ref.particle]]
+        lid, floor = np.count_nonzero(flat & (y > 0.5 * H)), np.count_nonzero(flat & (y < 0.5 * H))
+        if what == "side, floor and lid":
+            # every kind of wall contact is there to compare: each cavity's side wall, floor, lid
+            assert set(ref.kind[~flat]) == {int(side_wall_kind(g)) for g in range(3)}
+            assert lid > 5 and floor > 5
+        if what == "no contact":
+            assert len(ref.particle) == 0
+        if what == "lid out of reach":
+            assert lid == 0 and floor > 5
+            assert np.max(state.pos[:, 1]) < np.min(scene.lid_height) - scene.r
+        # through compute_forces' walls= argument: the same forces
+        pairs = VerletList.for_scene(scene, 0.2).update(state.relative_positions(), state.group)
+        fa = compute_forces(state, scene, pairs)
+        fb = functools.partial(compute_forces, walls=fn)(state, scene, pairs)
+        for name, a, b in zip(fa._fields, fa, fb):
+            assert np.array_equal(a, b), (what, name)

@@ -36,13 +36,22 @@ Shortcuts (refdem/model/forces.py, refdem/model/contact/laws.py):
   to 0.
 * ``lid``: the lid is evaluated only for grains within r of it
   (y > H - r). Without: the lid geometry for every grain, keeping overlap
-  > 0 (the same contacts). Also timed: the candidate ``lid-skip``, which
-  skips even that test when the highest grain is below min(H) - r (one
-  max instead of a gather, a compare and a flatnonzero); not in forces.py,
-  measured here to decide whether it is worth having. Error: trajectory
-  difference (0: the same contacts in the same order).
+  > 0 (the same contacts; :func:`walls_lid_all`). Also timed: the candidate
+  ``lid-skip`` (:func:`walls_lid_skip`), which skips even that test when the
+  highest grain is below min(H) - r (one max instead of a gather, a compare
+  and a flatnonzero); not in forces.py, measured here to decide whether it
+  is worth having. Error: trajectory difference (0: the same contacts in the
+  same order).
 * ``side``: the side wall's square root only for grains within r of it.
-  Without: for every grain.
+  Without: for every grain (:func:`walls_side_all`).
+
+The wall variants are functions of this module with the signature of
+refdem.model.forces.wall_contacts, composed of the model's own geometry
+(refdem.model.geometry.side_wall, floor, lid; refdem.model.state.side_wall_kind):
+only which grains they evaluate differs. Each run's force function is
+``functools.partial(compute_forces, walls=...)`` (the production runs' with
+refdem.model.forces.wall_contacts itself, so that every variant is called the
+same way), given to the stepper; nothing in the model is replaced.
 * ``reduced``: the reduced model (one cavity, force times N_U, Eq. 3)
   against the full model (every cavity), N_U times fewer grains. Speed:
   one reduced system against one full system of the same N_U packings.
@@ -67,6 +76,7 @@ R = 0.015 m, 10 steps per contact, a few hundred steps).
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import sys
 import time
@@ -74,8 +84,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from refdem.model import forces as forces_module
+from refdem.model import geometry
 from refdem.model._validate import check_int, check_range
+from refdem.model.forces import WallContacts, compute_forces, take, wall_contacts
+from refdem.model.integrate import Observer
+from refdem.model.state import ContactKind, side_wall_kind
 from refdem.studies.speed import (Stepper, case_config, log_stderr, machine_info, machine_text, merge_settings,
                     source_info, source_text, study_main, time_interleaved)
 
@@ -113,22 +126,21 @@ def with_friction(cfg, mu):
 
 @dataclass(kw_only=True)
 class Runner(Stepper):
-    """A refdem.studies.speed.Stepper with per-system statistics and an optional wall geometry.
+    """A refdem.studies.speed.Stepper with per-system statistics.
 
-    ``walls``: a replacement for refdem.model.forces._wall_contacts while it steps, or
-    None; ``force_factor``: the statistics use primary_force x this (N_U: the
-    reduced model's force on the primary, Eq. 3); ``sums``: the statistics'
-    running sums (:meth:`stats`).
+    ``force_factor``: the statistics use primary_force x this (N_U: the reduced
+    model's force on the primary, Eq. 3); ``sums``: the statistics' running sums
+    (:meth:`stats`). The wall evaluation is part of the stepping's force function
+    (:func:`make_runner`).
     """
 
-    walls: object = None
     force_factor: float = 1.0
     sums: dict = field(default_factory=dict)
 
     def advance(self, n_steps, stats=False):
         """n_steps steps, as refdem.studies.speed.Stepper.advance (returns wall s, CPU s, contacts,
-        rebuilds), with ``walls`` in place. With ``stats``, accumulates per system sum F^2
-        (N^2) and sum -F v (W) of the force F = primary_force x force_factor, and of the
+        rebuilds). With ``stats``, an observer accumulates per system sum F^2 (N^2) and
+        sum -F v (W) of the force F = primary_force x force_factor, and of the
         system-mean force (the full model's when force_factor = N_U = systems). Raises
         RuntimeError if the state is no longer finite."""
         if stats:
@@ -136,20 +148,13 @@ class Runner(Stepper):
             for key in ("F2", "P", "Fm", "Fm2", "Pm"):
                 self.sums.setdefault(key, np.zeros(S if key in ("F2", "P") else 1))
             self.sums.setdefault("n", 0)
-        patched = self.walls is not None
-        if patched:
-            production = forces_module._wall_contacts
-            forces_module._wall_contacts = self.walls
-        try:
-            out = super().advance(n_steps, self._accumulate if stats else None)
-        finally:
-            if patched:
-                forces_module._wall_contacts = production
+        out = super().advance(n_steps, (Observer(1, self._accumulate),) if stats else ())
         self.check_finite()
         return out
 
-    def _accumulate(self, state, forces):
+    def _accumulate(self, stepping):
         s = self.sums
+        state, forces = stepping.state, stepping.forces
         F = forces.primary_force * self.force_factor
         s["F2"] += F * F
         s["P"] -= F * state.v
@@ -177,9 +182,13 @@ def packings(cfg, dt, count, log):
     return [settled_packing(cfg, cavity_index=k, dt=dt, progress=report) for k in range(count)]
 
 
-def make_runner(label, configs, pos_list, walls=None, state=None, scene=None, compute=None):
+def make_runner(label, configs, pos_list, walls=wall_contacts, state=None, scene=None):
     """A Runner of ``configs`` (one config per system) starting from packings ``pos_list``
-    (one per system), or from a given ``state`` (and ``scene``, default from the configs)."""
+    (one per system), or from a given ``state`` (and ``scene``, default from the configs).
+
+    ``walls``: the wall evaluation (default the model's refdem.model.forces.wall_contacts,
+    or a variant of this module); the runner steps with
+    ``functools.partial(compute_forces, walls=walls)``."""
     from refdem.model.state import State, scene_from_configs
     dt = configs[0].time_step()
     scene = scene_from_configs(configs, dt) if scene is None else scene
@@ -193,7 +202,8 @@ def make_runner(label, configs, pos_list, walls=None, state=None, scene=None, co
         pos[:, 0] += u0[system]            # the cavities start on their trajectory
         state = State(0.0, pos, np.zeros_like(pos), np.zeros_like(pos), u0.copy(), du0.copy(),
                       system, group)
-    return Runner.start(label, configs[0], state, scene, compute=compute, walls=walls)
+    return Runner.start(label, configs[0], state, scene,
+                        compute=functools.partial(compute_forces, walls=walls))
 
 
 def as_full(state):
@@ -212,18 +222,89 @@ def system_state(state, k):
 
 
 # ---------------------------------------------------------------------------
-# Wall variants: refdem.model.forces._wall_contacts with its lid / side-wall modes
+# Wall variants: refdem.model.forces.wall_contacts without its filters
 # ---------------------------------------------------------------------------
 
-#: The production function, kept before any runner patches the module attribute.
-_WALL_CONTACTS = forces_module._wall_contacts
+def _side(state, scene, every):
+    """Side-wall contacts (Eq. 8, refdem.model.geometry.side_wall): of the grains within r
+    of it (the model's filter) or, with ``every``, of every grain; those with overlap > 0."""
+    pos, r, g = state.pos, scene.r, state.group
+    axis_x = take(state.x, state.system)
+    R = take(scene.cavity_radius, g)
+    if every:
+        near = np.arange(len(pos))
+    else:
+        dx = pos[:, 0] - axis_x
+        dz = pos[:, 2]
+        near = np.flatnonzero(dx * dx + dz * dz > (R - r) ** 2)
+    if not len(near):
+        return None
+    ov, nrm = geometry.side_wall(take(pos, near), take(axis_x, near), 0.0, take(R, near), r)
+    hit = ov > 0.0
+    idx = near[hit]
+    return idx, ov[hit], nrm[hit], side_wall_kind(take(g, idx))
 
 
-def walls_variant(**modes):
-    """The wall geometry with the lid / side-wall modes of refdem.model.forces._wall_contacts."""
-    def walls(state, scene):
-        return _WALL_CONTACTS(state, scene, **modes)
-    return walls
+def _floor(state, scene):
+    """Floor contacts (Eq. 7, refdem.model.geometry.floor) of the grains with y < r."""
+    idx = np.flatnonzero(state.pos[:, 1] < scene.r)
+    if not len(idx):
+        return None
+    ov, nrm = geometry.floor(take(state.pos, idx), scene.r)
+    return idx, ov, nrm, np.full(len(idx), ContactKind.FLAT_WALL, np.int64)
+
+
+def _lid_near(state, scene):
+    """Lid contacts (Eq. 7, refdem.model.geometry.lid) of the grains with y > H - r (the model's filter)."""
+    H = take(scene.lid_height, state.group)
+    idx = np.flatnonzero(state.pos[:, 1] > H - scene.r)
+    if not len(idx):
+        return None
+    ov, nrm = geometry.lid(take(state.pos, idx), take(H, idx), scene.r)
+    return idx, ov, nrm, np.full(len(idx), ContactKind.FLAT_WALL, np.int64)
+
+
+def _lid_every(state, scene):
+    """Lid contacts with the lid evaluated for every grain, those with overlap > 0 kept."""
+    ov, nrm = geometry.lid(state.pos, take(scene.lid_height, state.group), scene.r)
+    idx = np.flatnonzero(ov > 0.0)
+    if not len(idx):
+        return None
+    return idx, ov[idx], nrm[idx], np.full(len(idx), ContactKind.FLAT_WALL, np.int64)
+
+
+def _contacts(*parts) -> WallContacts:
+    """The parts (side wall, floor, lid; None when empty) as one WallContacts, in that order."""
+    parts = [p for p in parts if p is not None]
+    if not parts:
+        return WallContacts(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)),
+                            np.zeros(0, np.int64))
+    return WallContacts(*(np.concatenate([np.asarray(p[k]) for p in parts]) for k in range(4)))
+
+
+def walls_side_all(state, scene) -> WallContacts:
+    """refdem.model.forces.wall_contacts with the side wall evaluated for every grain
+    (without its "within r of the side wall" filter): the same contacts, in the same order."""
+    return _contacts(_side(state, scene, every=True), _floor(state, scene), _lid_near(state, scene))
+
+
+def walls_lid_all(state, scene) -> WallContacts:
+    """refdem.model.forces.wall_contacts with the lid evaluated for every grain (without its
+    "y > H - r" filter), overlap > 0 kept: the same contacts, in the same order."""
+    return _contacts(_side(state, scene, every=False), _floor(state, scene), _lid_every(state, scene))
+
+
+def walls_lid_skip(state, scene) -> WallContacts:
+    """refdem.model.forces.wall_contacts that skips even the lid's per-grain test when the
+    highest grain is below min(H) - r (then no grain can reach any lid): the same contacts,
+    in the same order. The candidate shortcut, not in the model."""
+    reach = float(np.max(state.pos[:, 1], initial=-np.inf)) > float(np.min(scene.lid_height)) - scene.r
+    return _contacts(_side(state, scene, every=False), _floor(state, scene),
+                     _lid_near(state, scene) if reach else None)
+
+
+#: The variants by the name of the run that uses them.
+WALL_VARIANTS = {"side-all": walls_side_all, "lid-all": walls_lid_all, "lid-skip": walls_lid_skip}
 
 
 # ---------------------------------------------------------------------------
@@ -325,11 +406,11 @@ def study(settings: dict, log=None) -> dict:
     runs = {
         "production": make_runner("production (exact, mu = 0.52)", [exact] * N_U, None, state=shaken),
         "lid-all": make_runner("lid for every grain", [exact] * N_U, None, state=shaken,
-                               walls=walls_variant(lid="all")),
+                               walls=walls_lid_all),
         "lid-skip": make_runner("lid test skipped when unreachable", [exact] * N_U, None,
-                                state=shaken, walls=walls_variant(lid="skip")),
+                                state=shaken, walls=walls_lid_skip),
         "side-all": make_runner("side wall for every grain", [exact] * N_U, None, state=shaken,
-                                walls=walls_variant(side="all")),
+                                walls=walls_side_all),
         "flat": make_runner("flat side wall", [flat] * N_U, None, state=shaken),
         "mu0": make_runner("mu = 0 (friction skipped)", [mu0_cfg] * N_U, None, state=spinless),
         "mu-tiny": make_runner(f"mu = {TINY_MU:g} (friction path run)", [tiny_cfg] * N_U, None,
