@@ -44,14 +44,6 @@ Shortcuts (refdem/model/forces.py, refdem/model/contact/laws.py):
   same order).
 * ``side``: the side wall's square root only for grains within r of it.
   Without: for every grain (:func:`walls_side_all`).
-
-The wall variants are functions of this module with the signature of
-refdem.model.forces.wall_contacts, composed of the model's own geometry
-(refdem.model.geometry.side_wall, floor, lid; refdem.model.state.side_wall_kind):
-only which grains they evaluate differs. Each run's force function is
-``functools.partial(compute_forces, walls=...)`` (the production runs' with
-refdem.model.forces.wall_contacts itself, so that every variant is called the
-same way), given to the stepper; nothing in the model is replaced.
 * ``reduced``: the reduced model (one cavity, force times N_U, Eq. 3)
   against the full model (every cavity), N_U times fewer grains. Speed:
   one reduced system against one full system of the same N_U packings.
@@ -68,6 +60,14 @@ same way), given to the stepper; nothing in the model is replaced.
   the stiffest contact) and the setup time of zeta(R). Error: the paired
   difference flat - exact of P and F_rms over the same packings, against
   the seed-to-seed spread.
+
+The wall variants are functions of this module with the signature of
+refdem.model.forces.wall_contacts, composed of the model's own geometry
+(refdem.model.geometry.side_wall, floor, lid; refdem.model.state.side_wall_kind):
+only which grains they evaluate differs. Each run's force function is
+``functools.partial(compute_forces, walls=...)`` (the production runs' with
+refdem.model.forces.wall_contacts itself, so that every variant is called the
+same way), given to the stepper; nothing in the model is replaced.
 
 ``--quick``: a tiny variant for the tests (2 cavities of 32 grains,
 R = 0.015 m, 10 steps per contact, a few hundred steps).
