@@ -57,6 +57,7 @@ stiffness) and precision_dt.png (error against steps per contact).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -158,7 +159,7 @@ def impact_restitution(config, phases: int) -> dict:
     """
     from refdem.model.contact.damping import restitution_from_alpha
     from refdem.model.impact import IncompleteImpactError, impact_summary
-    from refdem.model.integrate import INTEGRATORS
+    from refdem.model.integrate import Observer, Stepping, advance
     from refdem.model.neighbors import VerletList
     from refdem.model.state import State, scene_from_configs
     phases = check_int("phases", phases, lo=1)
@@ -175,7 +176,6 @@ def impact_restitution(config, phases: int) -> dict:
     vel[:, 1] = -v_in
     idx = np.arange(n, dtype=np.int64)
     state = State(0.0, pos, vel, np.zeros((n, 3)), np.zeros(n), np.zeros(n), idx, idx)
-    integ = INTEGRATORS[cfg.numerics.integrator]
     nl = VerletList(2 * r, 0.2 * r, 4 * cfg.cavities.radius + 10 * r)
     t_c = contact_time_of(config)
     extra = int(math.ceil(t_c / dt)) + 5
@@ -184,22 +184,29 @@ def impact_restitution(config, phases: int) -> dict:
                                          no_attraction=cfg.contacts.no_attraction))
     # the series refdem.model.impact.impact_summary reads: overlap with the floor and its rate
     overlaps, rates = [r - state.pos[:, 1]], [-state.vel[:, 1]]
+    # after every step: record the series, stop at a NaN or one contact time after separation
+    watch = {"separated_at": None, "nan": False}
+
+    def observe(stepping):
+        s = stepping.state
+        overlaps.append(r - s.pos[:, 1])
+        rates.append(-s.vel[:, 1])
+        step = stepping.steps - 1
+        if not np.all(np.isfinite(s.pos)):
+            watch["nan"] = True
+            return True
+        if watch["separated_at"] is None and np.all((s.pos[:, 1] > r) & (s.vel[:, 1] > 0)):
+            watch["separated_at"] = step
+        return watch["separated_at"] is not None and step >= watch["separated_at"] + extra
+
     with np.errstate(all="ignore"):
-        forces = integ.init(state, scene, nl)
-        separated_at = None
-        for step in range(limit + extra):
-            state, forces = integ.step(state, forces, scene, nl)
-            overlaps.append(r - state.pos[:, 1])
-            rates.append(-state.vel[:, 1])
-            if not np.all(np.isfinite(state.pos)):
-                return {"status": "unstable", "message": f"NaN at step {step + 1}", "exact": exact}
-            if separated_at is None and np.all((state.pos[:, 1] > r) & (state.vel[:, 1] > 0)):
-                separated_at = step
-            if separated_at is not None and step >= separated_at + extra:
-                break
-        else:
-            return {"status": "unstable", "exact": exact,
-                    "message": f"no rebound within {limit} steps ({limit * dt / t_c:.0f} t_c)"}
+        stepping = Stepping.start(state, scene, nl, cfg.numerics.integrator)
+        stopped = advance(stepping, limit + extra, [Observer(1, observe)])
+    if watch["nan"]:
+        return {"status": "unstable", "message": f"NaN at step {stepping.steps}", "exact": exact}
+    if not stopped:
+        return {"status": "unstable", "exact": exact,
+                "message": f"no rebound within {limit} steps ({limit * dt / t_c:.0f} t_c)"}
     try:
         # the rebound speed is read at the last step, one contact time after separation
         e = impact_summary(np.array(overlaps), np.array(rates), dt=dt, impact_speed=v_in,
@@ -313,20 +320,24 @@ def timing_cell(s: dict, scale: float, shaken) -> dict:
     the force evaluations one step makes (counted, untimed)."""
     from refdem.studies.speed import Stepper, step_times, time_interleaved
     from refdem.model.forces import compute_forces
+    from refdem.model.integrate import INTEGRATORS, Stepping, advance
     from refdem.model.state import scene_from_configs
     runs, evaluations = {}, {}
     for name in INTEGRATOR_NAMES:
         cfg = damper_config(s, scale, name, TIMING_STEPS_PER_CONTACT)
         run = Stepper.start(name, cfg, shaken, scene_from_configs([cfg], cfg.time_step()))
         run.advance(TIMING_WARMUP)
-        # one more step, untimed, counting the force evaluations it makes
+        # one more step, untimed, through a force function that counts its calls; the
+        # run's state, forces and Verlet list go on from it
         calls = []
 
         def counted(*a, _calls=calls, **kw):
             _calls.append(1)
             return compute_forces(*a, **kw)
-        run.state, run.forces = run.step(run.state, run.forces, run.scene, run.neighbors,
-                                         compute=counted)
+        counting = Stepping(run.state, run.forces, run.scene, run.neighbors,
+                            functools.partial(INTEGRATORS[name].step, compute=counted))
+        advance(counting, 1)
+        run.state, run.forces = counting.state, counting.forces
         runs[name], evaluations[name] = run, len(calls)
     time_interleaved(runs.values(), TIMING_BLOCKS, TIMING_STEPS)
     vv = np.array(runs["velocity_verlet"].block_wall) / TIMING_STEPS
