@@ -271,3 +271,35 @@ def test_linear_response_of_the_paper_primary():
     assert linear_response(stiff)["amplitude"] == pytest.approx(cfg.excitation.amplitude, rel=1e-4)
     with pytest.raises(ValueError, match="added_mass"):
         linear_response(cfg, -1.0)
+
+
+def test_bad_value_is_explained_by_the_option_that_set_it(tmp_path, capsys):
+    never = str(tmp_path / "never")
+    # two fields of the same name (ContactParams.alpha): only the refused one is named
+    assert main(["run", "--set", "contacts.particle_particle.alpha=0.1",
+                 "--set", "contacts.particle_wall.alpha=-1", "--out", never]) == 2
+    err = capsys.readouterr().err
+    assert "ContactParams.alpha = -1.0 is out of range: must be >= 0" in err
+    assert err.strip().endswith("[from --set contacts.particle_wall.alpha=-1]")
+    # a check across fields names every option it depends on
+    assert main(["run", "--per-cavity", "5000", "--radius", "0.02", "--seed", "3",
+                 "--out", never]) == 2
+    err = capsys.readouterr().err
+    assert "[from --per-cavity 5000, --radius 0.02]" in err
+    assert main(["run", "--quick", "--set", "numerics.transient=0.5", "--out", never]) == 2
+    assert "Numerics.transient = 0.5" in capsys.readouterr().err
+
+
+def test_explain_reads_the_error_attributes_not_its_message():
+    from refdem.cli.config_args import explain
+    from refdem.model._validate import ParameterError
+    base = saeki2005()
+    overrides = {"excitation.frequency": (-1.0, "--frequency -1.0"),
+                 "numerics.seed": (3, "--seed 3")}
+    exc = ParameterError("any wording at all", field="Excitation.frequency", value=-1.0,
+                         allowed="> 0 (Hz)")
+    assert explain(exc, overrides, base) == "any wording at all [from --frequency -1.0]"
+    exc = ParameterError("Numerics: something", field="Numerics", value=None)
+    assert explain(exc, overrides, base) == "Numerics: something [from --seed 3]"
+    assert explain(ValueError("Excitation.frequency = -1.0"), overrides, base) == \
+        "Excitation.frequency = -1.0"

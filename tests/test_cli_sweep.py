@@ -72,3 +72,13 @@ def test_figure_list_and_fig2(tmp_path, capsys):
 def test_figure_quick_runs(name, tmp_path):
     assert main(["figure", name, "--quick", "--out", str(tmp_path), "--no-progress"]) == 0
     assert (tmp_path / f"{name}-quick" / f"{name}.png").exists()
+
+
+def test_sweep_bad_point_names_the_option(tmp_path, capsys):
+    assert main(["sweep", *TINY, "--frequencies", "8", "-1", "--out", str(tmp_path / "b")]) == 2
+    assert "[from --frequencies 8 -1]" in capsys.readouterr().err
+    assert main(["sweep", *TINY, "--frequencies", "8", "--vary", "cavities.radius=0.03,0.001",
+                 "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert "Cavities.radius = 0.001" in err and "[from --vary cavities.radius=0.03,0.001]" in err
+    assert not (tmp_path / "b").exists() and not (tmp_path / "c").exists()

@@ -1,4 +1,9 @@
-"""``refdem conformance``: run the golden cases against a backend, or regenerate them."""
+"""``refdem conformance``: run the golden cases against a backend, or regenerate them.
+
+The command line of the conformance kit; the kit itself (the golden cases,
+:func:`refdem.backends.conformance.kit.check`, the report) is
+refdem.backends.conformance.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +14,9 @@ from dataclasses import asdict
 
 from refdem.backends.protocol import REFERENCE, backend_name, load_backend
 from refdem.backends.conformance.kit import PRECISIONS, check, load_golden, passed, regenerate, report
+
+
+HELP = "check a backend against the golden cases of the reference (refdem conformance --help)"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -38,6 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """``refdem conformance ARGS``; returns the exit status (argparse's --help and usage
+    errors raise SystemExit)."""
     args = build_parser().parse_args(argv)
     try:
         if args.regenerate:
