@@ -53,9 +53,10 @@ Steady window: it starts where the rms of x over each excitation period has
 settled to within 5 % of the mean of the periods after it (the envelope rule
 of refdem.run.analysis.envelope_steady_start; the first two periods are
 always dropped). If the run never settles by that rule, the first half of the
-run is dropped instead and the report says so (run longer). --set
-numerics.transient=T fixes the window to t >= T. In the prescribed model
-(x = u imposed) the window is the second half of the run.
+run is dropped instead (the window starts at the first whole period after
+half the run) and the report says so: run longer. --set numerics.transient=T
+fixes the window to t >= T. The prescribed model (x = u imposed) always drops
+the first half.
 
 Files written into --out DIR:
   run.npz          the whole result (time histories x, u, grain force, the
@@ -169,7 +170,7 @@ def _window_rule(config) -> str:
     if config.numerics.transient is not None:
         return f"t >= {config.numerics.transient:.4g} s (numerics.transient)"
     if config.numerics.model == "prescribed":
-        return f"t >= {steady_state_start(config):.4g} s (the second half: x = u is imposed)"
+        return f"t >= {steady_state_start(config):.4g} s (prescribed model: x = u is imposed)"
     return (f"by the envelope rule (refdem.run.analysis.envelope_steady_start; if the run never "
             f"settles by it, t >= {steady_state_start(config):.4g} s)")
 
@@ -192,7 +193,7 @@ def format_result(result) -> str:
     elif cfg.numerics.transient is not None:
         how = "numerics.transient"
     else:
-        how = "the second half of the run: x = u is imposed"
+        how = "prescribed model: x = u is imposed, from half the run"
     lines = [
         f"steady-state response (window t >= {result.steady_start:.4g} s to {t_end:.4g} s, "
         f"{n_periods:.3g} periods; {how}):",
