@@ -187,18 +187,21 @@ def test_a_bed_that_does_not_fit_is_settled_once_per_store(tmp_path, monkeypatch
 
 
 def test_a_bed_that_does_not_come_to_rest_is_left_out_with_its_reason(tmp_path, monkeypatch):
-    """packing's SimulationError 'did not settle' is a verdict like 'does not fit' (reported,
+    """packing's BedNotPrepared 'did not settle' is a verdict like 'does not fit' (reported,
     kept in the store); any other error of packing still stops the figure."""
     from refdem.run import packing
-    from refdem.model.errors import SimulationError
+    from refdem.model.errors import BedNotPrepared
     from refdem.model.presets import saeki2005
     cfg = saeki2005(per_cavity=2, radius=0.01, height=0.007)
 
     def restless(*a, **kw):
-        raise SimulationError("the bed did not settle within 2.0 s (max speed 0.0048 m/s > 0.002 m/s)")
+        raise BedNotPrepared(BedNotPrepared.DID_NOT_SETTLE, "the bed did not settle within 2.0 s "
+                             "(max speed 0.0048 m/s > 0.002 m/s)")
     monkeypatch.setattr(packing, "settled_packing", restless)
     assert "did not settle" in figures._does_not_fit(cfg, False, store=tmp_path)
     assert len(list(tmp_path.glob("unfit-*.txt"))) == 1
+
+    from refdem.model.errors import SimulationError
 
     def broken(*a, **kw):
         raise SimulationError("settling produced NaN at t = 0.01 s")

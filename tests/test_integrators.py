@@ -107,7 +107,7 @@ def exact_start(state, scene, forces):
     """Gear history with the exact 3rd and 4th derivatives of x at the start (x = v = 0, u = a)."""
     h = gear_history_start(state, scene, forces)
     M, c, k = scene.primary_mass, scene.primary_damping, scene.primary_stiffness
-    a, w = scene.amplitude, scene.omega
+    a, w = scene.amplitude, scene.drive_angular_frequency
     acc = k * a / M                                   # x'' = (k u - c(0 - 0))/M at t = 0
     jerk = -c * (acc + a * w * w) / M                 # d/dt: -c (x'' - u'') - k (x' - u') with u' = 0
     snap = (-c * jerk - k * (acc + a * w * w)) / M    # u''' = 0, u'' = -a w^2

@@ -30,7 +30,7 @@ import numpy as np
 
 from refdem.run.analysis import sdof_rms
 from refdem.model.contact import cylinder_stiffness_factor, zeta, zeta_flat
-from refdem.model.errors import SimulationError
+from refdem.model.errors import BedNotPrepared, SimulationError
 from refdem.model.presets import TABLE1_K_PARTICLE_WALL, saeki2005
 from refdem.run.sweep import point_id, sweep, sweep_points, write_table
 
@@ -292,10 +292,10 @@ def _does_not_fit(cfg, progress, store=None):
 
     Settles the first cavity's bed (refdem.run.packing.settled_packing, cached,
     so the run that follows reuses it) at the run's time step. Two verdicts
-    leave a radius out of a figure: the settled grains do not fit under the
-    lid (a ValueError of packing), or the bed does not come to rest within
-    packing's SETTLE_MAX_TIME (a SimulationError of packing: grains still
-    rolling over the surface of a tall bed). Packing caches only beds that
+    leave a radius out of a figure, packing's BedNotPrepared with its reason:
+    the settled grains do not fit under the lid, or the bed does not come to
+    rest within packing's SETTLE_MAX_TIME (grains still rolling over the
+    surface of a tall bed). Packing caches only beds that
     settle and fit; with ``store`` (a directory, the figures' store of
     points) a verdict is kept there as unfit-<point id>.txt, named by the
     hash of the configuration and of the simulator's code like the points,
@@ -308,9 +308,7 @@ def _does_not_fit(cfg, progress, store=None):
     report = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else None
     try:
         settled_packing(cfg, cavity_index=0, dt=cfg.time_step(), progress=report)
-    except (ValueError, SimulationError) as exc:
-        if not any(why in str(exc) for why in ("do not fit under the lid", "did not settle")):
-            raise
+    except BedNotPrepared as exc:
         if verdict is not None:
             verdict.parent.mkdir(parents=True, exist_ok=True)
             tmp = verdict.with_suffix(".tmp")

@@ -63,6 +63,20 @@ def total_energy(state, scene, forces):
     return primary_energy(state, scene) + scene.multiplier * grain_energy(state, scene, forces)
 
 
+def residual_scale(ledger, floor=None):
+    """The energy exchanged, the scale of the ledger's residual (S,), J.
+
+    The largest of |W_in|, D and |E - E0| of each system, and of ``floor``
+    (J, (S,) or scalar; default 1e-300, so that the ratio is defined); the
+    run's guard (refdem.run.observers.check_state) passes a floor so that
+    the tiny exchanges of a bed at rest do not count as a broken balance.
+    """
+    floor = np.full_like(ledger.energy, 1e-300) if floor is None else floor
+    return np.maximum.reduce([np.abs(ledger.totals["support_work"]), ledger.dissipated,
+                              np.abs(ledger.energy - ledger.energy0),
+                              np.broadcast_to(floor, ledger.energy.shape)])
+
+
 @dataclass
 class EnergyLedger:
     """Running energy balance of each system (arrays of shape (S,), J).
@@ -111,9 +125,8 @@ class EnergyLedger:
 
     @property
     def relative_residual(self) -> np.ndarray:
-        scale = np.maximum.reduce([np.abs(self.totals["support_work"]), self.dissipated,
-                                   np.abs(self.energy - self.energy0), np.full_like(self.energy, 1e-300)])
-        return self.residual / scale
+        """residual / :func:`residual_scale` (with no floor)."""
+        return self.residual / residual_scale(self)
 
     def summary(self) -> dict:
         """Plain dict of the ledger per system (lists), for printing and saving."""

@@ -10,3 +10,20 @@ class SimulationError(RuntimeError):
     """
 
     partial = None
+
+
+class BedNotPrepared(ValueError):
+    """The grains of a cavity cannot be prepared for a run (refdem.run.packing).
+
+    ``reason`` is :attr:`DOES_NOT_FIT` (the settled bed reaches above the
+    lid) or :attr:`DID_NOT_SETTLE` (the grains did not come to rest within
+    the settling time limit); the message says by how much. A ValueError:
+    the configuration, not the integration, is what cannot be run.
+    """
+
+    DOES_NOT_FIT = "does not fit"
+    DID_NOT_SETTLE = "did not settle"
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason

@@ -102,7 +102,8 @@ class Scene:
     Coulomb slip speed. no_attraction, slip_speed (m/s or None) as in
     ContactModel.
     Primary systems (S,): primary_mass, primary_damping, primary_stiffness;
-    amplitude (m), omega (rad/s), sin_phase (bool) of the support motion
+    amplitude (m), drive_angular_frequency (the paper's omega of Eq. 2, rad/s;
+    the grains' spin is State.omega), sin_phase (bool) of the support motion
     (or of the cavity itself when ``prescribed``); multiplier: factor on
     the grains' force on the primary (N_U in the reduced model, Eq. 3;
     1 in the full model, Eq. 2), also applied to the grains' energies in
@@ -132,7 +133,7 @@ class Scene:
     primary_damping: np.ndarray
     primary_stiffness: np.ndarray
     amplitude: np.ndarray
-    omega: np.ndarray
+    drive_angular_frequency: np.ndarray
     sin_phase: np.ndarray
     multiplier: np.ndarray
     prescribed: bool
@@ -196,17 +197,17 @@ class Scene:
         last = self.__dict__.get("_support_last")
         if last is not None and last[0] == t:
             return last[1], last[2]
-        phase = self.omega * t
+        phase = self.drive_angular_frequency * t
         cos, sin = np.cos(phase), np.sin(phase)
         u = self.amplitude * np.where(self.sin_phase, sin, cos)
-        du = self.amplitude * self.omega * np.where(self.sin_phase, cos, -sin)
+        du = self.amplitude * self.drive_angular_frequency * np.where(self.sin_phase, cos, -sin)
         object.__setattr__(self, "_support_last", (t, u, du))
         return u, du
 
     def support_acceleration(self, t):
         """d^2u/dt^2 = -w^2 u (S,)."""
         u, _ = self.support(t)
-        return -self.omega ** 2 * u
+        return -self.drive_angular_frequency ** 2 * u
 
 
 #: What the configurations of one batch (one set of arrays) must share, as
@@ -278,7 +279,7 @@ def scene_from_configs(configs, dt: float) -> Scene:
         primary_damping=arr(lambda c: c.primary.damping),
         primary_stiffness=arr(lambda c: c.primary.stiffness),
         amplitude=arr(lambda c: c.excitation.amplitude),
-        omega=arr(lambda c: c.excitation.angular_frequency),
+        drive_angular_frequency=arr(lambda c: c.excitation.angular_frequency),
         sin_phase=np.array([c.excitation.phase == "sin" for c in configs]),
         multiplier=arr(lambda c: c.cavities.count if model == "reduced" else 1),
         prescribed=(model == "prescribed"),

@@ -21,6 +21,7 @@ system alone (or with the grains as a rigid added mass).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -102,6 +103,84 @@ def steady_rms(t, x, period, start, n_blocks=5):
     block_rms = np.array([np.sqrt(blk.mean()) for blk in blocks])
     stderr = float(block_rms.std(ddof=1) / np.sqrt(b)) if b > 1 else float("nan")
     return SteadyRms(total, stderr, float(start), b)
+
+
+def default_steady_start(config) -> float:
+    """Start (s) of the steady window when the envelope rule does not apply.
+
+    numerics.transient if given; otherwise the first half of the run,
+    rounded up to a whole number of excitation periods, or just the first
+    half if that would leave less than one period to average over. Used
+    when the envelope rule (:func:`envelope_steady_start`) finds no steady
+    state, and in the prescribed model, where x is imposed.
+    """
+    if config.numerics.transient is not None:
+        if config.numerics.transient >= config.numerics.duration:
+            raise ValueError(f"Numerics.transient = {config.numerics.transient!r} is out of range: "
+                             f"must be < duration = {config.numerics.duration!r} (s)")
+        return config.numerics.transient
+    period = 1.0 / config.excitation.frequency
+    half = 0.5 * config.numerics.duration
+    start = math.ceil(half / period) * period
+    return start if config.numerics.duration - start >= period else half
+
+
+class SteadyState(NamedTuple):
+    """The analysis of a finished run (:func:`steady_state`); lengths in m, power in W.
+
+    start (s): the start of the steady window; settled: True when the
+    envelope rule found it, False when it did not (the window is then
+    :func:`default_steady_start`), None when numerics.transient fixes the
+    window or the model is prescribed; rms_x, rms_x_stderr, rms_relative,
+    rms_relative_stderr: rms of x and of x - u over whole periods of the
+    window and their block standard errors over n_blocks blocks; mean_power:
+    the mean power dissipated by the grains over the same whole periods.
+    """
+
+    start: float
+    settled: bool | None
+    rms_x: float
+    rms_x_stderr: float
+    rms_relative: float
+    rms_relative_stderr: float
+    n_blocks: int
+    mean_power: float
+
+
+def steady_state(config, t, x, u, dissipated, dt, record_every=1, n_blocks=5) -> SteadyState:
+    """Steady window, rms with block errors and mean power of one system's finished run.
+
+    The one analysis of a run (simulate and the sweep's table use it).
+    config: the run's DamperConfig; t (T,) record times (s); x, u (T,) the
+    primary and support displacement (m); dissipated (T,) the energy the
+    grains have dissipated since the start (J); dt: the time step (s),
+    record_every: steps between records. The window starts at the envelope rule's start
+    (:func:`envelope_steady_start`) unless numerics.transient fixes it or
+    the model is prescribed; if the rule finds none, at
+    :func:`default_steady_start`.
+    """
+    period = 1.0 / config.excitation.frequency
+    start, settled = default_steady_start(config), None
+    if config.numerics.transient is None and config.numerics.model != "prescribed":
+        env = envelope_steady_start(t, x, period)
+        settled = bool(np.isfinite(env))
+        if settled:
+            start = env
+    nan = float("nan")
+    if np.count_nonzero(t >= start - 0.5 * dt) <= 1:
+        return SteadyState(start, settled, nan, nan, nan, nan, 0, nan)
+    sx = steady_rms(t, x, period, start, n_blocks)
+    sr = steady_rms(t, x - u, period, start, n_blocks)
+    # mean power over the same whole periods as the rms (or the whole window)
+    mean_power = nan
+    n_per = math.floor((t[-1] + record_every * dt - start) / period + 1e-9)
+    end = start + n_per * period if n_per >= 1 else t[-1]
+    i0 = int(np.argmin(np.abs(t - start)))
+    i1 = int(np.argmin(np.abs(t - end)))
+    if i1 > i0:
+        mean_power = float((dissipated[i1] - dissipated[i0]) / (t[i1] - t[i0]))
+    return SteadyState(start, settled, sx.rms, sx.stderr, sr.rms, sr.stderr, sx.n_blocks,
+                       mean_power)
 
 
 def sdof_transfer(mass, damping, stiffness, frequency):

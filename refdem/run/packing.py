@@ -12,10 +12,12 @@
    SETTLE_DAMPING_RATE (a numerical device of the
    preparation only: the model has no rolling resistance, so a grain rolling
    on the floor would never stop), until the fastest grain is slower than
-   SETTLE_SPEED and at least SETTLE_MIN_TIME has passed (SETTLE_MAX_TIME is
-   an error). Velocities are then set to zero.
+   SETTLE_SPEED and at least SETTLE_MIN_TIME has passed (past SETTLE_MAX_TIME
+   the bed is not prepared: BedNotPrepared, reason "did not settle").
+   Velocities are then set to zero. The settling runs in the run's own Scene
+   (:func:`settling_scene`), through the one step loop.
 3. The settled bed must lie below the lid: a grain whose top is above H is
-   an error (the grains do not fit under the lid).
+   BedNotPrepared, reason "does not fit" (the grains do not fit under the lid).
 
 Everything is deterministic for a given configuration, seed and cavity
 index. Settled packings are cached as .npz files keyed by a hash of
@@ -27,6 +29,7 @@ $REFDEM_CACHE or ~/.cache/refdem; pass ``cache=False`` to skip.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -34,7 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-from refdem.model.errors import SimulationError
+from refdem.model.errors import BedNotPrepared, SimulationError
+from refdem.model.integrate import Observer, Stepping, advance
 from refdem.model.neighbors import VerletList
 from refdem.model.state import State, scene_from_configs
 
@@ -44,7 +48,7 @@ SETTLE_SPEED = 2e-3      # m/s
 SETTLE_DAMPING_RATE = 40.0  # 1/s: velocities decay as exp(-rate t) besides the contact laws
 SETTLE_DT_FACTOR = 2.0      # settling uses twice the run's time step (25 steps per contact by default)
 SETTLE_MIN_TIME = 0.05   # s
-SETTLE_MAX_TIME = 2.0    # s
+SETTLE_MAX_TIME = 5.0    # s (the 320-grain bed at R = 0.029 m needs 2.25 s)
 SETTLE_CHECK_EVERY = 0.005  # s
 PACKING_VERSION = 1
 
@@ -135,16 +139,78 @@ def cache_dir() -> Path:
     return Path(os.environ.get("REFDEM_CACHE", Path.home() / ".cache" / "refdem"))
 
 
-def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None):
+def settling_scene(scene, group, top, dt):
+    """The scene in which the grains of cavity ``group`` of ``scene`` settle.
+
+    The same contact constants, one cavity (the group's radius, side-wall
+    stiffness and damping) with its lid raised to ``top`` (m), at rest
+    (prescribed model, amplitude 0, multiplier 1), time step ``dt`` (s).
+    Derived from the run's own Scene, so that the bed settles with the laws
+    it is then shaken with.
+    """
+    g = slice(group, group + 1)
+    return dataclasses.replace(
+        scene, cavity_radius=scene.cavity_radius[g].copy(), lid_height=np.array([float(top)]),
+        group_system=np.zeros(1, np.int64), k_side=scene.k_side[g].copy(),
+        c_side=scene.c_side[g].copy(),
+        primary_mass=np.ones(1), primary_damping=np.zeros(1), primary_stiffness=np.zeros(1),
+        amplitude=np.zeros(1), drive_angular_frequency=np.zeros(1), sin_phase=np.zeros(1, bool),
+        multiplier=np.ones(1), prescribed=True, dt=float(dt))
+
+
+class _SettleCheck:
+    """Observer of the settling loop: background damping after every step; every
+    SETTLE_CHECK_EVERY the speed check (stops the loop when the bed is at rest)."""
+
+    def __init__(self, decay, steps_per_check, report):
+        self.decay, self.steps_per_check, self.report = decay, steps_per_check, report
+        self.speed = float("nan")
+
+    def damp(self, stepping):
+        s = stepping.state
+        stepping.state = s.replace(vel=s.vel * self.decay, omega=s.omega * self.decay)
+
+    def check(self, stepping):
+        state = stepping.state
+        self.speed = speed = float(np.sqrt(np.max(np.einsum("ij,ij->i", state.vel, state.vel))))
+        if not np.isfinite(speed):
+            raise SimulationError(f"settling produced NaN at t = {state.t:.4g} s; "
+                                  f"dt = {stepping.scene.dt:g} s is too large for this scene")
+        if self.report is not None:
+            self.report(speed, state.t)
+        if state.t >= SETTLE_MIN_TIME and speed < SETTLE_SPEED:
+            return True
+        if state.t > SETTLE_MAX_TIME:
+            raise BedNotPrepared(
+                BedNotPrepared.DID_NOT_SETTLE,
+                f"the bed did not settle within {SETTLE_MAX_TIME} s (max speed {speed:.3g} m/s > "
+                f"{SETTLE_SPEED} m/s)")
+        return False
+
+    def observers(self):
+        return (Observer(1, self.damp), Observer(self.steps_per_check, self.check))
+
+
+def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None, *, scene=None,
+                    group=0):
     """Settled grain centres (n, 3) of one cavity, relative to its axis (floor at y = 0).
 
     Deterministic for (config, cavity_index); uses the cache unless
     ``cache=False``. ``progress``: optional callable(message) for reporting.
+    ``scene``: the run's Scene (refdem.model.state.scene_from_configs) and
+    ``group`` the cavity's group in it; by default the scene of ``config``
+    alone at ``dt`` (default config.time_step()). The grains settle in
+    :func:`settling_scene` of it, through the one step loop
+    (refdem.model.integrate.advance). Raises
+    :class:`refdem.model.errors.BedNotPrepared` if the bed does not settle
+    within SETTLE_MAX_TIME or does not fit under the lid.
     """
-    from refdem.model.params import Numerics
     if progress is False or progress is True:   # a flag instead of a callable: print or not
         progress = (lambda msg: print(msg, flush=True)) if progress else None
-    dt = config.time_step() if dt is None else dt
+    if scene is None:
+        scene = scene_from_configs([config], config.time_step() if dt is None else dt)
+        group = 0
+    dt = scene.dt
     key = _cache_key(config, cavity_index, dt)
     path = cache_dir() / f"packing-{key}.npz"
     if cache and path.exists():
@@ -159,45 +225,29 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None):
     rng = np.random.default_rng([config.numerics.seed, cavity_index, 20050101])
     top = insertion_height(n, R, H, r)
     pos = random_insertion(n, R, top, r, rng)
-    # settle in a cavity at rest, lid raised to the insertion height
-    settle_cfg = config.replace(
-        cavities=config.cavities.__class__(1, R, top),
-        filling=config.filling.__class__(per_cavity=n),
-        excitation=config.excitation.__class__(0.0, config.excitation.frequency),
-        numerics=Numerics(**{**config.to_dict()["numerics"], "model": "prescribed"}))
-    scene = scene_from_configs([settle_cfg], SETTLE_DT_FACTOR * dt)
+    # settle in the cavity at rest, lid raised to the insertion height
+    settle = settling_scene(scene, group, top, SETTLE_DT_FACTOR * dt)
     state = State(0.0, pos, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(1), np.zeros(1),
                   np.zeros(n, np.int64), np.zeros(n, np.int64))
-    from refdem.model.integrate import INTEGRATORS
     # always velocity Verlet: the settled bed is preparation, the same whatever integrator
     # then shakes it (so integrators are compared from one bed, and the cache key, which
     # does not name the integrator, is right)
-    integ = INTEGRATORS["velocity_verlet"]
     nl = VerletList(2 * r, config.numerics.skin * 2 * r, 4 * R + 10 * r)
-    forces = integ.init(state, scene, nl)
-    steps_per_check = max(1, int(round(SETTLE_CHECK_EVERY / scene.dt)))
-    decay = float(np.exp(-SETTLE_DAMPING_RATE * scene.dt))
-    while True:
-        for _ in range(steps_per_check):
-            state, forces = integ.step(state, forces, scene, nl)
-            state = state.replace(vel=state.vel * decay, omega=state.omega * decay)
-        speed = float(np.sqrt(np.max(np.einsum("ij,ij->i", state.vel, state.vel))))
-        if not np.isfinite(speed):
-            raise SimulationError(f"settling produced NaN at t = {state.t:.4g} s; dt = {scene.dt:g} s "
-                                     "is too large for this scene")
-        if progress is not None:
-            progress(f"settling cavity {cavity_index} ({n} grains): t = {state.t:.3f} s, "
-                     f"max speed {speed:.3g} m/s")
-        if state.t >= SETTLE_MIN_TIME and speed < SETTLE_SPEED:
-            break
-        if state.t > SETTLE_MAX_TIME:
-            raise SimulationError(f"the bed did not settle within {SETTLE_MAX_TIME} s (max speed "
-                               f"{speed:.3g} m/s > {SETTLE_SPEED} m/s)")
-    pos = state.pos.copy()
+    stepping = Stepping.start(state, settle, nl, "velocity_verlet")
+    report = None if progress is None else (
+        lambda speed, t: progress(f"settling cavity {cavity_index} ({n} grains): t = {t:.3f} s, "
+                                  f"max speed {speed:.3g} m/s"))
+    check = _SettleCheck(float(np.exp(-SETTLE_DAMPING_RATE * settle.dt)),
+                         max(1, int(round(SETTLE_CHECK_EVERY / settle.dt))), report)
+    while not advance(stepping, 1 << 30, check.observers()):
+        pass
+    pos = stepping.state.pos.copy()
     highest = float(np.max(pos[:, 1])) + r
     if highest > H:
-        raise ValueError(f"Filling: {n} particles per cavity do not fit under the lid: the settled "
-                         f"bed reaches y = {highest:.4g} m > H = {H:g} m")
+        raise BedNotPrepared(
+            BedNotPrepared.DOES_NOT_FIT,
+            f"Filling: {n} particles per cavity do not fit under the lid: the settled "
+            f"bed reaches y = {highest:.4g} m > H = {H:g} m")
     if cache:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp.npz")

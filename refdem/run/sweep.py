@@ -45,6 +45,7 @@ import time
 from concurrent.futures import FIRST_COMPLETED, Executor, wait
 from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -197,18 +198,37 @@ def _run_batch(configs, progress_file=None, progress_every=PROGRESS_EVERY):
 
 def summarize(result: SimulationResult, n_blocks=5) -> dict:
     """Steady-state numbers of one point, over the window the simulator chose
-    (refdem.run.simulate: the envelope rule, or its fallback; ``settled`` says which)."""
+    (refdem.run.analysis.steady_state: the envelope rule, or its fallback; ``settled``
+    says which). The result's own analysis, unless ``n_blocks`` asks for other blocks
+    than it used: then the same analysis again with those."""
     cfg = result.config
-    period = 1.0 / cfg.excitation.frequency
-    start = result.steady_start
-    sx = steady_rms(result.t, result.x, period, start, n_blocks)
-    sr = steady_rms(result.t, result.x - result.u, period, start, n_blocks)
+    steady = result
+    if n_blocks != result.n_blocks and result.complete:
+        steady = steady_statistics(result, n_blocks)
     return {
-        "rms_x": sx.rms, "rms_x_stderr": sx.stderr, "rms_relative": sr.rms,
-        "rms_relative_stderr": sr.stderr, "steady_start": start,
-        "settled": result.settled, "n_blocks": sx.n_blocks, "mean_power": result.mean_power,
+        "rms_x": steady.rms_x, "rms_x_stderr": steady.rms_x_stderr,
+        "rms_relative": steady.rms_relative, "rms_relative_stderr": steady.rms_relative_stderr,
+        "steady_start": result.steady_start, "settled": result.settled,
+        "n_blocks": steady.n_blocks, "mean_power": result.mean_power,
         "energy_relative_residual": result.ledger.get("relative_residual", float("nan")),
     }
+
+
+def steady_statistics(result: SimulationResult, n_blocks):
+    """The rms of x and x - u with their block errors over ``n_blocks`` blocks of the
+    result's own steady window (refdem.run.analysis.steady_rms)."""
+    period = 1.0 / result.config.excitation.frequency
+    sx = steady_rms(result.t, result.x, period, result.steady_start, n_blocks)
+    sr = steady_rms(result.t, result.x - result.u, period, result.steady_start, n_blocks)
+    return _Stats(sx.rms, sx.stderr, sr.rms, sr.stderr, sx.n_blocks)
+
+
+class _Stats(NamedTuple):
+    rms_x: float
+    rms_x_stderr: float
+    rms_relative: float
+    rms_relative_stderr: float
+    n_blocks: int
 
 
 def write_table(path, rows, names=None) -> Path:

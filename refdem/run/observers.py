@@ -1,0 +1,241 @@
+"""Observers of the step loop (refdem.model.integrate.advance): what a run records and checks.
+
+Each is an object with one or more methods ``observe(stepping) -> bool | None``
+that :meth:`observers` wraps as refdem.model.integrate.Observer with its
+period in steps:
+
+* :class:`LedgerObserver` (every step): the energy ledger, the largest
+  overlap, the overlap guard;
+* :class:`Recorder` (every numerics.record_every steps): t, x, u, the force
+  on the primary, the dissipated energy, E and the ledger residual;
+* :class:`Snapshots` (every step, cheap): the particles at the requested times;
+* :class:`Guards` (every GUARD_EVERY steps): NaN, grains inside their
+  cavity, the ledger residual, then the progress bar and the checkpoint.
+
+Guards stop a run with a :class:`refdem.model.errors.SimulationError` that
+says what happened, when, and which time step would fix it.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+
+from refdem.model import geometry
+from refdem.model.contact.timestep import time_step
+from refdem.model.energy import EnergyLedger, residual_scale
+from refdem.model.errors import SimulationError
+from refdem.model.integrate import Observer
+
+MAX_OVERLAP = 0.05           # of the particle radius
+MAX_ENERGY_RESIDUAL = 0.05   # of the energy exchanged
+GUARD_EVERY = 200            # steps between the NaN / inside / ledger checks
+
+
+class Progress:
+    """A text progress bar on stderr with rate and time left; silent if disabled."""
+
+    def __init__(self, total: float, label: str = "", enabled: bool = True, every: float = 1.0):
+        self.total, self.label, self.enabled, self.every = total, label, enabled, every
+        self.start = time.perf_counter()
+        self.last = -math.inf
+
+    def message(self, text: str, force: bool = False):
+        """A status line, at most once per ``every`` seconds unless ``force``."""
+        now = time.perf_counter()
+        if self.enabled and (force or now - self.last >= self.every):
+            self.last = now
+            print(f"{self.label}{text}", file=sys.stderr, flush=True)
+
+    def update(self, done: float, force: bool = False):
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if not force and now - self.last < self.every:
+            return
+        self.last = now
+        frac = min(max(done / self.total, 0.0), 1.0) if self.total > 0 else 1.0
+        elapsed = now - self.start
+        left = elapsed * (1 - frac) / frac if frac > 0 else float("nan")
+        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
+        print(f"\r{self.label}[{bar}] {100 * frac:5.1f}%  t = {done:.3f}/{self.total:.3f} s  "
+              f"elapsed {elapsed:.0f} s  left {left:.0f} s", end="", file=sys.stderr, flush=True)
+        if frac >= 1.0:
+            print(file=sys.stderr, flush=True)
+
+
+def check_overlap(state, scene, forces, step):
+    """Raise SimulationError if the largest overlap exceeds MAX_OVERLAP of the radius."""
+    if forces.max_overlap > MAX_OVERLAP:
+        raise _overlap_error(state, scene, forces, step)
+
+
+def impact_speed_for_overlap(scene, overlap_fraction):
+    """The impact speed (m/s) whose elastic Hertz peak overlap is overlap_fraction * r,
+    for the lightest pair (m_eff = m/2) on the stiffest contact of the scene; the inverse
+    of refdem.model.contact.max_overlap_elastic. Also returns that K."""
+    K = max(scene.k_pp, float(np.max(scene.type_k)))
+    delta = overlap_fraction * scene.r
+    return math.sqrt(4.0 * K * delta ** 2.5 / (5.0 * 0.5 * scene.m)), K
+
+
+def _overlap_error(state, scene, forces, step):
+    m = scene.m
+    v_est, K = impact_speed_for_overlap(scene, forces.max_overlap)
+    # the step the run's own rule (DamperConfig.time_step) gives at that speed, so that
+    # following the advice (numerics.impact_speed >= v_est) does satisfy dt <= dt_fix
+    k_wall = max(scene.k_flat, float(np.max(scene.k_side)))
+    spc = scene.steps_per_contact
+    dt_fix = min(time_step(0.5 * m, scene.k_pp, v_est, spc), time_step(m, k_wall, v_est, spc))
+    head = (f"overlap reached {100 * forces.max_overlap:.2f} % of the particle radius (limit "
+            f"{100 * MAX_OVERLAP:g} %) at t = {state.t:.6g} s (step {step})")
+    if scene.dt > 1.05 * dt_fix:
+        return SimulationError(
+            f"{head}: an impact at about {v_est:.3g} m/s is not resolved by dt = {scene.dt:.4g} s; "
+            f"use dt <= {dt_fix:.3g} s (numerics.impact_speed >= {v_est:.3g} with {spc:g} steps "
+            "per contact)")
+    return SimulationError(
+        f"{head}: dt = {scene.dt:.4g} s already resolves impacts at {v_est:.3g} m/s, so the "
+        f"overlap is physical: impacts this fast on K = {K:.3g} N/m^1.5 overlap more than the "
+        f"model's small-overlap limit at any dt; use stiffer contacts or a gentler excitation")
+
+
+def check_state(state, scene, ledger, step):
+    if not (np.all(np.isfinite(state.pos)) and np.all(np.isfinite(state.vel))
+            and np.all(np.isfinite(state.x)) and np.all(np.isfinite(state.v))):
+        raise SimulationError(f"NaN or infinity in the state at t = {state.t:.6g} s (step {step}); "
+                              f"dt = {scene.dt:.4g} s is probably too large: halve it")
+    rel = state.relative_positions()
+    g = state.group
+    inside = geometry.inside_cavity(rel, 0.0, 0.0, scene.cavity_radius[g], scene.lid_height[g])
+    if not np.all(inside):
+        i = int(np.flatnonzero(~inside)[0])
+        raise SimulationError(
+            f"particle {i} left its cavity at t = {state.t:.6g} s (step {step}), at "
+            f"{rel[i].round(5).tolist()} m relative to the axis; a wall contact was passed through: "
+            f"dt = {scene.dt:.4g} s is too large for the impact speeds reached, halve it")
+    # residual relative to the energy exchanged, with a floor: the energy of lifting the
+    # grains by one diameter plus the spring energy of the support amplitude, so that the
+    # tiny exchanges of a bed at rest (where friction is booked to within its own size)
+    # do not count as a broken balance
+    n_per_system = np.bincount(state.system, minlength=state.n_systems)
+    floor = (scene.multiplier * n_per_system * scene.m * max(scene.gravity, 1.0) * 2 * scene.r
+             + 0.5 * scene.primary_stiffness * scene.amplitude ** 2)
+    rel_res = ledger.residual / residual_scale(ledger, floor)
+    bad = np.abs(rel_res) > MAX_ENERGY_RESIDUAL
+    if np.any(bad):
+        s = int(np.flatnonzero(bad)[0])
+        raise SimulationError(
+            f"energy balance of system {s} broken at t = {state.t:.6g} s (step {step}): residual "
+            f"{100 * rel_res[s]:.2f} % of the energy exchanged (limit {100 * MAX_ENERGY_RESIDUAL:g} %, "
+            f"residual {ledger.residual[s]:.3g} J); "
+            f"dt = {scene.dt:.4g} s is too large: halve it")
+
+
+
+
+class LedgerObserver:
+    """Every step: the energy ledger (refdem.model.energy.EnergyLedger), the run's
+    largest overlap and the overlap guard (:func:`check_overlap`)."""
+
+    def __init__(self, stepping):
+        self.ledger = EnergyLedger()
+        self.ledger.start(stepping.state, stepping.scene, stepping.forces)
+        self.peak_overlap = stepping.forces.max_overlap
+
+    def observe(self, stepping):
+        state, scene, forces = stepping.state, stepping.scene, stepping.forces
+        self.ledger.advance(state, scene, forces, scene.dt)
+        if forces.max_overlap > self.peak_overlap:
+            self.peak_overlap = forces.max_overlap
+        check_overlap(state, scene, forces, stepping.steps)
+
+    def observers(self):
+        return (Observer(1, self.observe),)
+
+
+class Recorder:
+    """Every ``every`` steps: t (s), x, u (m), the grains' force on the primary (N),
+    the energy the grains dissipated (J), E (J) and the ledger residual (J), per system.
+
+    ``arrays(upto)`` returns the records 0 .. upto - 1; record 0 is the start.
+    """
+
+    NAMES = ("x", "u", "primary_force", "dissipated", "energy", "energy_residual")
+
+    def __init__(self, stepping, ledger: EnergyLedger, n_steps, every):
+        self.ledger, self.every = ledger, every
+        n_rec = n_steps // every + 1
+        S = stepping.state.n_systems
+        self.t = np.empty(n_rec)
+        self.series = {name: np.empty((S, n_rec)) for name in self.NAMES}
+        self.count = 0
+        self.record(stepping)
+
+    def record(self, stepping):
+        state, ledger, k = stepping.state, self.ledger, self.count
+        u, _ = stepping.scene.support(state.t)
+        self.t[k] = state.t
+        s = self.series
+        s["x"][:, k] = state.x
+        s["u"][:, k] = u
+        s["primary_force"][:, k] = stepping.forces.primary_force
+        s["dissipated"][:, k] = ledger.dissipated - ledger.totals["dashpot"]
+        s["energy"][:, k] = ledger.energy
+        s["energy_residual"][:, k] = ledger.residual
+        self.count += 1
+
+    def system(self, s):
+        """The records of system ``s`` so far: (t, {name: (count,) array}), copies."""
+        n = self.count
+        return self.t[:n].copy(), {name: a[s, :n].copy() for name, a in self.series.items()}
+
+    def observers(self):
+        return (Observer(self.every, self.record),)
+
+
+class Snapshots:
+    """The particles of each system (positions relative to the cavity axis, velocities,
+    spins) at the given times (s): ``taken[s]`` is a list of dicts t, pos, vel, omega."""
+
+    def __init__(self, times, stepping):
+        self.times = sorted(float(t) for t in times)
+        self.taken = [[] for _ in range(stepping.state.n_systems)]
+        self.observe(stepping)
+
+    def observe(self, stepping):
+        state = stepping.state
+        while self.times and self.times[0] <= state.t + 0.5 * stepping.scene.dt:
+            rel = state.relative_positions()
+            for s, snaps in enumerate(self.taken):
+                sel = state.system == s
+                snaps.append({"t": state.t, "pos": rel[sel].copy(), "vel": state.vel[sel].copy(),
+                              "omega": state.omega[sel].copy()})
+            self.times.pop(0)
+
+    def observers(self):
+        return (Observer(1, self.observe),) if self.times else ()
+
+
+class Guards:
+    """Every GUARD_EVERY steps: :func:`check_state`, the progress bar, and
+    ``checkpoint()`` when ``checkpoint_every`` seconds of wall time have passed."""
+
+    def __init__(self, ledger, progress: Progress, checkpoint=None, checkpoint_every=60.0):
+        self.ledger, self.progress = ledger, progress
+        self.checkpoint, self.checkpoint_every = checkpoint, checkpoint_every
+        self.last_checkpoint = time.perf_counter()
+
+    def observe(self, stepping):
+        check_state(stepping.state, stepping.scene, self.ledger, stepping.steps)
+        self.progress.update(stepping.state.t)
+        if (self.checkpoint is not None
+                and time.perf_counter() - self.last_checkpoint > self.checkpoint_every):
+            self.checkpoint()
+            self.last_checkpoint = time.perf_counter()
+
+    def observers(self):
+        return (Observer(GUARD_EVERY, self.observe),)

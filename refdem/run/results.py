@@ -1,0 +1,125 @@
+"""The result of a run and its file (.npz with the configuration and metadata as JSON)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from refdem.model.params import DamperConfig
+
+
+@dataclass
+class SimulationResult:
+    """Outcome of one system's run.
+
+    t (T,) record times (s, from the start of shaking); x, u (T,) primary
+    and support displacement (m); primary_force (T,) the grains' x-force on
+    the primary (N, times N_U in the reduced model); energy (T,) the total
+    energy E of refdem.model.energy (J) and energy_residual (T,) its balance
+    residual E - E0 - W_in + D (J); snapshots: list of
+    dicts with t, pos (n, 3) relative to the cavity axis, vel, omega;
+    ledger: the energy balance (see refdem.model.energy); steady_start (s): the
+    start of the steady window, from the envelope rule of
+    refdem.run.analysis.envelope_steady_start (``settled`` True), or, when the
+    run never settles by that rule, from :func:`steady_state_start`
+    (``settled`` False; None when numerics.transient fixes the window);
+    rms_x and rms_relative: rms of x and of x - u over whole periods of the
+    window (m), rms_x_stderr, rms_relative_stderr their block standard errors
+    over n_blocks blocks (m, refdem.run.analysis.steady_rms); all from
+    refdem.run.analysis.steady_state, once; mean_power: mean power dissipated by the grains over the steady
+    window (W, times N_U in the reduced model); max_overlap: the largest
+    overlap of the run over the particle radius (of the whole batch), and
+    impact_speed_estimate (m/s): the impact speed whose elastic peak overlap
+    that is, to compare with the speed the time-step rule assumed
+    (numerics.impact_speed); dt (s), n_steps, wall_time
+    (s, for the whole batch); config.
+    """
+
+    config: DamperConfig
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    primary_force: np.ndarray
+    energy: np.ndarray | None = None
+    energy_residual: np.ndarray | None = None
+    snapshots: list = field(default_factory=list)
+    ledger: dict = field(default_factory=dict)
+    steady_start: float = 0.0
+    settled: bool | None = None
+    rms_x: float = float("nan")
+    rms_x_stderr: float = float("nan")
+    rms_relative: float = float("nan")
+    rms_relative_stderr: float = float("nan")
+    n_blocks: int = 0
+    mean_power: float = float("nan")
+    dt: float = float("nan")
+    max_overlap: float = float("nan")
+    impact_speed_estimate: float = float("nan")
+    n_steps: int = 0
+    wall_time: float = float("nan")
+    complete: bool = True
+
+    def save(self, path) -> Path:
+        """Write .npz (atomic: a temporary file renamed) with the configuration as JSON."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = {
+            "config": self.config.to_dict(), "ledger": self.ledger,
+            "steady_start": self.steady_start, "settled": self.settled, "rms_x": self.rms_x,
+            "rms_x_stderr": self.rms_x_stderr,
+            "rms_relative": self.rms_relative, "rms_relative_stderr": self.rms_relative_stderr,
+            "n_blocks": self.n_blocks, "mean_power": self.mean_power, "dt": self.dt,
+            "n_steps": self.n_steps, "wall_time": self.wall_time, "complete": self.complete,
+            "max_overlap": self.max_overlap, "impact_speed_estimate": self.impact_speed_estimate,
+            "snapshot_times": [s["t"] for s in self.snapshots], "format": "refdem-result-1",
+        }
+        arrays = {"t": self.t, "x": self.x, "u": self.u, "primary_force": self.primary_force,
+                  "energy": self.energy, "energy_residual": self.energy_residual}
+        for k, s in enumerate(self.snapshots):
+            for name in ("pos", "vel", "omega"):
+                arrays[f"snapshot{k}_{name}"] = s[name]
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as fh:
+            np.savez(fh, meta=np.array(json.dumps(strict_json(meta), allow_nan=False)), **arrays)
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load(cls, path) -> "SimulationResult":
+        """Inverse of :meth:`save`."""
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            for key in ("rms_x", "rms_x_stderr", "rms_relative", "rms_relative_stderr",
+                        "mean_power", "dt", "wall_time", "max_overlap", "impact_speed_estimate"):
+                if meta.get(key, 0.0) is None:
+                    meta[key] = float("nan")
+            snaps = [{"t": t, **{name: data[f"snapshot{k}_{name}"] for name in ("pos", "vel", "omega")}}
+                     for k, t in enumerate(meta["snapshot_times"])]
+            return cls(config=DamperConfig.from_dict(meta["config"]), t=data["t"], x=data["x"],
+                       u=data["u"], primary_force=data["primary_force"], energy=data["energy"],
+                       energy_residual=data["energy_residual"], snapshots=snaps,
+                       ledger=meta["ledger"], steady_start=meta["steady_start"],
+                       settled=meta["settled"], rms_x_stderr=meta["rms_x_stderr"],
+                       rms_x=meta["rms_x"], rms_relative=meta["rms_relative"],
+                       rms_relative_stderr=meta.get("rms_relative_stderr", float("nan")),
+                       n_blocks=meta.get("n_blocks", 0),
+                       mean_power=meta["mean_power"], dt=meta["dt"], n_steps=meta["n_steps"],
+                       wall_time=meta["wall_time"], complete=meta["complete"],
+                       max_overlap=meta.get("max_overlap", float("nan")),
+                       impact_speed_estimate=meta.get("impact_speed_estimate", float("nan")))
+
+
+def strict_json(obj):
+    """Replace NaN and infinities by None (null), so the metadata is strict JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    return obj
