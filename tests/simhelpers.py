@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from refdem.model.integrate import INTEGRATORS
+from refdem.model.integrate import Observer, Stepping, advance
 from refdem.model.energy import EnergyLedger
 from refdem.model.neighbors import VerletList
 from refdem.model.presets import saeki2005, table1_contact_model
@@ -32,15 +32,16 @@ def manual_run(config, pos, vel=None, omega=None, x=0.0, v=0.0, steps=1000, dt=N
     omega = np.zeros((n, 3)) if omega is None else np.asarray(omega, float)
     state = State(0.0, np.asarray(pos, float), vel, omega, np.array([x], float), np.array([v], float),
                   np.zeros(n, np.int64), np.zeros(n, np.int64))
-    integ = INTEGRATORS["velocity_verlet"]
     nl = VerletList(2 * scene.r, 0.2 * scene.r, 1.0)
-    forces = integ.init(state, scene, nl)
+    stepping = Stepping.start(state, scene, nl, "velocity_verlet")
     ledger = EnergyLedger()
-    ledger.start(state, scene, forces)
+    ledger.start(state, scene, stepping.forces)
     out = []
-    for _ in range(steps):
-        state, forces = integ.step(state, forces, scene, nl)
-        ledger.advance(state, scene, forces, dt)
+
+    def observe(s):
+        ledger.advance(s.state, scene, s.forces, dt)
         if record is not None:
-            out.append(record(state, forces))
-    return state, forces, ledger, out, scene
+            out.append(record(s.state, s.forces))
+
+    advance(stepping, steps, (Observer(1, observe),))
+    return stepping.state, stepping.forces, ledger, out, scene

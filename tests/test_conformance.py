@@ -7,12 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from refdem.backends.protocol import REFERENCE, ReferenceBackend, load_backend
+from refdem.backends.protocol import load_backend
+from refdem.backends.reference import REFERENCE, ReferenceBackend
 from refdem.cli.main import main
 from refdem.backends.conformance import GOLDEN_DIR, all_cases, check, load_golden, passed, regenerate, report
 from refdem.model.forces import compute_forces
 
-from .loop_backend import BROKEN, LoopBackend
+from refdem.backends.loop import BROKEN, LoopBackend
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -199,13 +200,13 @@ def test_load_backend_errors_name_the_problem():
         load_backend("refdem.backends.protocol:backend_name")
     with pytest.raises(ValueError, match="integrator"):
         ReferenceBackend("leapfrog-ish")
-    assert load_backend("refdem.backends.protocol:REFERENCE") is REFERENCE
-    assert isinstance(load_backend("tests.loop_backend:LoopBackend"), LoopBackend)
+    assert load_backend("refdem.backends.reference:REFERENCE") is REFERENCE
+    assert isinstance(load_backend("refdem.backends.loop:LoopBackend"), LoopBackend)
 
 
 def test_cli_conformance(tmp_path, capsys):
     out = tmp_path / "rows.json"
-    assert main(["conformance", "--backend", f"{REPO / 'tests' / 'loop_backend.py'}:LoopBackend",
+    assert main(["conformance", "--backend", f"{REPO / 'refdem' / 'backends' / 'loop.py'}:LoopBackend",
                  "--output", str(out)]) == 0
     text = capsys.readouterr().out
     assert "16 of 16 cases pass" in text and "python-loops" in text
@@ -213,7 +214,7 @@ def test_cli_conformance(tmp_path, capsys):
     assert data["passed"] and len(data["rows"]) > 15
     # a broken backend: exit status 1 and FAIL lines
     mod = tmp_path / "broken_backend.py"
-    mod.write_text("import sys\nsys.path.insert(0, %r)\nfrom tests.loop_backend import LoopBackend\n"
+    mod.write_text("import sys\nsys.path.insert(0, %r)\nfrom refdem.backends.loop import LoopBackend\n"
                    "backend = LoopBackend('missing_multiplier')\n" % str(REPO))
     assert main(["conformance", "--backend", f"{mod}:backend", "--cases", "forces_bed_table1"]) == 1
     assert "FAIL" in capsys.readouterr().out

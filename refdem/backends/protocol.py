@@ -39,7 +39,7 @@ column for backends that compute in single precision inside.
 
 Load a backend from ``"module:attribute"`` with :func:`load_backend` (the
 attribute may be an object, a class (instantiated without arguments), or a
-module). :data:`REFERENCE` is the NumPy reference.
+module). :data:`refdem.backends.reference.REFERENCE` is the NumPy reference.
 """
 
 from __future__ import annotations
@@ -51,8 +51,8 @@ import sys
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
-from refdem.model.forces import Forces, compute_forces
-from refdem.model.integrate import INTEGRATORS, Integrator, forces_init, velocity_verlet_step
+from refdem.model.forces import Forces
+from refdem.model.integrate import Integrator, forces_init, velocity_verlet_step
 
 
 @runtime_checkable
@@ -63,35 +63,6 @@ class Backend(Protocol):
 
     def compute_forces(self, state, scene, pairs, vel=None, omega=None, v_primary=None) -> Forces:
         ...
-
-
-class ReferenceBackend:
-    """The NumPy reference: :func:`refdem.model.forces.compute_forces` and velocity Verlet.
-
-    ``integrator`` picks another of :data:`refdem.model.integrate.INTEGRATORS` for ``step``.
-    """
-
-    def __init__(self, integrator: str = "velocity_verlet"):
-        if integrator not in INTEGRATORS:
-            raise ValueError(f"integrator = {integrator!r} is not allowed: must be one of "
-                             f"{sorted(INTEGRATORS)}")
-        self.integrator = integrator
-        self.name = "refdem-numpy" + ("" if integrator == "velocity_verlet" else f"-{integrator}")
-
-    def compute_forces(self, state, scene, pairs, vel=None, omega=None, v_primary=None) -> Forces:
-        return compute_forces(state, scene, pairs, vel=vel, omega=omega, v_primary=v_primary)
-
-    def init(self, state, scene, neighbors):
-        return INTEGRATORS[self.integrator].init(state, scene, neighbors)
-
-    def step(self, state, forces, scene, neighbors):
-        return INTEGRATORS[self.integrator].step(state, forces, scene, neighbors)
-
-    def __repr__(self):
-        return f"ReferenceBackend({self.integrator!r})"
-
-
-REFERENCE = ReferenceBackend()
 
 
 def backend_name(backend) -> str:

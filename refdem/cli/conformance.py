@@ -12,7 +12,8 @@ import json
 import sys
 from dataclasses import asdict
 
-from refdem.backends.protocol import REFERENCE, backend_name, load_backend
+from refdem.backends.protocol import backend_name, load_backend
+from refdem.backends.reference import REFERENCE
 from refdem.backends.conformance.kit import PRECISIONS, check, load_golden, passed, regenerate, report
 
 

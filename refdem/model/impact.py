@@ -323,10 +323,13 @@ def binary_impact(K, m_eff, alpha, v, dt=None, no_attraction=False, *, geometry=
         x1, v1, x2, v2 = np.zeros(n), 0.5 * v, np.zeros(n), -0.5 * v
 
     def force(x1, x2, v1, v2):
+        """Eq. (4) along the line of centres: (overlap, rate, the force, the unclamped force)."""
         overlap = x1 - x2
         rate = v1 - v2
-        f_e, f_d = normal_force(overlap, rate, K, c_n, no_attraction)
-        f_unclamped = f_e + c_n * np.sqrt(np.sqrt(np.maximum(overlap, 0.0))) * rate
+        f_e, f_d = normal_force(overlap, rate, K, c_n)       # Eq. (4) as printed
+        f_unclamped = f_e + f_d
+        if no_attraction:
+            f_e, f_d = normal_force(overlap, rate, K, c_n, no_attraction=True)
         return overlap, rate, f_e + f_d, f_unclamped
 
     overlap, rate, f, f_raw = force(x1, x2, v1, v2)

@@ -40,8 +40,10 @@ from pathlib import Path
 import numpy as np
 
 from refdem import __version__
-from refdem.backends.protocol import REFERENCE, backend_name, check_backend, integrator_for
+from refdem.backends.protocol import backend_name, check_backend, integrator_for
+from refdem.backends.reference import REFERENCE
 from refdem.model.impact import impact_summary
+from refdem.model.integrate import Observer, Stepping, advance
 from refdem.model.neighbors import VerletList
 from refdem.model.state import State, scene_from_configs
 from refdem.backends.conformance.cases import CaseSpec, all_cases, configs_from_json
@@ -152,16 +154,21 @@ def _run_forces(backend, case_inputs, scene):
 
 
 def _run_steps(backend, case_inputs, scene, steps):
-    integ = integrator_for(backend)
-    state = _state(case_inputs)
-    nl = _neighbors(scene)
-    forces = integ.init(state, scene, nl)
-    for _ in range(steps):
-        state, forces = integ.step(state, forces, scene, nl)
+    stepping = _stepping(backend, case_inputs, scene)
+    advance(stepping, steps)
+    state, forces = stepping.state, stepping.forces
     out = {k: np.asarray(getattr(state, k), float) for k in _STATE_FIELDS}
     out["final_force"] = np.asarray(forces.force, float)
     out["final_primary_force"] = np.asarray(forces.primary_force, float)
     return out
+
+
+def _stepping(backend, case_inputs, scene) -> Stepping:
+    """The case's initial state, stepped by the backend's integrator (refdem.backends.protocol)."""
+    integ = integrator_for(backend)
+    state = _state(case_inputs)
+    nl = _neighbors(scene)
+    return Stepping(state, integ.init(state, scene, nl), scene, nl, integ.step)
 
 
 def _run_impact(backend, case_inputs, scene, max_steps):
@@ -171,9 +178,7 @@ def _run_impact(backend, case_inputs, scene, max_steps):
     from the backend; its zero crossings are located by linear interpolation
     (refdem.model.impact.impact_summary; the run stops at the first sample out of contact).
     """
-    integ = integrator_for(backend)
-    state = _state(case_inputs)
-    nl = _neighbors(scene)
+    stepping = _stepping(backend, case_inputs, scene)
     normal = case_inputs["normal"]
     r = scene.r
     R = float(scene.cavity_radius[0])
@@ -187,25 +192,27 @@ def _run_impact(backend, case_inputs, scene, max_steps):
             return r - p[1], float(np.dot(s.vel[0], normal))
         return np.hypot(p[0], p[2]) + r - R, float(np.dot(s.vel[0], normal))   # side wall
 
-    forces = integ.init(state, scene, nl)
-    ov, v_n = overlap_and_speed(state)
-    ts, ovs, speeds = [state.t], [ov], [v_n]     # the series refdem.model.impact.impact_summary reads
-    touched = False
-    for _ in range(max_steps):
-        state, forces = integ.step(state, forces, scene, nl)
-        ov, v_n = overlap_and_speed(state)
-        touched = touched or ov > 0.0 >= ovs[-1]
-        separated = touched and ov <= 0.0 < ovs[-1]
-        ts.append(state.t)
+    ov, v_n = overlap_and_speed(stepping.state)
+    ts, ovs, speeds = [stepping.state.t], [ov], [v_n]   # the series impact_summary reads
+    touched = [False]
+
+    def record(s):
+        """After every step: the sample; True (stop) at the first sample out of contact."""
+        ov, v_n = overlap_and_speed(s.state)
+        touched[0] = touched[0] or ov > 0.0 >= ovs[-1]
+        separated = touched[0] and ov <= 0.0 < ovs[-1]
+        ts.append(s.state.t)
         ovs.append(ov)
         speeds.append(v_n)
-        if separated:
-            # free flight after separation: the speed is constant (no gravity), so the
-            # rebound speed is read at the first sample out of contact
-            s = impact_summary(np.array(ovs), np.array(speeds), np.array(ts))
-            return {"restitution": np.array(s.restitution),
-                    "contact_time": np.array(s.contact_time),
-                    "peak_overlap": np.array(s.max_overlap)}
+        return separated
+
+    if advance(stepping, max_steps, (Observer(1, record),)):
+        # free flight after separation: the speed is constant (no gravity), so the
+        # rebound speed is read at the first sample out of contact
+        s = impact_summary(np.array(ovs), np.array(speeds), np.array(ts))
+        return {"restitution": np.array(s.restitution),
+                "contact_time": np.array(s.contact_time),
+                "peak_overlap": np.array(s.max_overlap)}
     raise RuntimeError(f"impact did not end within {max_steps} steps")
 
 

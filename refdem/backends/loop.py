@@ -2,10 +2,12 @@
 
 Written from the paper's equations (4)-(8), (12), (13) and docs/theory.md,
 not from refdem.model.forces: one contact at a time with Python floats and the
-math module, no NumPy vectorisation. It exists to show that the
-conformance kit accepts a correct independent implementation; its switches
-(``broken=...``) make it deliberately wrong, to show that the kit rejects
-wrong ones.
+math module, no NumPy vectorisation. It is shipped for students (the laws
+one contact at a time are easier to read than their vectorised form) and to
+show that the conformance kit accepts a correct independent implementation;
+its switches (``broken=...``, :data:`BROKEN`) make it deliberately wrong, to
+show that the kit rejects wrong ones. ``refdem conformance --backend
+refdem.backends.loop:LoopBackend`` runs it (slowly: Python loops).
 """
 
 import math
