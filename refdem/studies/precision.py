@@ -405,10 +405,7 @@ class Store:
 
 def _strict(obj):
     """NaN and infinities as null (strict JSON): the run layer's rule for its metadata."""
-    try:
-        from refdem.run.results import strict_json
-    except ImportError:  # the run layer before refdem.run.results (remove once that is in)
-        from refdem.run.simulate import _strict_json as strict_json
+    from refdem.run.results import strict_json
     return strict_json(obj)
 
 
