@@ -343,9 +343,9 @@ def build_run(case: str, systems: int, log=lambda msg: None) -> Run:
     from refdem.run.simulate import initial_state
     from refdem.model.state import scene_from_configs
     configs = [case_config(case, float(f)) for f in batch_frequencies(systems)]
-    dt = configs[0].time_step()
-    state = initial_state(configs, dt, progress=_settle_reporter(log))
-    return Run.of(case, configs, state, scene_from_configs(configs, dt))
+    scene = scene_from_configs(configs, configs[0].time_step())
+    state = initial_state(configs, scene, progress=_settle_reporter(log))   # settled in this scene
+    return Run.of(case, configs, state, scene)
 
 
 def summarise(run: Run, steps: int) -> dict:
