@@ -62,7 +62,7 @@ def test_quick_json(cache, tmp_path, monkeypatch, capsys):
 def test_quick_profile_and_markdown(cache, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("REFDEM_CACHE", str(cache))
     out, md = tmp_path / "p.json", tmp_path / "p.md"
-    assert bench.main(["--quick", "--batch", "2", "--repeats", "1", "--steps", "20",
+    assert bench.main(["--quick", "--batch", "2", "--repeats", "3", "--steps", "20",
                        "--warmup", "10", "--profile", "--output", str(out),
                        "--markdown", str(md)]) == 0
     data = json.loads(out.read_text())
@@ -74,8 +74,9 @@ def test_quick_profile_and_markdown(cache, tmp_path, monkeypatch, capsys):
             assert _positive_finite(phases[name]), name
         assert prof["not_found"] == []      # PHASE_OF names only functions the model defines
         assert all(math.isfinite(v) and v >= 0 for v in phases.values())
-        # exclusive phase times add up to (at most) the timed step
+        # exclusive phase times add up to (at most) the profiled step, that of the median block
         assert sum(phases.values()) <= prof["time_per_step_s"] * 1.001
+        assert prof["time_per_step_s"] * 20 == pytest.approx(sorted(prof["block_times_s"])[1])
     assert data["cprofile"] and data["cprofile"][0]["top"]
     assert all(_positive_finite(row["calls_per_step"]) for row in data["cprofile"][0]["top"])
     table = md.read_text()

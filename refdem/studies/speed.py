@@ -550,8 +550,10 @@ def _profiled_blocks(run: Stepper, steps: int, repeats: int):
 
 
 def profile_phases(run: Stepper, steps: int, repeats: int = 1, blocks=None) -> dict:
-    """Per-phase time per step (s) of a run under cProfile: the median over ``repeats``
-    blocks of ``steps`` steps (a shared machine is noisy) of :func:`phase_times`.
+    """Per-phase time per step (s) of a run under cProfile (:func:`phase_times`): of the
+    block of median wall time (the lower of the two middle ones for an even count) among
+    ``repeats`` blocks of ``steps`` steps (a shared machine is noisy), so that the
+    phases add up to at most that block's step.
 
     cProfile adds its own overhead to every Python and builtin call (tens of per
     cent of a step made of a few hundred NumPy calls), and C work not seen as a
@@ -561,14 +563,13 @@ def profile_phases(run: Stepper, steps: int, repeats: int = 1, blocks=None) -> d
     ``blocks``: the output of :func:`_profiled_blocks` to read instead of profiling.
     """
     blocks = _profiled_blocks(run, steps, repeats) if blocks is None else blocks
-    modules = _profile_modules()
-    times = [phase_times(st.stats, modules) for _, st in blocks]
-    names = {k for t in times for k in t}
-    phases = {k: float(np.median([t.get(k, 0.0) for t in times])) / steps for k in names}
+    wall, stats = sorted(blocks, key=lambda b: b[0])[(len(blocks) - 1) // 2]
+    phases = {k: v / steps for k, v in phase_times(stats.stats).items()}
     phases = dict(sorted(phases.items(), key=lambda kv: -kv[1]))
     return {"label": run.label, "particles": run.particles, "steps": steps, "blocks": len(blocks),
-            "method": "cProfile own times per function, grouped by phase (approximate shares)",
-            "time_per_step_s": float(np.median([w for w, _ in blocks])) / steps,
+            "method": "cProfile own times per function, grouped by phase (approximate shares), "
+                      "of the block of median wall time",
+            "time_per_step_s": wall / steps, "block_times_s": [w for w, _ in blocks],
             "phases_s_per_step": phases, "not_found": phases_not_found()}
 
 
@@ -692,7 +693,7 @@ def phases_table(profiles: list[dict]) -> str:
             v = p["phases_s_per_step"].get(k, 0.0)
             cells.append(f"{1e6 * v:.1f} ({100 * v / p['time_per_step_s']:.0f} %)")
         lines.append(f"| {k} | " + " | ".join(cells) + " |")
-    lines.append("| whole step (median, under cProfile) | "
+    lines.append("| whole step (median block, under cProfile) | "
                  + " | ".join(f"{1e6 * p['time_per_step_s']:.1f}" for p in profiles) + " |")
     return "\n".join(lines)
 
@@ -886,8 +887,8 @@ def report(result: dict) -> str:
                    f"{best['case']} x{best['systems']})")
     if "profile" in result:
         out += ["", "per-phase profile (cProfile's own time of each function, grouped by phase; "
-                "cProfile's overhead inflates the step and the shares are approximate; median of "
-                f"{s['repeats']} blocks of {s['steps']} steps):",
+                "cProfile's overhead inflates the step and the shares are approximate; the block "
+                f"of median time of {s['repeats']} blocks of {s['steps']} steps):",
                 phases_table(result["profile"])]
         missing = sorted({n for p in result["profile"] for n in p["not_found"]})
         if missing:
