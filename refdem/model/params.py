@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+from refdem.model import integrate as _integrate
 from refdem.model._validate import ParameterError, check_choice, check_int, check_range
 from refdem.model.contact.hertz import (combined_modulus, cylinder_stiffness_factor, hertz_sphere_plane,
                             hertz_sphere_sphere)
@@ -245,7 +246,7 @@ MODELS = ("reduced", "full", "prescribed")
 #: Phase of the support motion: u = a cos(wt) (Eq. 2) or a sin(wt) (Section 5).
 PHASES = ("cos", "sin")
 #: Integrators available to the damper simulator.
-INTEGRATORS = ("velocity_verlet", "symplectic_euler", "gear", "rk4")  # refdem.model.integrate.INTEGRATORS
+INTEGRATORS = tuple(_integrate.INTEGRATORS)   # the names of refdem.model.integrate's, one list
 
 
 @dataclass(frozen=True)
