@@ -12,14 +12,15 @@ only, not on impact speed, mass or stiffness.
 Exact map (Antypov & Elliott, EPL 94, 2011, 50004). In the phase plane
 (x, v), the change of variable xi = x^(5/4) turns dv/dx into
 dv/dxi = -(4/5)(alpha v + xi)/v, the phase-plane equation of the linear
-oscillator xi'' + 2 zeta w xi' + w^2 xi = 0 with w^2 = 4/5 and damping
-ratio zeta = alpha/sqrt(5). Entry and exit speeds are read at xi = 0, so
+oscillator xi'' + 2 D w xi' + w^2 xi = 0 with w^2 = 4/5 and damping
+ratio D = alpha/sqrt(5) (written damping_ratio in the code: the paper's zeta is
+Eq. (11)'s stiffness factor). Entry and exit speeds are read at xi = 0, so
 each end-of-contact convention maps onto the linear one:
 
 * ``no_attraction=False`` (Eq. 4 taken literally; the contact ends when
   delta returns to 0, the force may turn attractive near the end)::
 
-      e = exp(-pi zeta/sqrt(1 - zeta^2))  for zeta < 1,  e = 0 otherwise
+      e = exp(-pi damping_ratio/sqrt(1 - damping_ratio^2))  for damping_ratio < 1,  e = 0 otherwise
       alpha = sqrt(5) (-ln e)/sqrt(pi^2 + ln^2 e)
 
 * ``no_attraction=True`` (the force is clamped at 0; the contact ends when
@@ -27,12 +28,12 @@ each end-of-contact convention maps onto the linear one:
   is K delta^(1/4) (xi + alpha v), proportional to the linear oscillator's
   spring-plus-dashpot force, so the linear result without attraction holds
   (Schwager & Poeschel, Granular Matter 9, 2007, 465): the force vanishes at
-  w_d t = 2 arccos(zeta) and::
+  w_d t = 2 arccos(damping_ratio) and::
 
-      e = exp(-2 zeta arccos(zeta)/sqrt(1 - zeta^2))
-        = exp(-2 zeta arccosh(zeta)/sqrt(zeta^2 - 1))   (zeta > 1)
+      e = exp(-2 damping_ratio arccos(damping_ratio)/sqrt(1 - damping_ratio^2))
+        = exp(-2 damping_ratio arccosh(damping_ratio)/sqrt(damping_ratio^2 - 1))   (damping_ratio > 1)
 
-  e decreases from 1 to 0 as alpha grows, is exp(-2) at zeta = 1 and never
+  e decreases from 1 to 0 as alpha grows, is exp(-2) at damping_ratio = 1 and never
   reaches 0; the inverse is solved numerically.
 
 Both maps are checked against direct solve_ivp integrations in the tests.
@@ -51,25 +52,25 @@ SQRT5 = float(np.sqrt(5.0))
 LAMMPS_TSUJI_COEFFS = (1.2728, -4.2783, 11.087, -22.348, 27.467, -18.022, 4.8218)
 
 
-def _arccos_ratio(zeta):
-    """h(zeta) = arccos(zeta)/sqrt(1 - zeta^2), continued as arccosh(zeta)/sqrt(zeta^2 - 1).
+def _arccos_ratio(damping_ratio):
+    """h(damping_ratio) = arccos(damping_ratio)/sqrt(1 - damping_ratio^2), continued as arccosh(damping_ratio)/sqrt(damping_ratio^2 - 1).
 
-    Analytic through zeta = 1, where both forms lose digits; there the
-    series h = 1 + eps/3 + 2 eps^2/15 + O(eps^3) with eps = 1 - zeta is used.
+    Analytic through damping_ratio = 1, where both forms lose digits; there the
+    series h = 1 + eps/3 + 2 eps^2/15 + O(eps^3) with eps = 1 - damping_ratio is used.
     """
-    zeta = np.asarray(zeta, dtype=float)
-    eps = 1.0 - zeta
+    damping_ratio = np.asarray(damping_ratio, dtype=float)
+    eps = 1.0 - damping_ratio
     near = np.abs(eps) < 1e-5
     with np.errstate(invalid="ignore", divide="ignore"):
-        under = np.arccos(np.clip(zeta, -1.0, 1.0)) / np.sqrt((1.0 - zeta) * (1.0 + zeta))
-        over = np.arccosh(np.maximum(zeta, 1.0)) / np.sqrt((zeta - 1.0) * (zeta + 1.0))
+        under = np.arccos(np.clip(damping_ratio, -1.0, 1.0)) / np.sqrt((1.0 - damping_ratio) * (1.0 + damping_ratio))
+        over = np.arccosh(np.maximum(damping_ratio, 1.0)) / np.sqrt((damping_ratio - 1.0) * (damping_ratio + 1.0))
     series = 1.0 + eps / 3.0 + 2.0 * eps * eps / 15.0
-    return np.where(near, series, np.where(zeta < 1.0, under, over))
+    return np.where(near, series, np.where(damping_ratio < 1.0, under, over))
 
 
-def _log_restitution_no_attraction(zeta):
-    """-ln e for the clamped (no-attraction) convention: 2 zeta h(zeta)."""
-    return 2.0 * zeta * _arccos_ratio(zeta)
+def _log_restitution_no_attraction(damping_ratio):
+    """-ln e for the clamped (no-attraction) convention: 2 damping_ratio h(damping_ratio)."""
+    return 2.0 * damping_ratio * _arccos_ratio(damping_ratio)
 
 
 def _as_output(x):
@@ -86,12 +87,12 @@ def restitution_from_alpha(alpha, no_attraction=False):
     (see module docstring). Returns e in [0, 1], same shape as ``alpha``.
     """
     alpha = check_range("alpha", alpha, 0.0)
-    zeta = np.asarray(alpha) / SQRT5
+    damping_ratio = np.asarray(alpha) / SQRT5
     if no_attraction:
-        return _as_output(np.exp(-_log_restitution_no_attraction(zeta)))
+        return _as_output(np.exp(-_log_restitution_no_attraction(damping_ratio)))
     with np.errstate(invalid="ignore", divide="ignore"):
-        e = np.exp(-np.pi * zeta / np.sqrt(1.0 - zeta * zeta))
-    return _as_output(np.where(zeta < 1.0, e, 0.0))
+        e = np.exp(-np.pi * damping_ratio / np.sqrt(1.0 - damping_ratio * damping_ratio))
+    return _as_output(np.where(damping_ratio < 1.0, e, 0.0))
 
 
 def alpha_from_restitution(e, no_attraction=False):
@@ -101,7 +102,7 @@ def alpha_from_restitution(e, no_attraction=False):
     allowed (e = 0 returns the critical alpha = sqrt(5), the smallest that
     stops the rebound) and in (0, 1] with ``no_attraction=True``, where no
     finite alpha gives e = 0. Exact closed form for the first convention;
-    for the second the monotone equation 2 zeta h(zeta) = -ln e is solved by
+    for the second the monotone equation 2 damping_ratio h(damping_ratio) = -ln e is solved by
     vectorised bracketed bisection to machine precision.
     """
     if no_attraction:
@@ -116,7 +117,7 @@ def alpha_from_restitution(e, no_attraction=False):
                          SQRT5 * -log_e / np.sqrt(np.pi ** 2 + np.where(e == 0, 0.0, log_e) ** 2))
         return _as_output(alpha)
     target = -np.log(e)
-    # g(zeta) = 2 zeta h(zeta) is increasing, g ~ pi zeta (small), 2 ln(2 zeta) (large).
+    # g(damping_ratio) = 2 damping_ratio h(damping_ratio) is increasing, g ~ pi damping_ratio (small), 2 ln(2 damping_ratio) (large).
     lo = np.zeros_like(target)
     hi = np.maximum(target / np.pi, np.exp(target / 2.0)) + 1.0
     for _ in range(2000):
