@@ -1,13 +1,14 @@
 """``refdem export-lammps``: the LAMMPS input of a refdem scene.
 
 The configuration options are refdem.cli.config_args's (those of ``refdem
-run`` that matter for the scene); the LAMMPS options and the export itself
-are refdem.interop.lammps's (add_export_args, cmd_export).
+run`` that matter for the scene); the export itself is
+refdem.interop.lammps.export.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 from refdem.cli.config_args import add_config_args, build_config
 
@@ -39,9 +40,25 @@ QUICK_HELP = "a small bed: 40 grains per cavity; other options override it"
 DEFAULT_OUT = "refdem-lammps"
 
 
+def add_export_args(p) -> None:
+    """The LAMMPS options of ``refdem export-lammps`` (the configuration ones are refdem run's)."""
+    from refdem.interop.lammps import FRICTION_REFERENCES, SIDE_WALL_MODES
+    g = p.add_argument_group("LAMMPS export")
+    g.add_argument("--frequencies", type=float, nargs="+", metavar="F",
+                   help="one system per frequency (Hz), side by side along z in one LAMMPS run "
+                        "(default: the configuration's frequency, one system)")
+    g.add_argument("--steps", type=int, default=0, metavar="N",
+                   help="append 'run N' to the input (default 0: no run command)")
+    g.add_argument("--side-wall", choices=SIDE_WALL_MODES, default="match",
+                   help="match: the side wall's k_n gives refdem's exact Eq. (11) constant "
+                        "(default); native: flat-wall k_n with LAMMPS's own -2R curvature")
+    g.add_argument("--friction-reference", choices=FRICTION_REFERENCES, default="weight",
+                   help="overlap at which LAMMPS's tangential damping equals refdem's friction "
+                        "regularisation (default weight: one grain's static overlap)")
+
+
 def add_parser(sub) -> argparse.ArgumentParser:
     """Add ``export-lammps`` to the subparsers ``sub``."""
-    from refdem.interop.lammps import add_export_args
     p = sub.add_parser("export-lammps", help=HELP, description=DESCRIPTION,
                        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(p, QUICK_HELP, exclude=NOT_OFFERED)
@@ -50,11 +67,36 @@ def add_parser(sub) -> argparse.ArgumentParser:
                      help=f"output directory (default: {DEFAULT_OUT})")
     out.add_argument("--no-progress", action="store_true",
                      help="no settling progress on stderr")
-    p.set_defaults(dump_config=None)   # refdem.interop.lammps.cmd_export reads it
     add_export_args(p)
     return p
 
 
 def cmd_export_lammps(args) -> int:
-    from refdem.interop.lammps import cmd_export
-    return cmd_export(args, build_config)
+    """``refdem export-lammps``: returns the exit status (0 written, 1 settling failed, 2 bad input)."""
+    from refdem.interop.lammps import export
+    from refdem.model.errors import SimulationError
+    try:
+        config = build_config(args)
+        if config.numerics.model != "prescribed":
+            print(f"refdem export-lammps: note: numerics.model = {config.numerics.model!r} "
+                  "switched to 'prescribed' (x = a cos(wt) imposed; LAMMPS has no primary system)",
+                  file=sys.stderr)
+            config = config.replace(**{"numerics.model": "prescribed"})
+        freqs = args.frequencies or [config.excitation.frequency]
+        configs = [config.replace(**{"excitation.frequency": float(f)}) for f in freqs]
+        if args.steps < 0:
+            raise ValueError(f"--steps = {args.steps} is out of range: must be >= 0")
+        progress = None if args.no_progress else (lambda msg: print(msg, file=sys.stderr,
+                                                                    flush=True))
+        paths = export(configs, args.out, steps=args.steps, side_wall=args.side_wall,
+                       friction_reference=args.friction_reference, progress=progress)
+    except ValueError as exc:
+        print(f"refdem export-lammps: error: {exc}", file=sys.stderr)
+        return 2
+    except SimulationError as exc:
+        print(f"refdem export-lammps: settling failed: {exc}", file=sys.stderr)
+        return 1
+    print(f"wrote {paths['input']}, {paths['data']} and {paths['mapping']} "
+          f"({len(configs)} system(s), {configs[0].particles_per_cavity} grains each); run with: "
+          f"cd {paths['input'].parent} && lmp -in {paths['input'].name}")
+    return 0

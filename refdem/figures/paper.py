@@ -30,7 +30,7 @@ import numpy as np
 
 from refdem.run.analysis import sdof_rms
 from refdem.model.contact import cylinder_stiffness_factor, zeta, zeta_flat
-from refdem.model.errors import BedNotPrepared, SimulationError
+from refdem.model.errors import BedNotPrepared
 from refdem.model.presets import TABLE1_K_PARTICLE_WALL, saeki2005
 from refdem.run.sweep import point_id, sweep, sweep_points, write_table
 

@@ -201,7 +201,6 @@ def summarize(result: SimulationResult, n_blocks=5) -> dict:
     (refdem.run.analysis.steady_state: the envelope rule, or its fallback; ``settled``
     says which). The result's own analysis, unless ``n_blocks`` asks for other blocks
     than it used: then the same analysis again with those."""
-    cfg = result.config
     steady = result
     if n_blocks != result.n_blocks and result.complete:
         steady = steady_statistics(result, n_blocks)
