@@ -182,3 +182,51 @@ def test_impact_summary_refuses_a_series_without_a_whole_contact():
         impact_summary(delta, rate, t, dt=1e-6)
     with pytest.raises(ValueError, match="normal_velocity has shape"):
         impact_summary(delta, rate[1:], t)
+
+
+@pytest.mark.parametrize("no_attraction", [False, True])
+def test_line_step_is_the_damper_integrator_on_one_coordinate(no_attraction):
+    """binary_impact's line step (refdem.model.impact.line_step) is the scheme the damper
+    runs: the same floor impact through the whole model (Scene, compute_forces,
+    velocity_verlet_step, the one step loop) gives the same restitution and peak overlap
+    to round-off, and the same contact time (to round-off with attraction allowed)."""
+    import dataclasses
+
+    from refdem.model.integrate import Observer, Stepping, advance
+    from refdem.model.neighbors import VerletList
+    from refdem.model.presets import saeki2005, table1_contact_model
+    from refdem.model.state import State, scene_from_configs
+
+    alpha, v = 0.3, 0.5
+    contacts = table1_contact_model().scaled(alpha=alpha, friction=0.0,
+                                             no_attraction=no_attraction)
+    cfg = saeki2005(n_cavities=1, per_cavity=1, contacts=contacts, gravity=0.0,
+                    model="prescribed")
+    m, r, K = cfg.particle.mass, cfg.particle.radius, contacts.particle_wall.stiffness
+    dt = contact_time(m, K, v) / 200
+    scene = dataclasses.replace(scene_from_configs([cfg], dt), amplitude=np.zeros(1))
+    state = State(0.0, np.array([[0.0, r, 0.0]]), np.array([[0.0, -v, 0.0]]), np.zeros((1, 3)),
+                  np.zeros(1), np.zeros(1), np.zeros(1, np.int64), np.zeros(1, np.int64))
+    stepping = Stepping.start(state, scene, VerletList.for_scene(scene, cfg.numerics.skin))
+    overlap, speed, unclamped = [0.0], [v], [0.0]
+
+    def sample(s):
+        y, vy = s.state.pos[0, 1], s.state.vel[0, 1]
+        overlap.append(r - y)
+        speed.append(-vy)
+        delta = max(r - y, 0.0)
+        unclamped.append(K * delta ** 1.5 + scene.c_flat * delta ** 0.25 * -vy)
+        return len(overlap) > 50 and (overlap[-1] <= 0.0 or (no_attraction and unclamped[-1] <= 0))
+
+    advance(stepping, 2000, (Observer(1, sample),))
+    full = impact_summary(np.array(overlap), np.array(speed), dt=dt, impact_speed=v,
+                          end_signal=np.array(unclamped) if no_attraction else None,
+                          peak="parabola")
+    line = binary_impact(K, m, alpha, v, dt=dt, no_attraction=no_attraction)
+    assert full.restitution == pytest.approx(line.restitution, rel=1e-9)
+    assert full.max_overlap == pytest.approx(line.max_overlap, rel=1e-9)
+    if not no_attraction:
+        assert full.contact_time == pytest.approx(line.contact_time, rel=1e-9)
+    else:  # the end signal here is built from the final velocity, the line's from the
+        # predicted one (which the 3-D step does not return): the end differs within a step
+        assert full.contact_time == pytest.approx(line.contact_time, abs=dt)

@@ -3,10 +3,15 @@
 Two spheres head-on (``geometry="pair"``, each of mass 2 m_eff, moving
 towards each other at relative speed v) or a sphere of mass m_eff against a
 fixed flat wall (``geometry="wall"``) are integrated along their line of
-centres with the force code of :mod:`refdem.model.contact.laws` and velocity
-Verlet, the integrator the damper uses. The two geometries have the same
-relative motion, so they give the same numbers to round-off (a test checks
-it).
+centres with the law of :mod:`refdem.model.contact.laws` (``normal_force``,
+Eq. 4) and velocity Verlet, the integrator the damper uses, written on one
+coordinate (:func:`line_step`: every impact of a call has its own K, m_eff,
+alpha, v and dt, which one Scene cannot hold) and run by the one step loop
+(refdem.model.integrate.advance, an Observer records and ends it). A test
+runs the same floor impact through the whole model (Scene, compute_forces,
+velocity_verlet_step) and gets the same restitution to round-off. The two
+geometries have the same relative motion, so they give the same numbers to
+round-off (a test checks it).
 
 Velocity Verlet with a velocity-dependent force (the Tsuji damping) needs a
 velocity at the new time before the force there is known; the force is
@@ -35,12 +40,14 @@ all use it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from refdem.model._validate import check_choice, check_range
 from refdem.model.contact.laws import damping_coefficient, normal_force
 from refdem.model.contact.timestep import contact_time
+from refdem.model.integrate import Observer, Stepping, advance
 
 #: Default resolution of binary_impact: steps per elastic contact time. The
 #: Tsuji damping force grows as delta^(1/4) from first touch, which is not
@@ -265,6 +272,69 @@ def impact_summary(overlap, normal_velocity, t=None, *, dt=None, impact_speed=No
     )
 
 
+class LineState(NamedTuple):
+    """Two bodies on their line of centres (n impacts at once): positions x1, x2 (m)
+    and velocities v1, v2 (m/s), (n,) each; the overlap is x1 - x2."""
+
+    x1: np.ndarray
+    x2: np.ndarray
+    v1: np.ndarray
+    v2: np.ndarray
+
+
+class LineScene(NamedTuple):
+    """The constants of n line impacts, (n,) each: K (N/m^1.5), c_n (N s m^-5/4),
+    inverse masses inv_m1, inv_m2 (1/kg; 0 for a fixed wall), time step dt (s), and
+    the no_attraction convention (bool)."""
+
+    K: np.ndarray
+    c_n: np.ndarray
+    inv_m1: np.ndarray
+    inv_m2: np.ndarray
+    dt: np.ndarray
+    no_attraction: bool
+
+
+class LineForces(NamedTuple):
+    """Eq. (4) along the line, (n,) each: overlap (m), overlap_rate (m/s), force (N,
+    pushing body 1 back and body 2 forward) and the unclamped force f_e + f_d (N)."""
+
+    overlap: np.ndarray
+    overlap_rate: np.ndarray
+    force: np.ndarray
+    unclamped: np.ndarray
+
+
+def line_forces(state: LineState, line: LineScene, v1=None, v2=None) -> LineForces:
+    """The normal force of Eq. (4) (:func:`refdem.model.contact.laws.normal_force`) of
+    each impact at ``state``, at the velocities v1, v2 (default the state's)."""
+    v1 = state.v1 if v1 is None else v1
+    v2 = state.v2 if v2 is None else v2
+    overlap = state.x1 - state.x2
+    rate = v1 - v2
+    f_e, f_d = normal_force(overlap, rate, line.K, line.c_n)       # Eq. (4) as printed
+    unclamped = f_e + f_d
+    if line.no_attraction:
+        f_e, f_d = normal_force(overlap, rate, line.K, line.c_n, no_attraction=True)
+    return LineForces(overlap, rate, f_e + f_d, unclamped)
+
+
+def line_step(state: LineState, forces: LineForces, line: LineScene, neighbors=None):
+    """One velocity-Verlet step of the line impacts, with the damping at the predicted
+    velocity: the scheme of refdem.model.integrate.velocity_verlet_step on one
+    coordinate (tests/test_impact.py checks that both give the same impact to
+    round-off). Returns (LineState, LineForces); ``neighbors`` is unused."""
+    dt, f = line.dt, forces.force
+    # force f pushes body 1 back (-) and body 2 forward (+)
+    v1h = state.v1 - 0.5 * dt * f * line.inv_m1
+    v2h = state.v2 + 0.5 * dt * f * line.inv_m2
+    moved = LineState(state.x1 + dt * v1h, state.x2 + dt * v2h, v1h, v2h)
+    new = line_forces(moved, line, v1h - 0.5 * dt * f * line.inv_m1,
+                      v2h + 0.5 * dt * f * line.inv_m2)
+    return moved._replace(v1=v1h - 0.5 * dt * new.force * line.inv_m1,
+                          v2=v2h + 0.5 * dt * new.force * line.inv_m2), new
+
+
 def binary_impact(K, m_eff, alpha, v, dt=None, no_attraction=False, *, geometry="wall",
                   steps_per_contact=IMPACT_STEPS_PER_CONTACT, record=False):
     """Simulate one normal impact with the Hertz-Tsuji law of Eq. (4).
@@ -316,59 +386,43 @@ def binary_impact(K, m_eff, alpha, v, dt=None, no_attraction=False, *, geometry=
     # Bodies 1 and 2 on a line; overlap = x1 - x2. Body 2 is the wall (inverse mass 0)
     # or a sphere of mass 2 m_eff; body 1 has mass m_eff (wall) or 2 m_eff (pair).
     if geometry == "wall":
-        inv_m1, inv_m2 = 1.0 / m_eff, np.zeros(n)
-        x1, v1, x2, v2 = np.zeros(n), v.copy(), np.zeros(n), np.zeros(n)
+        line = LineScene(K, c_n, 1.0 / m_eff, np.zeros(n), dt, no_attraction)
+        state = LineState(np.zeros(n), np.zeros(n), v.copy(), np.zeros(n))
     else:
-        inv_m1 = inv_m2 = 0.5 / m_eff
-        x1, v1, x2, v2 = np.zeros(n), 0.5 * v, np.zeros(n), -0.5 * v
-
-    def force(x1, x2, v1, v2):
-        """Eq. (4) along the line of centres: (overlap, rate, the force, the unclamped force)."""
-        overlap = x1 - x2
-        rate = v1 - v2
-        f_e, f_d = normal_force(overlap, rate, K, c_n)       # Eq. (4) as printed
-        f_unclamped = f_e + f_d
-        if no_attraction:
-            f_e, f_d = normal_force(overlap, rate, K, c_n, no_attraction=True)
-        return overlap, rate, f_e + f_d, f_unclamped
-
-    overlap, rate, f, f_raw = force(x1, x2, v1, v2)
-    active = np.ones(n, bool)
+        line = LineScene(K, c_n, 0.5 / m_eff, 0.5 / m_eff, dt, no_attraction)
+        state = LineState(np.zeros(n), np.zeros(n), 0.5 * v, -0.5 * v)
+    stepping = Stepping(state, line_forces(state, line), line, None, line_step)
     # the series impact_summary analyses: sample 0 is first touch (t = 0), sample k is after
     # step k; the normal velocity is the one after the step (v_(n+1)), not the predicted one
-    rec_overlap, rec_speed, rec_force = [overlap], [v1 - v2], [f_raw]
+    rec_overlap = [stepping.forces.overlap]
+    rec_speed = [state.v1 - state.v2]
+    rec_force = [stepping.forces.unclamped]
     hist = {"t": [], "overlap": [], "overlap_rate": [], "force": []} if record else None
-    max_steps = int(np.ceil(np.max(MAX_CONTACT_TIMES * t_c / dt)))
-    for k in range(1, max_steps + 1):
-        # force f pushes body 1 back (-) and body 2 forward (+)
-        v1h = v1 - 0.5 * dt * f * inv_m1
-        v2h = v2 + 0.5 * dt * f * inv_m2
-        x1n = x1 + dt * v1h
-        x2n = x2 + dt * v2h
-        v1p = v1h - 0.5 * dt * f * inv_m1
-        v2p = v2h + 0.5 * dt * f * inv_m2
-        overlap_n, rate_n, f_n, f_raw_n = force(x1n, x2n, v1p, v2p)
-        v1n = v1h - 0.5 * dt * f_n * inv_m1
-        v2n = v2h + 0.5 * dt * f_n * inv_m2
-        rec_overlap.append(overlap_n)
-        rec_speed.append(v1n - v2n)
+    active = np.ones(n, bool)
+
+    def observe(s):
+        """After every step: the sample; True (stop) once every contact has ended."""
+        nonlocal active
+        f = s.forces
+        rec_overlap.append(f.overlap)
+        rec_speed.append(s.state.v1 - s.state.v2)
         if no_attraction:
-            rec_force.append(f_raw_n)
+            rec_force.append(f.unclamped)
         # end of contact (when to stop; impact_summary locates it between the samples):
         # the overlap reaches 0, or with no_attraction the unclamped force does
-        ended = overlap_n <= 0.0
+        ended = f.overlap <= 0.0
         if no_attraction:
-            ended |= f_raw_n <= 0.0
+            ended |= f.unclamped <= 0.0
         active = active & ~ended
-        x1, x2, v1, v2 = x1n, x2n, v1n, v2n
-        overlap, rate, f, f_raw = overlap_n, rate_n, f_n, f_raw_n
         if record:
-            hist["t"].append(k * dt.copy())
-            hist["overlap"].append(overlap.copy())
-            hist["overlap_rate"].append(rate.copy())
-            hist["force"].append(f.copy())
-        if not np.any(active):
-            break
+            hist["t"].append(s.steps * dt.copy())
+            hist["overlap"].append(f.overlap.copy())
+            hist["overlap_rate"].append(f.overlap_rate.copy())
+            hist["force"].append(f.force.copy())
+        return not np.any(active)
+
+    max_steps = int(np.ceil(np.max(MAX_CONTACT_TIMES * t_c / dt)))
+    advance(stepping, max_steps, (Observer(1, observe),))
     if np.any(active):
         i = int(np.flatnonzero(active)[0])
         raise RuntimeError(
