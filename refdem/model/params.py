@@ -15,6 +15,7 @@ contact physics needs.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -184,7 +185,7 @@ class ContactModel:
         if self.cylinder_stiffness == "flat":
             check_range("cavity_radius", cavity_radius, particle.radius, lo_open=True, unit="m")
             return k_flat
-        return float(k_flat * cylinder_stiffness_factor(particle.radius, cavity_radius))
+        return float(k_flat * _cylinder_factor(float(particle.radius), float(cavity_radius)))
 
     def with_(self, **changes) -> "ContactModel":
         """A copy with some fields changed (validated again)."""
@@ -235,6 +236,27 @@ def contact_params_from_materials(particle: Particle, wall: WallMaterial, alpha:
     return pp, pw
 
 
+
+
+@functools.lru_cache(maxsize=4096)
+def _cylinder_factor(r: float, R: float) -> float:
+    """cylinder_stiffness_factor(r, R) (Eq. 11 over Eq. 10), solved once per (r, R)
+    in a process: the zeta solve is a bisection, and a sweep asks for the same R often."""
+    return float(cylinder_stiffness_factor(r, R))
+
+
+@functools.lru_cache(maxsize=4096)
+def _rule_time_step(particle, contacts, radius, numerics) -> float:
+    """The default time-step rule of DamperConfig.time_step for the stiffest contact,
+    computed once per (particle, contacts, cavity radius, numerics) in a process
+    (the configuration's sections are frozen, hashable dataclasses)."""
+    from refdem.model.contact.timestep import time_step
+    m = particle.mass
+    k_side = contacts.wall_stiffness(particle, radius)
+    k_wall = max(k_side, contacts.particle_wall.stiffness)
+    return float(min(time_step(0.5 * m, contacts.particle_particle.stiffness,
+                               numerics.impact_speed, numerics.steps_per_contact),
+                     time_step(m, k_wall, numerics.impact_speed, numerics.steps_per_contact)))
 
 
 # ---------------------------------------------------------------------------
@@ -490,14 +512,7 @@ class DamperConfig:
         """numerics.dt, or the default rule for the stiffest contact of the scene (s)."""
         if self.numerics.dt is not None:
             return self.numerics.dt
-        from refdem.model.contact.timestep import time_step
-        m = self.particle.mass
-        k_side = self.contacts.wall_stiffness(self.particle, self.cavities.radius)
-        k_wall = max(k_side, self.contacts.particle_wall.stiffness)
-        return float(min(time_step(0.5 * m, self.contacts.particle_particle.stiffness,
-                                   self.numerics.impact_speed, self.numerics.steps_per_contact),
-                         time_step(m, k_wall, self.numerics.impact_speed,
-                                   self.numerics.steps_per_contact)))
+        return _rule_time_step(self.particle, self.contacts, self.cavities.radius, self.numerics)
 
     def replace(self, **changes) -> "DamperConfig":
         """A copy with fields changed; dotted names reach into sections:
