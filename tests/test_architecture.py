@@ -241,11 +241,20 @@ def _materials_config(case):
 @pytest.fixture(scope="module")
 def scene_traces(bed):
     """(Table 1: scene_from_configs alone, materials: from the moduli to the scene, its scene)."""
+    from refdem.model import params
     from refdem.model.state import scene_from_configs
     case = bed[0]
-    table1, scene = called(scene_from_configs, case.configs, case.dt)
+
+    def cold(fn, *args):
+        # the side-wall factor is solved once per (r, R) in a process (params._cylinder_factor):
+        # trace a build that solves it, not one that finds it in the cache
+        params._cylinder_factor.cache_clear()
+        params._rule_time_step.cache_clear()
+        return called(fn, *args)
+
+    table1, scene = cold(scene_from_configs, case.configs, case.dt)
     assert scene.cavity_radius[0] > scene.r and case.configs[0].contacts.cylinder_stiffness == "exact"
-    materials, m_scene = called(lambda: scene_from_configs([_materials_config(case)], case.dt))
+    materials, m_scene = cold(lambda: scene_from_configs([_materials_config(case)], case.dt))
     return table1, materials, m_scene
 
 
