@@ -314,12 +314,13 @@ def test_settled_bed_does_not_depend_on_the_integrator():
 
 
 def test_initial_state_is_taken_as_given_and_checked():
+    from refdem.model.state import scene_from_configs
     from refdem.run.simulate import initial_state
     cfg = small_config(per_cavity=6, duration=0.004, model="prescribed")
     dt = cfg.time_step()
     fresh = simulate(cfg, progress=False)
     # the bed moved onto the trajectory by simulate is a valid initial state: same run
-    bed = initial_state([cfg], dt)
+    bed = initial_state([cfg], scene_from_configs([cfg], dt))
     u0 = cfg.excitation.amplitude      # cos phase: u(0) = a, du/dt(0) = 0
     on_track = bed.replace(x=np.array([u0]), pos=bed.pos + np.array([u0, 0.0, 0.0]))
     again = simulate(cfg, progress=False, initial=on_track)

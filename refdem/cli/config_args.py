@@ -267,8 +267,8 @@ def build_config(args):
     try:
         config = base.replace(**{k: v for k, (v, _) in overrides.items()}) if overrides else base
         # checks made only when the run starts: catch them before anything runs
-        from refdem.run.simulate import steady_state_start
-        steady_state_start(config)
+        from refdem.run.analysis import default_steady_start
+        default_steady_start(config)
         config.time_step()
     except ConfigError:
         raise

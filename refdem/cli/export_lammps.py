@@ -74,7 +74,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def cmd_export_lammps(args) -> int:
     """``refdem export-lammps``: returns the exit status (0 written, 1 settling failed, 2 bad input)."""
     from refdem.interop.lammps import export
-    from refdem.model.errors import SimulationError
+    from refdem.model.errors import BedNotPrepared, SimulationError
     try:
         config = build_config(args)
         if config.numerics.model != "prescribed":
@@ -90,6 +90,12 @@ def cmd_export_lammps(args) -> int:
                                                                     flush=True))
         paths = export(configs, args.out, steps=args.steps, side_wall=args.side_wall,
                        friction_reference=args.friction_reference, progress=progress)
+    except BedNotPrepared as exc:
+        if exc.reason == BedNotPrepared.DID_NOT_SETTLE:
+            print(f"refdem export-lammps: settling failed: {exc}", file=sys.stderr)
+            return 1
+        print(f"refdem export-lammps: error: {exc}", file=sys.stderr)
+        return 2
     except ValueError as exc:
         print(f"refdem export-lammps: error: {exc}", file=sys.stderr)
         return 2

@@ -166,13 +166,13 @@ def format_config(config) -> str:
 
 
 def _window_rule(config) -> str:
-    from refdem.run.simulate import steady_state_start
+    from refdem.run.analysis import default_steady_start
     if config.numerics.transient is not None:
         return f"t >= {config.numerics.transient:.4g} s (numerics.transient)"
     if config.numerics.model == "prescribed":
-        return f"t >= {steady_state_start(config):.4g} s (prescribed model: x = u is imposed)"
+        return f"t >= {default_steady_start(config):.4g} s (prescribed model: x = u is imposed)"
     return (f"by the envelope rule (refdem.run.analysis.envelope_steady_start; if the run never "
-            f"settles by it, t >= {steady_state_start(config):.4g} s)")
+            f"settles by it, t >= {default_steady_start(config):.4g} s)")
 
 
 def format_result(result) -> str:
@@ -269,7 +269,8 @@ def cmd_run(args) -> int:
         return 0
 
     from refdem.figures.plotting import plot_time_history
-    from refdem.run.simulate import SimulationError, simulate
+    from refdem.model.errors import BedNotPrepared, SimulationError
+    from refdem.run.simulate import simulate
 
     out = Path(args.out)
     try:
@@ -299,6 +300,12 @@ def cmd_run(args) -> int:
         kept = f"; partial result in {partial}" if partial.exists() else ""
         print(f"\nrefdem run: interrupted{kept}", file=sys.stderr)
         return 130
+    except BedNotPrepared as exc:
+        if exc.reason == BedNotPrepared.DID_NOT_SETTLE:
+            print(f"\nrefdem run: settling failed: {exc}", file=sys.stderr)
+            return 1
+        print(f"\nrefdem run: error: {exc}", file=sys.stderr)
+        return 2
     except SimulationError as exc:
         if exc.partial:
             exc.partial[0].save(partial)   # everything recorded up to the stop

@@ -46,9 +46,9 @@ QUICK_FREQUENCIES = (7.4, 8.0, 8.6, 9.2)
 #: whose bed does not fit, or does not come to rest, is left out of that
 #: curve and reported.
 PAPER_RADII = (0.026, 0.028, 0.030, 0.032, 0.034, 0.036, 0.038)
-#: Quick radii: two of the paper's, whose beds all settle and fit (at 0.029 m
-#: the 320-grain bed does not come to rest within packing's 2 s, which cost a
-#: quick run minutes for a left-out radius), and are shared with the full figure.
+#: Quick radii: two of the paper's, whose beds all settle and fit, shared with
+#: the full figure (0.029 m was left out while packing's limit was 2 s: its
+#: 320-grain bed needed 2.25 s then, 1.96 s at the layout of December 2026).
 QUICK_RADII = (0.030, 0.034)
 #: Figs. 14-15 need the largest rms over the frequency grid for each radius:
 #: the peak search (:func:`peak_search`) starts at these grid frequencies

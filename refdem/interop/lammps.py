@@ -413,9 +413,8 @@ def prescribed_initial_state(configs, progress=None):
     from refdem.model.state import scene_from_configs
     for c in configs:
         check_exportable(c)
-    dt = configs[0].time_step()
-    state = initial_state(configs, dt, progress=progress)
-    scene = scene_from_configs(configs, dt)
+    scene = scene_from_configs(configs, configs[0].time_step())
+    state = initial_state(configs, scene, progress=progress)
     u0, du0 = scene.support(0.0)
     shift = np.zeros_like(state.pos)
     shift[:, 0] = u0[state.system]

@@ -105,6 +105,10 @@ def steady_rms(t, x, period, start, n_blocks=5):
     return SteadyRms(total, stderr, float(start), b)
 
 
+#: Blocks of whole periods of a run's block standard error (refdem.run.simulate's).
+N_BLOCKS = 5
+
+
 def default_steady_start(config) -> float:
     """Start (s) of the steady window when the envelope rule does not apply.
 
@@ -147,7 +151,8 @@ class SteadyState(NamedTuple):
     mean_power: float
 
 
-def steady_state(config, t, x, u, dissipated, dt, record_every=1, n_blocks=5) -> SteadyState:
+def steady_state(config, t, x, u, dissipated, dt, record_every=1,
+                 n_blocks=N_BLOCKS) -> SteadyState:
     """Steady window, rms with block errors and mean power of one system's finished run.
 
     The one analysis of a run (simulate and the sweep's table use it).
@@ -169,8 +174,7 @@ def steady_state(config, t, x, u, dissipated, dt, record_every=1, n_blocks=5) ->
     nan = float("nan")
     if np.count_nonzero(t >= start - 0.5 * dt) <= 1:
         return SteadyState(start, settled, nan, nan, nan, nan, 0, nan)
-    sx = steady_rms(t, x, period, start, n_blocks)
-    sr = steady_rms(t, x - u, period, start, n_blocks)
+    rms = window_rms(t, x, u, period, start, n_blocks)
     # mean power over the same whole periods as the rms (or the whole window)
     mean_power = nan
     n_per = math.floor((t[-1] + record_every * dt - start) / period + 1e-9)
@@ -179,8 +183,25 @@ def steady_state(config, t, x, u, dissipated, dt, record_every=1, n_blocks=5) ->
     i1 = int(np.argmin(np.abs(t - end)))
     if i1 > i0:
         mean_power = float((dissipated[i1] - dissipated[i0]) / (t[i1] - t[i0]))
-    return SteadyState(start, settled, sx.rms, sx.stderr, sr.rms, sr.stderr, sx.n_blocks,
-                       mean_power)
+    return SteadyState(start, settled, *rms, mean_power)
+
+
+class WindowRms(NamedTuple):
+    """Rms of x and of x - u over a steady window (m), their block standard errors (m)
+    and the number of blocks (:func:`window_rms`)."""
+
+    rms_x: float
+    rms_x_stderr: float
+    rms_relative: float
+    rms_relative_stderr: float
+    n_blocks: int
+
+
+def window_rms(t, x, u, period, start, n_blocks=N_BLOCKS) -> WindowRms:
+    """:func:`steady_rms` of x and of x - u over the window from ``start`` (s)."""
+    sx = steady_rms(t, x, period, start, n_blocks)
+    sr = steady_rms(t, x - u, period, start, n_blocks)
+    return WindowRms(sx.rms, sx.stderr, sr.rms, sr.stderr, sx.n_blocks)
 
 
 def sdof_transfer(mass, damping, stiffness, frequency):

@@ -104,6 +104,9 @@ def _overlap_error(state, scene, forces, step):
 
 
 def check_state(state, scene, ledger, step):
+    """Raise SimulationError on a NaN or infinity in the state, a grain outside its
+    cavity, or an energy-ledger residual above MAX_ENERGY_RESIDUAL of the energy
+    exchanged (refdem.model.energy.residual_scale, with a floor; below)."""
     if not (np.all(np.isfinite(state.pos)) and np.all(np.isfinite(state.vel))
             and np.all(np.isfinite(state.x)) and np.all(np.isfinite(state.v))):
         raise SimulationError(f"NaN or infinity in the state at t = {state.t:.6g} s (step {step}); "
@@ -161,7 +164,7 @@ class Recorder:
     """Every ``every`` steps: t (s), x, u (m), the grains' force on the primary (N),
     the energy the grains dissipated (J), E (J) and the ledger residual (J), per system.
 
-    ``arrays(upto)`` returns the records 0 .. upto - 1; record 0 is the start.
+    ``system(s)`` returns the records of system s so far; record 0 is the start.
     """
 
     NAMES = ("x", "u", "primary_force", "dissipated", "energy", "energy_residual")

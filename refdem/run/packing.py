@@ -33,6 +33,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -97,26 +98,25 @@ MODEL_DIR = PACKAGE_DIR / "model"
 
 def code_hash() -> str:
     """Hash of the source a settled packing depends on: every module of the model
-    (refdem/model/**.py) and the run layer's packing and step loop, so that a change
+    (refdem/model/**.py, the step loop included) and the run layer's packing, so that a change
     of the code (not only of PACKING_VERSION) invalidates the cache."""
     global _CODE_HASH
     if _CODE_HASH is None:
-        _CODE_HASH = source_hash(MODEL_DIR.rglob("*.py"), RUN_DIR / "packing.py",
-                                 RUN_DIR / "loop.py")
+        _CODE_HASH = source_hash(MODEL_DIR.rglob("*.py"), RUN_DIR / "packing.py")
     return _CODE_HASH
 
 
 def source_hash(*sources) -> str:
     """sha256 (16 hex digits) of the bytes of the given files (paths or iterables of
-    paths), in sorted order of their paths relative to the package."""
+    paths), in sorted order of their paths relative to the package; a missing file is
+    an error (FileNotFoundError), not silently left out."""
     files = set()
     for s in sources:
         files.update([Path(s)] if isinstance(s, (str, Path)) else map(Path, s))
     h = hashlib.sha256()
     for f in sorted(files, key=lambda f: f.relative_to(PACKAGE_DIR).as_posix()):
-        if f.exists():
-            h.update(f.relative_to(PACKAGE_DIR).as_posix().encode())
-            h.update(f.read_bytes())
+        h.update(f.relative_to(PACKAGE_DIR).as_posix().encode())
+        h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
 
@@ -210,6 +210,12 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None, 
     if scene is None:
         scene = scene_from_configs([config], config.time_step() if dt is None else dt)
         group = 0
+    elif not (scene.cavity_radius[group] == config.cavities.radius
+              and scene.r == config.particle.radius and scene.m == config.particle.mass
+              and scene.k_pp == config.contacts.particle_particle.stiffness):
+        raise ValueError(f"settled_packing: the scene's group {group} is not config's cavity "
+                         f"(R = {scene.cavity_radius[group]!r} m vs {config.cavities.radius!r} m, "
+                         f"r = {scene.r!r} m vs {config.particle.radius!r} m)")
     dt = scene.dt
     key = _cache_key(config, cavity_index, dt)
     path = cache_dir() / f"packing-{key}.npz"
@@ -239,8 +245,7 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None, 
                                   f"max speed {speed:.3g} m/s"))
     check = _SettleCheck(float(np.exp(-SETTLE_DAMPING_RATE * settle.dt)),
                          max(1, int(round(SETTLE_CHECK_EVERY / settle.dt))), report)
-    while not advance(stepping, 1 << 30, check.observers()):
-        pass
+    advance(stepping, sys.maxsize, check.observers())   # until at rest, or BedNotPrepared
     pos = stepping.state.pos.copy()
     highest = float(np.max(pos[:, 1])) + r
     if highest > H:

@@ -26,7 +26,7 @@ class SimulationResult:
     ledger: the energy balance (see refdem.model.energy); steady_start (s): the
     start of the steady window, from the envelope rule of
     refdem.run.analysis.envelope_steady_start (``settled`` True), or, when the
-    run never settles by that rule, from :func:`steady_state_start`
+    run never settles by that rule, from :func:`refdem.run.analysis.default_steady_start`
     (``settled`` False; None when numerics.transient fixes the window);
     rms_x and rms_relative: rms of x and of x - u over whole periods of the
     window (m), rms_x_stderr, rms_relative_stderr their block standard errors

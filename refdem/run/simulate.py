@@ -41,21 +41,15 @@ from refdem.run.packing import settled_packing
 from refdem.run.results import SimulationResult
 
 __all__ = ["simulate", "simulate_batch", "SimulationResult", "SimulationError", "initial_state",
-           "steady_state_start", "MAX_OVERLAP", "MAX_ENERGY_RESIDUAL", "GUARD_EVERY",
+           "MAX_OVERLAP", "MAX_ENERGY_RESIDUAL", "GUARD_EVERY",
            "check_overlap", "impact_speed_for_overlap"]
-
-#: The steady window's start when the envelope rule does not apply (refdem.run.analysis).
-steady_state_start = default_steady_start
-
 
 def initial_state(configs, scene, cache=True, progress=None) -> State:
     """Settled packings of every cavity of every system, at rest, primary at rest at x = 0.
 
-    ``scene``: the batch's Scene (each cavity settles in it, refdem.run.packing),
-    or the time step (s) to build it at.
+    ``scene``: the batch's Scene (refdem.model.state.scene_from_configs); each
+    cavity settles in it (refdem.run.packing).
     """
-    if not hasattr(scene, "dt"):
-        scene = scene_from_configs(configs, scene)
     model = configs[0].numerics.model
     pos, system, group = [], [], []
     g = 0

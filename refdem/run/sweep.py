@@ -45,11 +45,10 @@ import time
 from concurrent.futures import FIRST_COMPLETED, Executor, wait
 from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 
-from refdem.run.analysis import steady_rms
+from refdem.run.analysis import N_BLOCKS, window_rms
 from refdem.model.params import DamperConfig
 from refdem.model.errors import SimulationError
 from refdem.run.simulate import SimulationResult, simulate_batch
@@ -123,9 +122,10 @@ def point_id(config: DamperConfig) -> str:
 
 def simulator_code_hash() -> str:
     """Hash of the source of the modules a point's result depends on: the model and
-    the run layer (refdem/model/**, refdem/run/*.py)."""
+    the run layer's simulate, observers, results, analysis and packing."""
     from refdem.run.packing import MODEL_DIR, RUN_DIR, source_hash
-    return source_hash(MODEL_DIR.rglob("*.py"), RUN_DIR.glob("*.py"))
+    return source_hash(MODEL_DIR.rglob("*.py"), *(RUN_DIR / f"{name}.py" for name in (
+        "simulate", "observers", "results", "analysis", "packing")))
 
 
 def plan_batches(configs, max_batch=MAX_BATCH, min_batches=1):
@@ -196,38 +196,22 @@ def _run_batch(configs, progress_file=None, progress_every=PROGRESS_EVERY):
                           checkpoint_every=progress_every)
 
 
-def summarize(result: SimulationResult, n_blocks=5) -> dict:
+def summarize(result: SimulationResult, n_blocks=N_BLOCKS) -> dict:
     """Steady-state numbers of one point, over the window the simulator chose
     (refdem.run.analysis.steady_state: the envelope rule, or its fallback; ``settled``
-    says which). The result's own analysis, unless ``n_blocks`` asks for other blocks
-    than it used: then the same analysis again with those."""
-    steady = result
-    if n_blocks != result.n_blocks and result.complete:
-        steady = steady_statistics(result, n_blocks)
+    says which). The result's own analysis (refdem.run.simulate uses N_BLOCKS blocks);
+    for other ``n_blocks``, the rms of that window again with those blocks
+    (refdem.run.analysis.window_rms)."""
+    rms = (window_rms(result.t, result.x, result.u, 1.0 / result.config.excitation.frequency,
+                      result.steady_start, n_blocks)
+           if n_blocks != N_BLOCKS and result.complete else result)
     return {
-        "rms_x": steady.rms_x, "rms_x_stderr": steady.rms_x_stderr,
-        "rms_relative": steady.rms_relative, "rms_relative_stderr": steady.rms_relative_stderr,
+        "rms_x": rms.rms_x, "rms_x_stderr": rms.rms_x_stderr,
+        "rms_relative": rms.rms_relative, "rms_relative_stderr": rms.rms_relative_stderr,
         "steady_start": result.steady_start, "settled": result.settled,
-        "n_blocks": steady.n_blocks, "mean_power": result.mean_power,
+        "n_blocks": rms.n_blocks, "mean_power": result.mean_power,
         "energy_relative_residual": result.ledger.get("relative_residual", float("nan")),
     }
-
-
-def steady_statistics(result: SimulationResult, n_blocks):
-    """The rms of x and x - u with their block errors over ``n_blocks`` blocks of the
-    result's own steady window (refdem.run.analysis.steady_rms)."""
-    period = 1.0 / result.config.excitation.frequency
-    sx = steady_rms(result.t, result.x, period, result.steady_start, n_blocks)
-    sr = steady_rms(result.t, result.x - result.u, period, result.steady_start, n_blocks)
-    return _Stats(sx.rms, sx.stderr, sr.rms, sr.stderr, sx.n_blocks)
-
-
-class _Stats(NamedTuple):
-    rms_x: float
-    rms_x_stderr: float
-    rms_relative: float
-    rms_relative_stderr: float
-    n_blocks: int
 
 
 def write_table(path, rows, names=None) -> Path:

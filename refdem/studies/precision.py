@@ -68,6 +68,7 @@ from pathlib import Path
 import numpy as np
 
 from refdem.model._validate import check_int
+from refdem.run.results import strict_json
 from refdem.studies.speed import log_stderr as _log
 
 #: Integrators in the order of the tables and plots.
@@ -231,9 +232,10 @@ def _floor_contact_time(cfg) -> float:
 
 def settled_beds(s: dict, scale: float, seeds):
     """Settled beds (a State) of ``seeds`` at ``scale``: velocity Verlet at the default dt."""
+    from refdem.model.state import scene_from_configs
     from refdem.run.simulate import initial_state
     cfgs = [damper_config(s, scale, spc=s["warm_steps_per_contact"], seed=k) for k in seeds]
-    return initial_state(cfgs, cfgs[0].time_step(), cache=True)
+    return initial_state(cfgs, scene_from_configs(cfgs, cfgs[0].time_step()), cache=True)
 
 
 def shaken_bed(s: dict, scale: float, bed):
@@ -399,14 +401,8 @@ class Store:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_text(json.dumps(_strict(self.data), indent=1, allow_nan=False) + "\n")
+        tmp.write_text(json.dumps(strict_json(self.data), indent=1, allow_nan=False) + "\n")
         os.replace(tmp, self.path)
-
-
-def _strict(obj):
-    """NaN and infinities as null (strict JSON): the run layer's rule for its metadata."""
-    from refdem.run.results import strict_json
-    return strict_json(obj)
 
 
 def key(kind, scale, integrator=None, spc=None):

@@ -207,9 +207,13 @@ def pair_geometry(pos_i, pos_j, vel_i, vel_j, omega_i, omega_j, r_i, r_j, separa
     d = np.asarray(pos_j, float) - np.asarray(pos_i, float) if separation is None else separation
     overlap, normal = pair_overlap(d, r_i, r_j)
     v_rel = np.asarray(vel_i, float) - np.asarray(vel_j, float)
-    spin = None if omega_i is None else (
-        np.atleast_1d(np.asarray(r_i, float))[:, None] * omega_i
-        + np.atleast_1d(np.asarray(r_j, float))[:, None] * omega_j)
+    if omega_i is None:
+        spin = None
+    elif np.isscalar(r_i) and np.isscalar(r_j) and r_i == r_j:   # the paper's equal grains
+        spin = r_i * (omega_i + omega_j)
+    else:
+        spin = (np.atleast_1d(np.asarray(r_i, float))[:, None] * omega_i
+                + np.atleast_1d(np.asarray(r_j, float))[:, None] * omega_j)
     overlap_rate, v_t = contact_kinematics(normal, v_rel, spin)
     return PairGeometry(overlap, normal, overlap_rate, v_t)
 
