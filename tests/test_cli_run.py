@@ -215,6 +215,24 @@ def test_simulation_error_exits_1(tmp_path, cache, monkeypatch, capsys):
     assert "simulation stopped" in err and "dt <= 1e-6 s" in err
 
 
+@pytest.mark.parametrize("reason, status, words", [
+    ("did not settle", 1, "settling failed"), ("does not fit", 2, "error")])
+def test_a_bed_that_cannot_be_prepared_exits_by_its_reason(tmp_path, cache, monkeypatch, capsys,
+                                                          reason, status, words):
+    """packing's BedNotPrepared: a bed that does not settle is a failed simulation (1), one
+    that does not fit is bad input (2); the message says which."""
+    import refdem.run.simulate as sim
+    from refdem.model.errors import BedNotPrepared
+
+    def unprepared(config, **kw):
+        raise BedNotPrepared(reason, f"the bed {reason}")
+
+    monkeypatch.setattr(sim, "simulate", unprepared)
+    assert main(["run", *TINY, "--out", str(tmp_path)]) == status
+    err = capsys.readouterr().err
+    assert words in err and f"the bed {reason}" in err
+
+
 def test_table_subcommand_unchanged(capsys):
     assert main(["table", "--no-simulate"]) == 0
     out = capsys.readouterr().out

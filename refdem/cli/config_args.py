@@ -12,6 +12,7 @@ attributes of refdem.model._validate.ParameterError).
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import fields, is_dataclass
 from pathlib import Path
 
@@ -275,3 +276,13 @@ def build_config(args):
     except (ValueError, TypeError) as exc:
         raise ConfigError(explain(exc, overrides, base)) from None
     return config
+
+
+def bed_not_prepared(command: str, exc) -> int:
+    """Report a refdem.model.errors.BedNotPrepared on stderr; the exit status: 1 when the
+    bed did not settle (the simulation failed), 2 when it does not fit (bad input)."""
+    if exc.reason == exc.DID_NOT_SETTLE:
+        print(f"{command}: settling failed: {exc}", file=sys.stderr)
+        return 1
+    print(f"{command}: error: {exc}", file=sys.stderr)
+    return 2

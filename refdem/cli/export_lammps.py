@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from refdem.cli.config_args import add_config_args, build_config
+from refdem.cli.config_args import add_config_args, bed_not_prepared, build_config
 
 HELP = "write the LAMMPS input of a scene (prescribed motion)"
 
@@ -91,11 +91,7 @@ def cmd_export_lammps(args) -> int:
         paths = export(configs, args.out, steps=args.steps, side_wall=args.side_wall,
                        friction_reference=args.friction_reference, progress=progress)
     except BedNotPrepared as exc:
-        if exc.reason == BedNotPrepared.DID_NOT_SETTLE:
-            print(f"refdem export-lammps: settling failed: {exc}", file=sys.stderr)
-            return 1
-        print(f"refdem export-lammps: error: {exc}", file=sys.stderr)
-        return 2
+        return bed_not_prepared("refdem export-lammps", exc)
     except ValueError as exc:
         print(f"refdem export-lammps: error: {exc}", file=sys.stderr)
         return 2

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from refdem import __version__
-from refdem.cli.config_args import (QUICK, SHORTCUTS, ConfigError, add_config_args, build_config,
-                                    dest)
+from refdem.cli.config_args import (QUICK, SHORTCUTS, ConfigError, add_config_args, bed_not_prepared,
+                                    build_config, dest)
 
 HELP = "the main job: simulate the damper (the paper's Fig. 6 case)"
 
@@ -301,11 +301,7 @@ def cmd_run(args) -> int:
         print(f"\nrefdem run: interrupted{kept}", file=sys.stderr)
         return 130
     except BedNotPrepared as exc:
-        if exc.reason == BedNotPrepared.DID_NOT_SETTLE:
-            print(f"\nrefdem run: settling failed: {exc}", file=sys.stderr)
-            return 1
-        print(f"\nrefdem run: error: {exc}", file=sys.stderr)
-        return 2
+        return bed_not_prepared("\nrefdem run", exc)
     except SimulationError as exc:
         if exc.partial:
             exc.partial[0].save(partial)   # everything recorded up to the stop
