@@ -210,7 +210,7 @@ def pair_geometry(pos_i, pos_j, vel_i, vel_j, omega_i, omega_j, r_i, r_j, separa
     if omega_i is None:
         spin = None
     elif np.isscalar(r_i) and np.isscalar(r_j) and r_i == r_j:   # the paper's equal grains
-        spin = r_i * (omega_i + omega_j)
+        spin = r_i * (np.asarray(omega_i, float) + np.asarray(omega_j, float))
     else:
         spin = (np.atleast_1d(np.asarray(r_i, float))[:, None] * omega_i
                 + np.atleast_1d(np.asarray(r_j, float))[:, None] * omega_j)
