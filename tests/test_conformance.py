@@ -209,7 +209,8 @@ def test_cli_conformance(tmp_path, capsys):
     assert main(["conformance", "--backend", f"{REPO / 'refdem' / 'backends' / 'loop.py'}:LoopBackend",
                  "--output", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "16 of 16 cases pass" in text and "python-loops" in text
+    n = len(all_cases())
+    assert f"{n} of {n} cases pass" in text and "python-loops" in text
     data = json.loads(out.read_text())
     assert data["passed"] and len(data["rows"]) > 15
     # a broken backend: exit status 1 and FAIL lines

@@ -33,26 +33,40 @@ and :mod:`refdem.backends.conformance` checks it against the reference:
     without ``step`` is integrated by the reference velocity Verlet with its
     own force function (:func:`integrator_for`).
 
+``advance(state, forces, scene, neighbors, n_steps, stop_overlap) -> Chunk`` (optional)
+    Up to ``n_steps`` steps of the backend's ``step`` in one call
+    (a compiled loop): returns a :class:`refdem.model.integrate.Chunk` with the
+    state and forces after the last step, the number of steps taken, the
+    trapezoidal integrals of the energy ledger's powers over them
+    (refdem.model.energy.powers) and the powers at the last step, and the
+    largest overlap of the steps. It returns early after the first step whose
+    ``forces.max_overlap`` exceeds ``stop_overlap``. ``neighbors`` must be left
+    as the reference's rebuild rule would leave it (``neighbors.adopt``).
+    The step loop (refdem.model.integrate.advance) then returns to Python only
+    where an observer is due. Needs ``step`` and ``init`` too.
+
 A backend's float precision is its own business: it receives and returns
 float64 NumPy arrays, and the conformance kit states a float32 tolerance
 column for backends that compute in single precision inside.
 
 Load a backend from ``"module:attribute"`` with :func:`load_backend` (the
 attribute may be an object, a class (instantiated without arguments), or a
-module). :data:`refdem.backends.reference.REFERENCE` is the NumPy reference.
+module), or by name (``"reference"``, ``"fast"``) with :func:`resolve_backend`;
+both live in :mod:`refdem.run.backend` (a run picks its backend there) and are
+re-exported here. :data:`refdem.backends.reference.REFERENCE` is the NumPy
+reference, :data:`refdem.backends.fast.FAST` the compiled one.
 """
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
-import os
-import sys
-from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 from refdem.model.forces import Forces
-from refdem.model.integrate import Integrator, forces_init, velocity_verlet_step
+from refdem.run.backend import (BACKENDS, backend_name, check_backend, integrator_for, load_backend,
+                                resolve_backend, stepping_for)
+
+__all__ = ["Backend", "BACKENDS", "backend_name", "check_backend", "integrator_for", "load_backend",
+           "resolve_backend", "stepping_for"]
 
 
 @runtime_checkable
@@ -63,68 +77,3 @@ class Backend(Protocol):
 
     def compute_forces(self, state, scene, pairs, vel=None, omega=None, v_primary=None) -> Forces:
         ...
-
-
-def backend_name(backend) -> str:
-    return str(getattr(backend, "name", None) or type(backend).__name__)
-
-
-def check_backend(backend):
-    """Raise TypeError unless ``backend`` has a callable ``compute_forces`` (and, if any, step/init)."""
-    if not callable(getattr(backend, "compute_forces", None)):
-        raise TypeError(f"backend {backend!r} has no callable compute_forces(state, scene, pairs, "
-                        "vel=None, omega=None, v_primary=None); see refdem.backends.protocol")
-    has_step, has_init = callable(getattr(backend, "step", None)), callable(getattr(backend, "init", None))
-    if has_step != has_init:
-        raise TypeError(f"backend {backend_name(backend)!r} must provide both step and init, or neither")
-    return backend
-
-
-def load_backend(spec: str):
-    """The backend named by ``"module:attribute"`` (``"module"`` alone: the module itself).
-
-    ``module`` is an importable name (the current directory is searched too)
-    or the path of a ``.py`` file.
-
-    A class is instantiated without arguments. Raises ValueError for a
-    malformed spec, ImportError/AttributeError naming what is missing, and
-    TypeError if the object is not a backend.
-    """
-    if not isinstance(spec, str) or not spec or spec.count(":") > 1:
-        raise ValueError(f"backend = {spec!r} is not allowed: must be 'module:attribute'")
-    module_name, _, attr = spec.partition(":")
-    if module_name.endswith(".py"):
-        path = Path(module_name)
-        if not path.is_file():
-            raise ImportError(f"backend {spec!r}: no file {path}")
-        loader = importlib.util.spec_from_file_location(path.stem, path)
-        module = importlib.util.module_from_spec(loader)
-        sys.modules[path.stem] = module
-        try:
-            loader.loader.exec_module(module)
-        except BaseException:
-            del sys.modules[path.stem]   # no half-imported module left behind
-            raise
-    else:
-        if os.getcwd() not in sys.path and "" not in sys.path:
-            sys.path.append(os.getcwd())   # a console script does not search the current directory
-        module = importlib.import_module(module_name)
-    obj = module
-    for part in filter(None, attr.split(".")):
-        if not hasattr(obj, part):
-            raise AttributeError(f"backend {spec!r}: {module_name} has no attribute {attr!r}")
-        obj = getattr(obj, part)
-    if isinstance(obj, type):
-        obj = obj()
-    return check_backend(obj)
-
-
-def integrator_for(backend) -> Integrator:
-    """The (init, step) pair that runs ``backend``: its own, or velocity Verlet with its forces."""
-    check_backend(backend)
-    if callable(getattr(backend, "step", None)):
-        return Integrator(backend.init, backend.step)
-    compute = backend.compute_forces
-    return Integrator(lambda state, scene, nl: forces_init(state, scene, nl, compute),
-                      lambda state, forces, scene, nl: velocity_verlet_step(state, forces, scene, nl,
-                                                                            compute))

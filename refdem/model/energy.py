@@ -107,6 +107,17 @@ class EnergyLedger:
         self._last_powers = p
         self._now = (state, scene, forces)   # E is evaluated only when asked for
 
+    def absorb(self, work, last_powers, state, scene, forces):
+        """Take the integrals of many steps at once (a compiled backend's loop,
+        refdem.model.integrate.Chunk): ``work`` (6, S) the trapezoidal integrals of
+        :func:`powers` over the steps, in LEDGER_TERMS order (J), ``last_powers``
+        (6, S) the powers at the last step (W), which the next step's trapezoid
+        starts from; state, scene, forces those of the last step."""
+        for k, w in zip(LEDGER_TERMS, work):
+            self.totals[k] += w
+        self._last_powers = tuple(np.array(p, dtype=float) for p in last_powers)
+        self._now = (state, scene, forces)
+
     @property
     def energy(self) -> np.ndarray:
         """Total energy E at the last step (S,)."""

@@ -127,3 +127,21 @@ class VerletList:
         if self.needs_rebuild(rel_pos):
             self.build(rel_pos, group)
         return self.pairs
+
+    @property
+    def reference_positions(self):
+        """The positions (relative to the cavity axes) of the last build, (n, 3), or None."""
+        return self._ref
+
+    def adopt(self, pairs, rel_pos, builds):
+        """Take the list as a compiled backend left it after stepping inside its own loop:
+        the candidate pairs (P, 2) (i < j, sorted; the same set :meth:`build` finds),
+        the positions of its last build and the number of builds it made."""
+        self.pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+        self._ref = np.array(rel_pos, dtype=float, copy=True)
+        self.builds += int(builds)
+
+    def check_positions(self, rel_pos):
+        """Raise the SimulationError of :meth:`build` if ``rel_pos`` breaks the list's
+        precondition (a compiled backend's rebuild found such a position)."""
+        self._check_positions(rel_pos)

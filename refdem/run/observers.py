@@ -156,8 +156,18 @@ class LedgerObserver:
             self.peak_overlap = forces.max_overlap
         check_overlap(state, scene, forces, stepping.steps)
 
+    def absorb(self, stepping, chunk):
+        """The same after a compiled backend's chunk of steps (refdem.model.integrate.Chunk):
+        its ledger integrals, its largest overlap, the guard at its last step (a chunk
+        ends at the first step beyond MAX_OVERLAP)."""
+        state, scene, forces = stepping.state, stepping.scene, stepping.forces
+        self.ledger.absorb(chunk.work, chunk.last_powers, state, scene, forces)
+        if chunk.peak_overlap > self.peak_overlap:
+            self.peak_overlap = chunk.peak_overlap
+        check_overlap(state, scene, forces, stepping.steps)
+
     def observers(self):
-        return (Observer(1, self.observe),)
+        return (Observer(1, self.observe, absorb=self.absorb, stop_overlap=MAX_OVERLAP),)
 
 
 class Recorder:
@@ -219,8 +229,16 @@ class Snapshots:
                               "omega": state.omega[sel].copy()})
             self.times.pop(0)
 
+    def due(self, stepping):
+        """The step count of the next snapshot (for a backend that runs many steps per call)."""
+        if not self.times:
+            return None
+        dt = stepping.scene.dt
+        ahead = math.ceil((self.times[0] - stepping.state.t) / dt - 0.5)
+        return stepping.steps + max(ahead, 1)
+
     def observers(self):
-        return (Observer(1, self.observe),) if self.times else ()
+        return (Observer(1, self.observe, due=self.due),) if self.times else ()
 
 
 class Guards:

@@ -37,7 +37,9 @@ class SimulationResult:
     impact_speed_estimate (m/s): the impact speed whose elastic peak overlap
     that is, to compare with the speed the time-step rule assumed
     (numerics.impact_speed); dt (s), n_steps, wall_time
-    (s, for the whole batch); config.
+    (s, for the whole batch); config; backend: the name of the backend that
+    integrated the shaking (refdem-numpy for the reference, refdem-numba for
+    the fast one; refdem.run.backend).
     """
 
     config: DamperConfig
@@ -63,6 +65,7 @@ class SimulationResult:
     n_steps: int = 0
     wall_time: float = float("nan")
     complete: bool = True
+    backend: str = "refdem-numpy"
 
     def save(self, path) -> Path:
         """Write .npz (atomic: a temporary file renamed) with the configuration as JSON."""
@@ -77,6 +80,7 @@ class SimulationResult:
             "n_steps": self.n_steps, "wall_time": self.wall_time, "complete": self.complete,
             "max_overlap": self.max_overlap, "impact_speed_estimate": self.impact_speed_estimate,
             "snapshot_times": [s["t"] for s in self.snapshots], "format": "refdem-result-1",
+            "backend": self.backend,
         }
         arrays = {"t": self.t, "x": self.x, "u": self.u, "primary_force": self.primary_force,
                   "energy": self.energy, "energy_residual": self.energy_residual}
@@ -111,7 +115,8 @@ class SimulationResult:
                        mean_power=meta["mean_power"], dt=meta["dt"], n_steps=meta["n_steps"],
                        wall_time=meta["wall_time"], complete=meta["complete"],
                        max_overlap=meta.get("max_overlap", float("nan")),
-                       impact_speed_estimate=meta.get("impact_speed_estimate", float("nan")))
+                       impact_speed_estimate=meta.get("impact_speed_estimate", float("nan")),
+                       backend=meta.get("backend", "refdem-numpy"))
 
 
 def strict_json(obj):

@@ -29,11 +29,12 @@ import time
 import numpy as np
 
 from refdem.model.errors import SimulationError
-from refdem.model.integrate import Stepping, advance
+from refdem.model.integrate import advance
 from refdem.model.neighbors import VerletList
 from refdem.model.params import DamperConfig
 from refdem.model.state import State, check_same_batch, scene_from_configs
 from refdem.run.analysis import default_steady_start, steady_state
+from refdem.run.backend import backend_label, resolve_backend, stepping_for
 from refdem.run.observers import (GUARD_EVERY, MAX_ENERGY_RESIDUAL, MAX_OVERLAP, Guards,
                                   LedgerObserver, Progress, Recorder, Snapshots, check_overlap,
                                   check_state, impact_speed_for_overlap)
@@ -88,7 +89,8 @@ def _check_initial(state, scene):
 
 
 def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, checkpoint=None,
-                   checkpoint_every=60.0, label="", initial=None) -> list[SimulationResult]:
+                   checkpoint_every=60.0, label="", initial=None,
+                   backend=None) -> list[SimulationResult]:
     """Run several configurations sharing a scene in one set of arrays.
 
     snapshot_times: times (s) at which to store the particles; progress:
@@ -102,12 +104,17 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     model, the cavity already on its trajectory (x = u(t), v = du/dt at the
     state's t; a ValueError otherwise). Only a fresh settled bed is moved
     onto the trajectory here.
+    backend: who integrates the shaking (refdem.run.backend.resolve_backend):
+    None or "reference" (the NumPy model, default), "fast" (compiled,
+    refdem[fast]), "module:attribute" or a backend object. The settling is
+    the reference's in every case (the cached beds are shared).
     Returns one :class:`SimulationResult` per configuration.
     """
     configs = list(configs)
     if not configs:
         raise ValueError("configs is empty")
     check_same_batch(configs)
+    backend = resolve_backend(backend)
     scene = scene_from_configs(configs, configs[0].time_step())   # the numbers, once
     dt = scene.dt
     num = configs[0].numerics
@@ -128,7 +135,8 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
             raise ValueError(f"initial has {state.n_systems} systems but {len(configs)} configs "
                              "were given")
         _check_initial(state, scene)
-    stepping = Stepping.start(state, scene, VerletList.for_scene(scene, num.skin), num.integrator)
+    stepping = stepping_for(backend, state, scene, VerletList.for_scene(scene, num.skin),
+                            num.integrator)
     prog.start = time.perf_counter()  # the bar times the shaking, not the settling
     wall0 = time.perf_counter()
     n_steps = int(round(num.duration / dt))
@@ -138,7 +146,7 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
 
     def results(complete):
         return _results(configs, stepping, ledger, recorder, snapshots, complete,
-                        time.perf_counter() - wall0)
+                        time.perf_counter() - wall0, backend_label(backend))
 
     guards = Guards(ledger.ledger, prog,
                     None if checkpoint is None else (lambda: checkpoint(results(False))),
@@ -154,7 +162,7 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     return results(True)
 
 
-def _results(configs, stepping, ledger, recorder, snapshots, complete, wall):
+def _results(configs, stepping, ledger, recorder, snapshots, complete, wall, backend):
     """One SimulationResult per system from the observers' records; a complete run is
     analysed (refdem.run.analysis.steady_state), an incomplete one is not."""
     scene = stepping.scene
@@ -178,7 +186,7 @@ def _results(configs, stepping, ledger, recorder, snapshots, complete, wall):
             rms_relative=rms_rel, rms_relative_stderr=rms_rel_err, n_blocks=n_blocks,
             mean_power=power, dt=scene.dt, max_overlap=ledger.peak_overlap,
             impact_speed_estimate=v_peak, n_steps=stepping.steps, wall_time=wall,
-            complete=complete))
+            complete=complete, backend=backend))
     return out
 
 

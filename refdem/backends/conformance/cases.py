@@ -123,8 +123,8 @@ def _moving_bed(seed, x=2.0e-4, v=0.03, speed=0.2, spin=40.0):
 
 
 def _bed_case(name, description, seed=1, contacts=None, overrides=False, model="reduced",
-              kind="forces", steps=0, **numerics):
-    pos, vel, omega, R, H = _moving_bed(seed)
+              kind="forces", steps=0, speed=0.2, **numerics):
+    pos, vel, omega, R, H = _moving_bed(seed, speed=speed)
     n = len(pos)
     cfg = _config(n, R, H, contacts=contacts, model=model, **numerics)
     x, v = (2.0e-4, 0.03)
@@ -211,19 +211,21 @@ def _contacts(mu=None, alpha=None, stiffness_scale=1.0, **changes):
     return table1_contact_model().scaled(stiffness_scale, alpha, mu, **changes)
 
 
-def _impact_case(name, description, geometry, speed, contacts=None, impact_speed=1.0):
+def _impact_case(name, description, geometry, speed, contacts=None, impact_speed=1.0,
+                 start_gap=None):
     """A binary impact through the backend's integrator, gravity off, cavity at rest.
 
     geometry: "pair" (two grains head-on along x in the middle of a wide cavity),
     "side" (one grain along +x into the curved side wall), "floor" (one grain along -y).
-    The grains start half a step away from touching, so first touch is at t = dt / 2.
+    The grains start half a step away from touching, so first touch is at t = dt / 2,
+    or ``start_gap`` (m) apart.
     """
     r = GRAIN_RADIUS
     R, H = 0.03, 0.03
     cfg0 = _config(1 if geometry != "pair" else 2, R, H, contacts=contacts, model="prescribed",
                    gravity=0.0, amplitude=0.0, impact_speed=impact_speed)
     dt = cfg0.time_step()
-    gap = 0.5 * speed * dt
+    gap = 0.5 * speed * dt if start_gap is None else start_gap
     if geometry == "pair":
         pos = np.array([[-r - 0.5 * gap, 0.5 * H, 0.0], [r + 0.5 * gap, 0.5 * H, 0.0]])
         vel = np.array([[0.5 * speed, 0.0, 0.0], [-0.5 * speed, 0.0, 0.0]])
@@ -242,6 +244,7 @@ def _impact_case(name, description, geometry, speed, contacts=None, impact_speed
     inputs = _state_arrays(pos, vel, np.zeros((n, 3)), [0.0], [0.0], np.zeros(n), np.zeros(n))
     inputs["normal"] = np.array(normal)
     max_steps = int(20 * 50 * max(1.0, impact_speed / speed))  # ~20 contact times at the rule
+    max_steps += int(gap / (speed * dt))                          # and the approach
     return CaseSpec(name, "impact", description, [cfg0], inputs, max_steps,
                     extra={"geometry": geometry, "speed": speed})
 
@@ -280,8 +283,15 @@ def all_cases() -> list[CaseSpec]:
                   "coupled (Eq. 3)", kind="step", steps=200),
         _full_case("trajectory_full_2x2_100", "100 steps of forces_full_2x2's state", kind="step",
                    steps=100),
+        _bed_case("trajectory_prescribed_rebuilds_400", "400 steps of a prescribed-model bed "
+                  "with grains at about 1 m/s: the neighbour list is rebuilt during the steps",
+                  model="prescribed", kind="step", steps=400, speed=1.0),
         _impact_case("impact_pair_1ms", "two grains head-on at 1 m/s relative, Table 1", "pair",
                      1.0),
+        _impact_case("impact_pair_approach_1ms", "two grains 2 mm apart, more than the neighbour "
+                     "list's reach (2r + skin = 6.6 mm between centres), approaching at 1 m/s: "
+                     "only a rebuild of the list during the approach finds their contact",
+                     "pair", 1.0, start_gap=2.0e-3),
         _impact_case("impact_side_wall_1ms", "one grain into the curved side wall (R = 0.03 m) at "
                      "1 m/s, Table 1", "side", 1.0),
         _impact_case("impact_floor_5ms", "one grain onto the floor at 5 m/s, dt rule at 5 m/s",

@@ -40,8 +40,9 @@ from pathlib import Path
 import numpy as np
 
 from refdem import __version__
-from refdem.backends.protocol import backend_name, check_backend, integrator_for
+from refdem.backends.protocol import backend_name, check_backend, stepping_for
 from refdem.backends.reference import REFERENCE
+from refdem.model.energy import LEDGER_TERMS, EnergyLedger
 from refdem.model.impact import impact_summary
 from refdem.model.integrate import Observer, Stepping, advance
 from refdem.model.neighbors import VerletList
@@ -75,6 +76,9 @@ TOLERANCES = {
     "t": (1e-15, 1e-9, "s"),
     "final_force": (1e-9, 1e-2, "F0"),
     "final_primary_force": (1e-9, 1e-2, "F0"),
+    # the energy ledger's integrals over the steps (refdem.model.energy.LEDGER_TERMS x systems):
+    # through the backend's advance (Chunk.work) when it has one, else step by step
+    "ledger_work": (1e-9, 1e-2, "0 J"),
     # impact cases
     "restitution": (1e-9, 1e-3, "1"),
     "contact_time": (1e-9, 1e-3, "t_ref"),
@@ -124,7 +128,7 @@ def _scales(scene):
     F0 = scene.m * 9.81
     return {"F0": F0, "F0 r": F0 * scene.r, "F0 * 1 m/s": F0, "r": scene.r, "1 m/s": 1.0,
             "1 m/s / r": 1.0 / scene.r, "1e-6": 1e-6, "1": 1.0, "s": None, "-": None,
-            "t_ref": 0.0, "delta_ref": 0.0}
+            "t_ref": 0.0, "delta_ref": 0.0, "0 J": 0.0}
 
 
 def _neighbors(scene):
@@ -154,21 +158,34 @@ def _run_forces(backend, case_inputs, scene):
 
 
 def _run_steps(backend, case_inputs, scene, steps):
+    """``steps`` steps of the backend (in one ``advance`` call when it has one: the step
+    loop runs it in a single chunk), with the energy ledger integrated over them."""
     stepping = _stepping(backend, case_inputs, scene)
-    advance(stepping, steps)
+    ledger = EnergyLedger()
+    ledger.start(stepping.state, scene, stepping.forces)
+
+    def observe(s):
+        ledger.advance(s.state, s.scene, s.forces, s.scene.dt)
+
+    def absorb(s, chunk):
+        ledger.absorb(chunk.work, chunk.last_powers, s.state, s.scene, s.forces)
+
+    advance(stepping, steps, (Observer(1, observe, absorb=absorb),))
     state, forces = stepping.state, stepping.forces
     out = {k: np.asarray(getattr(state, k), float) for k in _STATE_FIELDS}
     out["final_force"] = np.asarray(forces.force, float)
     out["final_primary_force"] = np.asarray(forces.primary_force, float)
+    out["ledger_work"] = np.array([ledger.totals[k] for k in LEDGER_TERMS])
     return out
 
 
 def _stepping(backend, case_inputs, scene) -> Stepping:
-    """The case's initial state, stepped by the backend's integrator (refdem.backends.protocol)."""
-    integ = integrator_for(backend)
+    """The case's initial state, stepped by the backend's own method (its step, and its
+    advance when it has one; velocity Verlet with its forces when it has neither;
+    refdem.backends.protocol)."""
     state = _state(case_inputs)
-    nl = _neighbors(scene)
-    return Stepping(state, integ.init(state, scene, nl), scene, nl, integ.step)
+    return stepping_for(backend, state, scene, _neighbors(scene),
+                        getattr(backend, "integrator", "velocity_verlet"))
 
 
 def _run_impact(backend, case_inputs, scene, max_steps):

@@ -1,0 +1,229 @@
+"""The fast backend: the model compiled with Numba (``pip install 'refdem[fast]'``).
+
+:class:`FastBackend` implements the backend protocol (refdem.backends.protocol)
+with the kernels of :mod:`refdem.backends.fast.kernels`: the force function,
+velocity Verlet's step with the reference's velocity predictor, and
+``advance``: many steps in one compiled call, with the neighbour list's
+check and rebuild (a compiled cell list) and the energy ledger's integrals,
+returning to Python only where an observer of the step loop is due
+(recording, guards, progress, checkpoints; refdem.model.integrate.advance).
+
+Float64 throughout, the same equations in the same order of operations
+per contact; the sums over contacts run in another order than the
+reference's ``np.bincount``, so results agree to round-off (the
+conformance kit's float64 column checks it, ``refdem conformance --backend
+fast``). Batched systems, the reduced, full and prescribed models, the
+velocity Verlet integrator only (``integrator``).
+
+Numba compiles the kernels on first use and caches them on disk
+(``cache=True``: in ``__pycache__`` beside this package, or Numba's
+user-wide cache when that is not writable), so a second process loads them;
+:func:`compile_report` says how long the first call took and whether the
+cache served it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+try:
+    import numba  # noqa: F401
+except ImportError as exc:   # pragma: no cover - depends on the installation
+    raise ImportError("the fast backend needs Numba: pip install 'refdem[fast]' "
+                      "(or pip install numba)") from exc
+
+from refdem.backends.fast import kernels
+from refdem.model.forces import Forces
+from refdem.model.integrate import Chunk
+from refdem.model.state import ContactKind
+
+__all__ = ["FastBackend", "FAST", "compile_report", "warm_up"]
+
+
+class _Packed:
+    """The scene's constants as the kernels' arrays (kernels module docstring)."""
+
+    def __init__(self, scene, mutation=0):
+        self.scene = scene
+        self.kind_table = np.ascontiguousarray(np.stack([scene.type_k, scene.type_c, scene.type_mu,
+                                                         scene.type_m_t, scene.type_r_j]), float)
+        assert ContactKind.PAIR == 0 and ContactKind.FLAT_WALL == 1 and ContactKind.SIDE_WALL == 2
+        self.group_table = np.ascontiguousarray(np.stack([scene.cavity_radius, scene.lid_height]),
+                                                float)
+        self.system_table = np.ascontiguousarray(np.stack([
+            scene.primary_mass, scene.primary_damping, scene.primary_stiffness, scene.amplitude,
+            scene.drive_angular_frequency, np.asarray(scene.sin_phase, float),
+            np.asarray(scene.multiplier, float)]), float)
+        self.scalars = np.array([scene.r, scene.m, scene.inertia, scene.gravity, scene.dt,
+                                 -1.0 if scene.slip_speed is None else float(scene.slip_speed)])
+        self.flags = np.array([scene.mu_pp == 0.0 and scene.mu_pw == 0.0, bool(scene.no_attraction),
+                               bool(scene.prescribed), mutation], np.int64)
+        self.n_groups = scene.n_groups
+
+
+def _forces_object(force, torque, fs, max_overlap, n_contacts) -> Forces:
+    k = kernels
+    return Forces(force=force, torque=torque, primary_force=fs[k.FS_PRIMARY].copy(),
+                  power_damping_pp=fs[k.FS_DAMP_PP].copy(), power_damping_pw=fs[k.FS_DAMP_PW].copy(),
+                  power_friction_pp=fs[k.FS_FRIC_PP].copy(), power_friction_pw=fs[k.FS_FRIC_PW].copy(),
+                  contact_energy=fs[k.FS_ENERGY].copy(), max_overlap=float(max_overlap),
+                  n_contacts=int(n_contacts))
+
+
+def _fs_of(forces, S):
+    """The kernels' (6, S) per-system array of a Forces."""
+    fs = np.empty((6, S))
+    k = kernels
+    fs[k.FS_PRIMARY] = forces.primary_force
+    fs[k.FS_DAMP_PP] = forces.power_damping_pp
+    fs[k.FS_DAMP_PW] = forces.power_damping_pw
+    fs[k.FS_FRIC_PP] = forces.power_friction_pp
+    fs[k.FS_FRIC_PW] = forces.power_friction_pw
+    fs[k.FS_ENERGY] = forces.contact_energy
+    return fs
+
+
+def _f64(a, shape=None):
+    out = np.array(a, dtype=np.float64, order="C", copy=True)
+    return out if shape is None else out.reshape(shape)
+
+
+class FastBackend:
+    """The Numba backend: compute_forces, init/step and advance (module docstring).
+
+    ``broken`` plants one of the deliberate errors of
+    :data:`refdem.backends.fast.kernels.MUTATIONS` in the compiled kernels
+    (a switch read inside them), to show that the conformance kit rejects it;
+    None (default) is the correct backend.
+    """
+
+    precision = "float64"
+    integrator = "velocity_verlet"
+
+    def __init__(self, broken=None):
+        if broken not in kernels.MUTATIONS:
+            raise ValueError(f"broken = {broken!r} is not allowed: must be one of "
+                             f"{kernels.MUTATIONS}")
+        self.broken = broken
+        self._mutation = kernels.MUTATIONS.index(broken)
+        self.name = "refdem-numba" + (f"-broken-{broken}" if broken else "")
+        self._packed = None
+
+    def _pack(self, scene) -> _Packed:
+        if self._packed is None or self._packed.scene is not scene:
+            self._packed = _Packed(scene, self._mutation)
+        return self._packed
+
+    # -- the protocol ------------------------------------------------------------
+
+    def compute_forces(self, state, scene, pairs, vel=None, omega=None, v_primary=None) -> Forces:
+        pk = self._pack(scene)
+        n, S = state.n_particles, state.n_systems
+        pairs = np.ascontiguousarray(np.asarray(pairs, np.int64).reshape(-1, 2))
+        force, torque, fs = np.empty((n, 3)), np.empty((n, 3)), np.empty((6, S))
+        max_ov, count = kernels.forces(
+            _f64(state.pos, (n, 3)), _f64(state.vel if vel is None else vel, (n, 3)),
+            _f64(state.omega if omega is None else omega, (n, 3)), _f64(state.x, (S,)),
+            _f64(state.v if v_primary is None else v_primary, (S,)),
+            np.ascontiguousarray(state.system, np.int64), np.ascontiguousarray(state.group, np.int64),
+            pairs, len(pairs), pk.kind_table, pk.group_table, pk.system_table, pk.scalars, pk.flags,
+            force, torque, fs)
+        return _forces_object(force, torque, fs, max_ov, count)
+
+    def init(self, state, scene, neighbors) -> Forces:
+        pairs = neighbors.update(state.relative_positions(), state.group)
+        return self.compute_forces(state, scene, pairs)
+
+    def step(self, state, forces, scene, neighbors):
+        chunk = self.advance(state, forces, scene, neighbors, 1)
+        return chunk.state, chunk.forces
+
+    def advance(self, state, forces, scene, neighbors, n_steps, stop_overlap=math.inf) -> Chunk:
+        """Up to ``n_steps`` velocity-Verlet steps in one compiled call (refdem.model.integrate.Chunk).
+
+        Returns early after the first step whose largest overlap exceeds
+        ``stop_overlap`` (fraction of r). ``neighbors`` (a VerletList) is
+        updated as the reference's would be: the same rebuild rule, the same pairs.
+        """
+        pk = self._pack(scene)
+        n, S = state.n_particles, state.n_systems
+        pos, vel, omega = _f64(state.pos), _f64(state.vel), _f64(state.omega)
+        x, v = _f64(state.x), _f64(state.v)
+        system = np.ascontiguousarray(state.system, np.int64)
+        group = np.ascontiguousarray(state.group, np.int64)
+        force, torque, fs = _f64(forces.force), _f64(forces.torque), _fs_of(forces, S)
+        ref = neighbors.reference_positions
+        if ref is None or len(ref) != n:
+            ref = np.full((n, 3), np.inf)        # forces a build at the first step
+        else:
+            ref = _f64(ref)
+        pairs = np.ascontiguousarray(neighbors.pairs, np.int64).reshape(-1, 2)
+        work, last_powers = np.zeros((6, S)), np.empty((6, S))
+        steps, t, pairs, n_pairs, builds, peak, max_ov, count, status = kernels.run_steps(
+            int(n_steps), float(state.t), pos, vel, omega, x, v, system, group, force, torque, fs,
+            pairs, len(pairs), ref, neighbors.cutoff + neighbors.skin, 0.5 * neighbors.skin,
+            0.5 * neighbors.group_spacing, pk.n_groups, pk.kind_table, pk.group_table,
+            pk.system_table, pk.scalars, pk.flags, work, last_powers, float(stop_overlap))
+        if status == kernels.STATUS_BAD_POSITION:
+            rel = pos.copy()
+            rel[:, 0] -= x[system]
+            neighbors.check_positions(rel)        # raises the list's SimulationError
+            raise AssertionError("the compiled position check and VerletList disagree")
+        neighbors.adopt(pairs[:n_pairs], ref, builds)
+        new_state = state.replace(t=t, pos=pos, vel=vel, omega=omega, x=x, v=v)
+        new_forces = _forces_object(force, torque, fs, max_ov, count)
+        if steps == 0:
+            new_forces = forces
+        return Chunk(new_state, new_forces, int(steps), work, last_powers, float(peak))
+
+    def __repr__(self):
+        return f"FastBackend({self.broken!r})" if self.broken else "FastBackend()"
+
+
+FAST = FastBackend()
+
+_COMPILE = {}
+
+
+def warm_up() -> dict:
+    """Compile (or load from Numba's cache) every kernel on a tiny scene; returns
+    :func:`compile_report`. Called by the CLI before a run so that the time is reported."""
+    if _COMPILE:
+        return compile_report()
+    from refdem.model.neighbors import VerletList
+    from refdem.model.presets import saeki2005
+    from refdem.model.state import State, scene_from_configs
+    t0 = time.perf_counter()
+    cfg = saeki2005()
+    scene = scene_from_configs([cfg], cfg.time_step())
+    r = scene.r
+    pos = np.array([[0.0, 0.9 * r, 0.0], [0.0, 2.8 * r, 0.0]])
+    state = State(0.0, pos, np.zeros((2, 3)), np.zeros((2, 3)), np.zeros(1), np.zeros(1),
+                  np.zeros(2, np.int64), np.zeros(2, np.int64))
+    backend = FastBackend()
+    nl = VerletList.for_scene(scene, 0.1)
+    forces = backend.init(state, scene, nl)
+    backend.advance(state, forces, scene, nl, 2)
+    _COMPILE["seconds"] = time.perf_counter() - t0
+    hits = sum(len(getattr(f, "stats").cache_hits) for f in _dispatchers())
+    misses = sum(len(getattr(f, "stats").cache_misses) for f in _dispatchers())
+    _COMPILE["cache_hits"], _COMPILE["cache_misses"] = hits, misses
+    return compile_report()
+
+
+def _dispatchers():
+    return [getattr(kernels, name) for name in ("contact", "forces", "_wall_sum", "support",
+                                                  "primary_acc", "powers", "positions_ok",
+                                                  "build_pairs", "relative_positions", "run_steps")]
+
+
+def compile_report() -> dict:
+    """{'seconds': time of the first call, 'cached': True if Numba's disk cache served
+    every kernel} (empty before :func:`warm_up`)."""
+    if not _COMPILE:
+        return {}
+    return {"seconds": _COMPILE["seconds"], "cached": _COMPILE["cache_misses"] == 0,
+            "cache_hits": _COMPILE["cache_hits"], "cache_misses": _COMPILE["cache_misses"]}
