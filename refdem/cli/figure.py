@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from refdem.cli.config_args import ConfigError
+from refdem.cli.backend_args import add_backend_arg, backend_from_args, suggest_fast
 from refdem.cli.parallel import add_parallel_args, make_executor
 from refdem.model.errors import SimulationError
 
@@ -44,6 +45,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help=f"output directory (default: {DEFAULT_OUT})")
     p.add_argument("--no-progress", action="store_true", help="no progress report on stderr")
     add_parallel_args(p)
+    add_backend_arg(p)
     return p
 
 
@@ -54,9 +56,13 @@ def cmd_figure(args) -> int:
             print(f"{name:7} {fig.title}: {fig.description}")
         return 0
     try:
+        backend = backend_from_args(args, "refdem figure")
         executor = make_executor(args)
+        if not args.no_progress:
+            suggest_fast(args, "refdem figure")
         png, _ = make_figure(args.name, args.out, quick=args.quick, executor=executor,
-                             progress=not args.no_progress, max_batch=args.max_batch)
+                             progress=not args.no_progress, max_batch=args.max_batch,
+                             backend=args.backend if backend else None)
     except (ConfigError, ValueError) as exc:
         print(f"refdem figure: error: {exc}", file=sys.stderr)
         return 2

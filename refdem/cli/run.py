@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from refdem import __version__
+from refdem.cli.backend_args import add_backend_arg, backend_from_args
 from refdem.cli.config_args import (QUICK, SHORTCUTS, ConfigError, add_config_args, bed_not_prepared,
                                     build_config, dest)
 
@@ -115,6 +116,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                      help="save run.partial.npz every S seconds of wall time (default 60)")
     out.add_argument("--plot-periods", type=float, default=5.0, metavar="N",
                      help="excitation periods in the top panel of run.png (default 5)")
+    add_backend_arg(p)
     return p
 
 
@@ -238,7 +240,8 @@ def format_result(result) -> str:
         f"  final - initial energy     E-E0 = {led['energy_final'] - led['energy_initial']:.6g}",
         f"  residual E - E0 - W_in + D      = {led['residual']:.3g} "
         f"(relative {led['relative_residual']:.3g})",
-        f"run: {result.n_steps} steps of dt = {result.dt:.4g} s in {result.wall_time:.1f} s wall time",
+        f"run: {result.n_steps} steps of dt = {result.dt:.4g} s in {result.wall_time:.1f} s wall time "
+        f"(backend {result.backend})",
     ]
     return "\n".join(lines)
 
@@ -272,6 +275,12 @@ def cmd_run(args) -> int:
     from refdem.model.errors import BedNotPrepared, SimulationError
     from refdem.run.simulate import simulate
 
+    try:
+        backend = backend_from_args(args, "refdem run")
+    except ConfigError as exc:
+        print(f"refdem run: error: {exc}", file=sys.stderr)
+        return 2
+
     out = Path(args.out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -295,7 +304,7 @@ def cmd_run(args) -> int:
     try:
         result = simulate(config, progress=not args.no_progress, cache=not args.no_cache,
                           checkpoint=checkpoint, checkpoint_every=args.checkpoint_every,
-                          snapshot_times=(0.0, config.numerics.duration))
+                          snapshot_times=(0.0, config.numerics.duration), backend=backend)
     except KeyboardInterrupt:
         kept = f"; partial result in {partial}" if partial.exists() else ""
         print(f"\nrefdem run: interrupted{kept}", file=sys.stderr)

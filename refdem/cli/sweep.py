@@ -10,6 +10,7 @@ import numpy as np
 
 from refdem.cli.config_args import (ConfigError, add_config_args, build_config, explain,
                                     parse_set)
+from refdem.cli.backend_args import add_backend_arg, backend_from_args, suggest_fast
 from refdem.cli.parallel import add_parallel_args, make_executor
 from refdem.model.errors import SimulationError
 
@@ -62,6 +63,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                         "--vary cavities.radius=0.026,0.034 or --vary seed=0,1 (short names: "
                         "those of refdem.run.sweep.SHORTCUTS)")
     add_parallel_args(p)
+    add_backend_arg(p)
     return p
 
 
@@ -105,13 +107,17 @@ def cmd_sweep(args) -> int:
             if freqs:
                 swept["excitation.frequency"] = (None, freq_source)
             raise ConfigError(explain(exc, swept, config)) from None
-        executor = make_executor(args)
+        backend = backend_from_args(args, "refdem sweep")
+        n_points = len(expand(config, freqs, **axes))
+        executor = make_executor(args, n_points)
     except (ConfigError, ValueError) as exc:
         print(f"refdem sweep: error: {exc}", file=sys.stderr)
         return 2
+    suggest_fast(args, "refdem sweep")
     try:
         result = sweep(config, freqs, out=args.out, executor=executor, max_batch=args.max_batch,
-                       progress=not args.no_progress, **axes)
+                       progress=not args.no_progress, backend=args.backend if backend else None,
+                       **axes)
     except CheckpointError as exc:
         print(f"refdem sweep: checkpoint problem: {exc}", file=sys.stderr)
         return 1

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import sys
 from concurrent.futures import as_completed
 from dataclasses import dataclass, field
@@ -32,6 +33,7 @@ from refdem.run.analysis import sdof_rms
 from refdem.model.contact import cylinder_stiffness_factor, zeta, zeta_flat
 from refdem.model.errors import BedNotPrepared
 from refdem.model.presets import TABLE1_K_PARTICLE_WALL, saeki2005
+from refdem.run.backend import backend_label, resolve_backend
 from refdem.run.sweep import point_id, sweep, sweep_points, write_table
 
 #: Frequencies of the paper's response curves (Hz): around the primary
@@ -208,7 +210,8 @@ def _snapshots(mass_ratio):
         period = 1.0 / cfg.excitation.frequency
         t_end = cfg.numerics.duration
         times = [t_end - period + k * period / 4 for k in range(4)]
-        res = simulate(cfg, snapshot_times=times, progress=progress)
+        res = simulate(cfg, snapshot_times=times, progress=progress,
+                       backend=sweep_kw.get("backend"))
         res.save(Path(out_dir) / "run.npz")
         return {"R": cfg.cavities.radius, "H": cfg.cavities.height, "r": cfg.particle.radius,
                 "snapshots": [{"t": s["t"], "x": s["pos"][:, 0].tolist(), "y": s["pos"][:, 1].tolist()}
@@ -379,7 +382,8 @@ def _peak_vs_radius(curves):
                 print(f"peak search, round {rnd}: {len(points)} points", file=sys.stderr, flush=True)
             # named by the points' ids (configuration + simulator code): a changed simulator
             # gets a new directory instead of a "different sweep" error in the old one
-            tag = hashlib.sha256(" ".join(point_id(p[1]) for p in points).encode()).hexdigest()[:8]
+            tag = hashlib.sha256(" ".join(point_id(p[1], sweep_kw.get("backend"))
+                                          for p in points).encode()).hexdigest()[:8]
             res = sweep_points(points, progress=progress,
                                out=Path(out_dir) / f"round{rnd}-{len(points)}points-{tag}", **sweep_kw)
             for (changes, cfg), row in zip(points, res.rows):
@@ -494,22 +498,28 @@ FIGURES = {
 }
 
 
-def make_figure(name, out_dir, quick=False, executor=None, progress=True, max_batch=None):
+def make_figure(name, out_dir, quick=False, executor=None, progress=True, max_batch=None,
+                backend=None):
     """Compute (or resume) and draw one figure; writes NAME.png and NAME.json in out_dir.
 
-    executor and max_batch are passed to refdem.run.sweep.sweep.
+    executor, max_batch and backend (refdem.run.backend.resolve_backend) are passed to
+    refdem.run.sweep.sweep.
     """
     if name not in FIGURES:
         raise ValueError(f"figure = {name!r} is not allowed: must be one of {sorted(FIGURES)}")
     fig = FIGURES[name]
-    out = Path(out_dir) / (name + ("-quick" if quick else ""))
+    backend = resolve_backend(backend)
+    # another backend's figure in its own directory (its points, in the shared store, are
+    # named by the backend too: refdem.run.sweep.point_id)
+    tag = "" if backend is None else "-" + re.sub(r"[^A-Za-z0-9_.-]", "_", backend_label(backend))
+    out = Path(out_dir) / (name + ("-quick" if quick else "") + tag)
     out.mkdir(parents=True, exist_ok=True)
     if progress:
         print(f"{name}: {fig.title} ({'quick' if quick else 'paper resolution'}) -> {out}",
               file=sys.stderr, flush=True)
     # one store of points for every figure under out_dir: a point (named by the hash of its
     # configuration and of the simulator's code) computed for one figure serves all others
-    sweep_kw = {"executor": executor, "points_dir": Path(out_dir) / "points"}
+    sweep_kw = {"executor": executor, "points_dir": Path(out_dir) / "points", "backend": backend}
     if max_batch is not None:
         sweep_kw["max_batch"] = max_batch
     data = fig.compute(out, quick, sweep_kw, progress)

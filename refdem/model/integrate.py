@@ -420,7 +420,8 @@ class Chunk(NamedTuple):
     returns them). work: (6, S) the trapezoidal integrals of the ledger's
     powers (refdem.model.energy.powers, LEDGER_TERMS order) over the steps, J;
     last_powers: (6, S) those powers at the last step, W; peak_overlap: the
-    largest ``forces.max_overlap`` of the steps.
+    largest ``forces.max_overlap`` of the steps; contact_steps: the sum of
+    ``forces.n_contacts`` over the steps (the benchmarks' contact count).
     """
 
     state: object
@@ -429,6 +430,7 @@ class Chunk(NamedTuple):
     work: np.ndarray
     last_powers: np.ndarray
     peak_overlap: float
+    contact_steps: int = 0
 
 
 @dataclass

@@ -116,6 +116,22 @@ def backend_label(backend) -> str:
     return REFERENCE_NAME if backend is None else backend_name(backend)
 
 
+def backend_code_hash(backend) -> str:
+    """A hash of the source of the package (or module) that defines ``backend``'s class:
+    part of a sweep point's name (refdem.run.sweep.point_id), so that a changed backend
+    recomputes its points as a changed model does."""
+    import hashlib
+    module = sys.modules.get(type(backend).__module__)
+    path = Path(getattr(module, "__file__", "") or "")
+    files = sorted(path.parent.glob("*.py")) if path.name == "__init__.py" else [path]
+    h = hashlib.sha256()
+    for f in files:
+        if f.is_file():
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def stepping_for(backend, state, scene, neighbors, integrator="velocity_verlet") -> Stepping:
     """The Stepping of ``state`` run by ``backend`` (None: the model's ``integrator``).
 

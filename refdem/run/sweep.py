@@ -49,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from refdem.run.analysis import N_BLOCKS, window_rms
+from refdem.run.backend import backend_code_hash, backend_label, resolve_backend
 from refdem.model.params import DamperConfig
 from refdem.model.errors import SimulationError
 from refdem.run.simulate import SimulationResult, simulate_batch
@@ -113,10 +114,12 @@ def scene_key(config: DamperConfig) -> str:
                       sort_keys=True, default=str)
 
 
-def point_id(config: DamperConfig) -> str:
+def point_id(config: DamperConfig, backend=None) -> str:
     """Hash of the whole configuration and of the simulator's code: the name of the
     point's checkpoint file (a changed simulator never reuses old checkpoints)."""
     data = {"config": config.to_dict(), "code": simulator_code_hash()}
+    if backend is not None:   # another backend's point is another file (the reference's ids unchanged)
+        data.update(backend=backend_label(backend), backend_code=backend_code_hash(backend))
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:20]
 
 
@@ -186,14 +189,15 @@ def _read_progress(path) -> float:
         return 0.0
 
 
-def _run_batch(configs, progress_file=None, progress_every=PROGRESS_EVERY):
-    """Worker entry point (module level, so that process pools can pickle it)."""
+def _run_batch(configs, progress_file=None, progress_every=PROGRESS_EVERY, backend=None):
+    """Worker entry point (module level, so that process pools can pickle it); ``backend``
+    a name or spec (refdem.run.backend.resolve_backend), resolved in the worker."""
     checkpoint = None
     if progress_file is not None:
         def checkpoint(partial):
             _write_progress(progress_file, partial)
     return simulate_batch(configs, progress=False, checkpoint=checkpoint,
-                          checkpoint_every=progress_every)
+                          checkpoint_every=progress_every, backend=backend)
 
 
 def summarize(result: SimulationResult, n_blocks=N_BLOCKS) -> dict:
@@ -286,7 +290,7 @@ def _load_point(path: Path, config: DamperConfig) -> SimulationResult:
 
 def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executor | None = None,
           max_batch=MAX_BATCH, progress=True, n_blocks=5, progress_every=PROGRESS_EVERY,
-          points_dir=None, **overrides) -> SweepResult:
+          points_dir=None, backend=None, **overrides) -> SweepResult:
     """Run a sweep (see the module docstring); returns a :class:`SweepResult`.
 
     The points are the cartesian product of ``frequencies`` and the
@@ -297,7 +301,10 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
     stderr (with an executor: every ``progress_every`` seconds, each running
     batch's progress, read from the files its worker writes in DIR).
     points_dir: where the point checkpoints are kept (default DIR/points);
-    may be shared by several sweeps (requires out).
+    may be shared by several sweeps (requires out). backend: who integrates
+    the points (refdem.run.backend.resolve_backend: None or "reference", "fast",
+    "module:attribute"); a point's file name includes the backend, so points of
+    different backends are never mixed.
     """
     points = expand(config, frequencies, **overrides)
     definition = {"base": config.to_dict(), "frequencies": None if frequencies is None else
@@ -305,12 +312,12 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
                   "overrides": {k: _as_list(v) for k, v in overrides.items()}}
     return sweep_points(points, out=out, executor=executor, max_batch=max_batch,
                         progress=progress, n_blocks=n_blocks, progress_every=progress_every,
-                        points_dir=points_dir, definition=definition)
+                        points_dir=points_dir, definition=definition, backend=backend)
 
 
 def sweep_points(points, *, out=None, executor: Executor | None = None, max_batch=MAX_BATCH,
                  progress=True, n_blocks=5, progress_every=PROGRESS_EVERY, points_dir=None,
-                 definition=None) -> SweepResult:
+                 definition=None, backend=None) -> SweepResult:
     """Run a given list of points: ``[(changes, DamperConfig), ...]``.
 
     The points need not share a base configuration nor form a cartesian
@@ -335,7 +342,8 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
                              "(changes dict, DamperConfig) pair")
     changes = [p[0] for p in points]
     configs = [p[1] for p in points]
-    ids = [point_id(c) for c in configs]
+    backend_obj = resolve_backend(backend)      # fails early (unknown name, Numba missing)
+    ids = [point_id(c, backend_obj) for c in configs]
     results: list = [None] * len(configs)
     out_dir = Path(out) if out is not None else None
     if points_dir is not None and out_dir is None:
@@ -403,7 +411,7 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
         for batch in batches:
             try:
                 store(batch, simulate_batch([configs[i] for i in batch], progress=progress,
-                                            label=f"batch of {len(batch)}: "))
+                                            label=f"batch of {len(batch)}: ", backend=backend_obj))
             except (SimulationError, ValueError) as exc:
                 failures.append((batch, exc))
     else:
@@ -411,7 +419,9 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
         futures = {}
         for k, batch in enumerate(batches):
             pfile = (out_dir / f".running-{k}.json") if out_dir is not None else None
-            fut = executor.submit(_run_batch, [configs[i] for i in batch], pfile, progress_every)
+            fut = executor.submit(_run_batch, [configs[i] for i in batch], pfile, progress_every,
+                                  backend if backend is None or isinstance(backend, str)
+                                  else backend_obj)
             futures[fut] = batch
             progress_files[fut] = pfile
         pending = set(futures)

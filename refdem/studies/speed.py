@@ -74,8 +74,8 @@ SINGLE_FREQUENCY = 8.3
 #: The issue's aim for the batched cases (particle-steps per second per core).
 TARGET_PER_CORE = 1.0e6
 
-DEFAULTS = dict(cases=["192", "320"], batch=20, repeats=5, steps=500, warmup=2000)
-QUICK = dict(cases=["q32"], batch=4, repeats=2, steps=100, warmup=200)
+DEFAULTS = dict(cases=["192", "320"], batch=20, repeats=5, steps=500, warmup=2000, backends=None)
+QUICK = dict(cases=["q32"], batch=4, repeats=2, steps=100, warmup=200, backends=None)
 
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                     "NUMEXPR_NUM_THREADS", "OPENBLAS_CORETYPE")
@@ -146,7 +146,8 @@ class Stepper:
     max_overlap: float = 0.0
 
     @classmethod
-    def start(cls, label, config, state, scene, integrator=None, compute=None, **fields):
+    def start(cls, label, config, state, scene, integrator=None, compute=None, backend_obj=None,
+              **fields):
         """A stepper of ``state`` in ``scene``, set up as refdem.run.simulate.simulate_batch does.
 
         The Verlet list is ``VerletList.for_scene(scene, config.numerics.skin)``
@@ -156,15 +157,23 @@ class Stepper:
         ``compute``, if given, is the force function of ``init`` and of every step
         instead of refdem.model.forces.compute_forces (e.g.
         ``functools.partial(compute_forces, walls=...)``). ``fields``: the further
-        fields of a subclass.
+        fields of a subclass. ``backend_obj`` (refdem.run.backend.resolve_backend; None: the
+        reference) steps instead, as refdem.run.simulate does (``compute`` must then be None).
         """
         from refdem.model.forces import compute_forces
         from refdem.model.integrate import Stepping
         from refdem.model.neighbors import VerletList
+        from refdem.run.backend import resolve_backend, stepping_for
         nl = VerletList.for_scene(scene, config.numerics.skin)
-        stepping = Stepping.start(state, scene, nl,
-                                  config.numerics.integrator if integrator is None else integrator,
-                                  compute=compute_forces if compute is None else compute)
+        integrator = config.numerics.integrator if integrator is None else integrator
+        backend = resolve_backend(backend_obj)
+        if backend is not None:
+            if compute is not None:
+                raise ValueError("Stepper.start: give compute or backend_obj, not both")
+            stepping = stepping_for(backend, state, scene, nl, integrator)
+        else:
+            stepping = Stepping.start(state, scene, nl, integrator,
+                                      compute=compute_forces if compute is None else compute)
         return cls(label, stepping, **fields)
 
     # the stepping's parts, as the studies read them
@@ -220,7 +229,12 @@ class Stepper:
             if f.max_overlap > tally[1]:
                 tally[1] = f.max_overlap
 
-        watch = (Observer(1, count), *observers)
+        def count_chunk(stepping, chunk):   # a compiled backend's chunk of steps
+            tally[0] += chunk.contact_steps
+            if chunk.peak_overlap > tally[1]:
+                tally[1] = chunk.peak_overlap
+
+        watch = (Observer(1, count, absorb=count_chunk), *observers)
         cpu0 = time.process_time()
         t0 = time.perf_counter()
         advance(stepping, n_steps, watch)
@@ -309,15 +323,19 @@ class Run(Stepper):
     frequencies: np.ndarray
     grains_per_system: int
     warmup_rebuilds: int = 0
+    backend: str = "reference"
 
     @classmethod
-    def of(cls, case: str, configs, state, scene) -> "Run":
-        """The run of ``configs`` (one DamperConfig per system) from ``state`` in ``scene``."""
+    def of(cls, case: str, configs, state, scene, backend="reference") -> "Run":
+        """The run of ``configs`` (one DamperConfig per system) from ``state`` in ``scene``,
+        stepped by ``backend`` (a name of refdem.run.backend.BACKENDS or a spec)."""
         first = configs[0]
         freqs = np.array([c.excitation.frequency for c in configs])
-        return cls.start(f"{case} x{len(configs)}", first, state, scene, case=case,
+        tag = "" if backend == "reference" else f" {backend}"
+        return cls.start(f"{case} x{len(configs)}{tag}", first, state, scene, case=case,
                          systems=len(configs), frequencies=freqs,
-                         grains_per_system=first.particles_per_cavity)
+                         grains_per_system=first.particles_per_cavity,
+                         backend_obj=None if backend == "reference" else backend, backend=backend)
 
 
 def _settle_reporter(log):
@@ -338,14 +356,15 @@ def _settle_reporter(log):
     return report
 
 
-def build_run(case: str, systems: int, log=lambda msg: None) -> Run:
-    """Settled state, scene and Verlet list of ``systems`` systems of a case."""
+def build_run(case: str, systems: int, log=lambda msg: None, backend="reference") -> Run:
+    """Settled state, scene and Verlet list of ``systems`` systems of a case, stepped by
+    ``backend``."""
     from refdem.run.simulate import initial_state
     from refdem.model.state import scene_from_configs
     configs = [case_config(case, float(f)) for f in batch_frequencies(systems)]
     scene = scene_from_configs(configs, configs[0].time_step())
     state = initial_state(configs, scene, progress=_settle_reporter(log))   # settled in this scene
-    return Run.of(case, configs, state, scene)
+    return Run.of(case, configs, state, scene, backend)
 
 
 def summarise(run: Run, steps: int) -> dict:
@@ -355,7 +374,7 @@ def summarise(run: Run, steps: int) -> dict:
     rates = block_rates(wall, steps, run.particles, float(np.median(cpu / wall)))
     contacts = float(np.mean(run.contacts)) / steps
     return {
-        "case": run.case, "systems": run.systems,
+        "case": run.case, "systems": run.systems, "backend": run.backend,
         "frequencies_hz": [float(f) for f in run.frequencies],
         "grains_per_system": run.grains_per_system, "particles": run.particles,
         "dt_s": run.scene.dt, **rates,
@@ -376,13 +395,43 @@ def summarise(run: Run, steps: int) -> dict:
     }
 
 
+def warm_up_backends(backends, log) -> dict:
+    """Load every backend named (refdem.run.backend.resolve_backend) before timing; the
+    fast backend's kernels are compiled or loaded from Numba's cache here, and the time
+    is returned ({name: refdem.backends.fast.compile_report()})."""
+    from refdem.run.backend import resolve_backend
+    out = {}
+    for name in backends:
+        backend = resolve_backend(None if name == "reference" else name)
+        warm = getattr(sys.modules.get(type(backend).__module__), "warm_up", None)
+        if backend is not None and callable(warm):
+            out[name] = warm()
+            log(f"backend {name}: kernels ready in {out[name]['seconds']:.1f} s "
+                f"({'from the cache' if out[name]['cached'] else 'compiled'})")
+    return out
+
+
+def backend_ratios(runs: list[dict]) -> list[dict]:
+    """Throughput of each backend over the reference's, per case and system count."""
+    ref = {(r["case"], r["systems"]): r for r in runs if r["backend"] == "reference"}
+    out = []
+    for r in runs:
+        base = ref.get((r["case"], r["systems"]))
+        if r["backend"] != "reference" and base is not None:
+            out.append({"case": r["case"], "systems": r["systems"], "backend": r["backend"],
+                        "over_reference_wall": r["particle_steps_per_s"] / base["particle_steps_per_s"],
+                        "over_reference_per_cpu_s": r["particle_steps_per_cpu_s"]
+                        / base["particle_steps_per_cpu_s"]})
+    return out
+
+
 def ratio(single: Run, batch: Run) -> dict:
     """Batched / unbatched throughput, per block (paired) and of the medians."""
     paired = [(batch.particles / wb) / (single.particles / ws)
               for wb, ws in zip(batch.block_wall, single.block_wall)]
     of_medians = ((batch.particles / np.median(batch.block_wall))
                   / (single.particles / np.median(single.block_wall)))
-    return {"case": single.case, "systems": batch.systems,
+    return {"case": single.case, "systems": batch.systems, "backend": single.backend,
             "throughput_ratio": float(np.median(paired)),
             "throughput_ratio_of_medians": float(of_medians),
             "throughput_ratio_per_block": [float(p) for p in paired]}
@@ -661,15 +710,16 @@ def _fmt_rate(x):
 
 def results_table(runs: list[dict], ratios: list[dict]) -> str:
     """The results as a Markdown table (time per step in ms)."""
-    by_case = {(r["case"], r["systems"]): r for r in ratios}
-    head = ("| case | systems | particles | contacts/step | ms/step median | min | max "
+    by_case = {(r["case"], r["systems"], r.get("backend", "reference")): r for r in ratios}
+    head = ("| case | backend | systems | particles | contacts/step | ms/step median | min | max "
             "| particle-steps/s | per core | CPU/wall | per CPU-s | rebuilds | batched/unbatched |")
-    lines = [head, "|" + "---|" * 13]
+    lines = [head, "|" + "---|" * 14]
     for r in runs:
         t = r["time_per_step_s"]
-        rat = by_case.get((r["case"], r["systems"]))
+        b = r.get("backend", "reference")
+        rat = by_case.get((r["case"], r["systems"], b))
         lines.append(
-            f"| {r['case']} | {r['systems']} | {r['particles']} | {r['contacts_per_step']:.0f} "
+            f"| {r['case']} | {b} | {r['systems']} | {r['particles']} | {r['contacts_per_step']:.0f} "
             f"| {1e3 * t['median']:.3f} | {1e3 * t['min']:.3f} | {1e3 * t['max']:.3f} "
             f"| {_fmt_rate(r['particle_steps_per_s'])} | {_fmt_rate(r['particle_steps_per_s_per_core'])} "
             f"| {r['cpu_per_wall']:.2f} | {_fmt_rate(r['particle_steps_per_cpu_s'])} "
@@ -733,6 +783,20 @@ def add_timing_options(p: argparse.ArgumentParser, defaults: dict, quick: dict) 
                         "(explicit options override these)")
 
 
+def default_backends() -> list[str]:
+    """The reference, and the fast backend when Numba is installed."""
+    import importlib.util
+    return ["reference"] + (["fast"] if importlib.util.find_spec("numba") else [])
+
+
+def add_backends_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backends", nargs="+", metavar="NAME",
+                   help="backends to time side by side in one run: reference, fast, "
+                        "MODULE:ATTRIBUTE (default: " + " ".join(default_backends()) + ")")
+    p.add_argument("--backend", dest="backends", action="store", type=lambda v: [v],
+                   help="one backend (as --backends NAME)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="refdem bench",
@@ -743,6 +807,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="grain counts per cavity (192: Fig. 6 damper, 320: 3 cavities of 320; other "
                         "N: saeki2005(per_cavity=N)) or q32 (tiny); default 192 320 (--quick: q32)")
     add_timing_options(p, DEFAULTS, QUICK)
+    add_backends_option(p)
     p.add_argument("--profile", action="store_true",
                    help="also profile the step per phase, and print cProfile's top functions")
     p.add_argument("--output", metavar="FILE.json", help="write the results as JSON")
@@ -776,6 +841,8 @@ def _settings(args, defaults=None, quick=None) -> dict:
     for k in ("batch", "repeats", "steps"):
         if s[k] < 1:
             raise ValueError(f"--{k} = {s[k]} is out of range: must be >= 1")
+    if "backends" in s:
+        s["backends"] = list(dict.fromkeys(s["backends"] or default_backends()))
     if s["warmup"] < 0:
         raise ValueError(f"--warmup = {s['warmup']} is out of range: must be >= 0")
     return s
@@ -818,26 +885,34 @@ def bench(settings: dict, profile: bool = False, log=None) -> dict:
         case_config(case)  # bad names and impossible fillings fail before any settling
     source = source_info()
     runs: list[Run] = []
+    backends = settings.get("backends", ["reference"])
+    compile_info = warm_up_backends(backends, log)
     for case in settings["cases"]:
         for systems in sorted({1, settings["batch"]}):
             log(f"preparing {case} grains x {systems} system(s)")
-            run = build_run(case, systems, log)
-            t0 = time.perf_counter()
-            run.warmup_rebuilds = run.advance(settings["warmup"])[3]
-            run.check()
-            log(f"  {run.particles} particles, warm-up {settings['warmup']} steps "
-                f"({settings['warmup'] * run.scene.dt * 1e3:.2f} ms shaking) in "
-                f"{time.perf_counter() - t0:.1f} s")
-            runs.append(run)
+            first = build_run(case, systems, log, backends[0])
+            configs = [case_config(case, float(f)) for f in first.frequencies]
+            start = first.state            # every backend starts from the same settled bed
+            for backend in backends:
+                run = first if backend == backends[0] else Run.of(
+                    case, configs, start, first.scene, backend)
+                t0 = time.perf_counter()
+                run.warmup_rebuilds = run.advance(settings["warmup"])[3]
+                run.check()
+                log(f"  {run.label}: {run.particles} particles, warm-up {settings['warmup']} steps "
+                    f"({settings['warmup'] * run.scene.dt * 1e3:.2f} ms shaking) in "
+                    f"{time.perf_counter() - t0:.1f} s")
+                runs.append(run)
     steps = settings["steps"]
     time_interleaved(runs, settings["repeats"], steps, log)
     for run in runs:
         run.check()
     ratios = []
     for case in settings["cases"]:
-        pair = [r for r in runs if r.case == case]
-        if len(pair) == 2:
-            ratios.append(ratio(pair[0], pair[1]))
+        for backend in backends:
+            pair = [r for r in runs if r.case == case and r.backend == backend]
+            if len(pair) == 2:
+                ratios.append(ratio(pair[0], pair[1]))
     result = {
         "format": "refdem-bench-1",
         "command": "refdem bench",
@@ -848,11 +923,13 @@ def bench(settings: dict, profile: bool = False, log=None) -> dict:
         "target_particle_steps_per_s_per_core": TARGET_PER_CORE,
         "runs": [summarise(r, steps) for r in runs],
         "ratios": ratios,
+        "backend_ratios": backend_ratios([summarise(r, steps) for r in runs]),
+        "compile": compile_info,
     }
     if profile:
         log("profiling (cProfile)")
         result["profile"], result["cprofile"] = [], []
-        for run in runs:
+        for run in (r for r in runs if r.backend == "reference"):   # compiled code has no phases
             blocks = _profiled_blocks(run, steps, settings["repeats"])
             result["profile"].append(profile_phases(run, steps, blocks=blocks))
             if run.case == settings["cases"][0]:
@@ -876,6 +953,13 @@ def report(result: dict) -> str:
            + (f" (modified: {', '.join(g['modified_refdem_files'])})"
               if g["modified_refdem_files"] else ""),
            "", results_table(result["runs"], result["ratios"]), ""]
+    for b in result.get("backend_ratios", []):
+        out.append(f"{b['backend']} / reference, {b['case']} x{b['systems']}: "
+                   f"{b['over_reference_wall']:.1f} x the throughput (wall), "
+                   f"{b['over_reference_per_cpu_s']:.1f} x per CPU-second")
+    for name, c in result.get("compile", {}).items():
+        out.append(f"backend {name}: kernels {'loaded from the cache' if c['cached'] else 'compiled'} "
+                   f"in {c['seconds']:.1f} s (not in the timings)")
     best = max((r for r in result["runs"] if r["systems"] > 1),
                key=lambda r: r["particle_steps_per_s_per_core"], default=None)
     if best is not None:

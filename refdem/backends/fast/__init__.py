@@ -162,7 +162,7 @@ class FastBackend:
             ref = _f64(ref)
         pairs = np.ascontiguousarray(neighbors.pairs, np.int64).reshape(-1, 2)
         work, last_powers = np.zeros((6, S)), np.empty((6, S))
-        steps, t, pairs, n_pairs, builds, peak, max_ov, count, status = kernels.run_steps(
+        steps, t, pairs, n_pairs, builds, peak, max_ov, count, contact_steps, status = kernels.run_steps(
             int(n_steps), float(state.t), pos, vel, omega, x, v, system, group, force, torque, fs,
             pairs, len(pairs), ref, neighbors.cutoff + neighbors.skin, 0.5 * neighbors.skin,
             0.5 * neighbors.group_spacing, pk.n_groups, pk.kind_table, pk.group_table,
@@ -177,7 +177,8 @@ class FastBackend:
         new_forces = _forces_object(force, torque, fs, max_ov, count)
         if steps == 0:
             new_forces = forces
-        return Chunk(new_state, new_forces, int(steps), work, last_powers, float(peak))
+        return Chunk(new_state, new_forces, int(steps), work, last_powers, float(peak),
+                     int(contact_steps))
 
     def __repr__(self):
         return f"FastBackend({self.broken!r})" if self.broken else "FastBackend()"

@@ -458,7 +458,7 @@ def run_steps(n_steps, t, pos, vel, omega, x, v, system, group, force, torque, f
     (it is recomputed from the start state on entry).
 
     Returns (steps, t, pairs, n_pairs, builds, peak_overlap, max_overlap,
-    n_contacts, status): status STATUS_OVERLAP after the first step whose
+    n_contacts, contact_steps (n_contacts summed over the steps), status): status STATUS_OVERLAP after the first step whose
     largest overlap / r exceeds ``stop_overlap``; STATUS_BAD_POSITION when a
     rebuild finds a position that is not finite or outside the cavities'
     spacing (the run has blown up; that step is left half done and not
@@ -485,6 +485,7 @@ def run_steps(n_steps, t, pos, vel, omega, x, v, system, group, force, torque, f
     peak = 0.0
     max_ov = 0.0
     n_contacts = 0
+    contact_steps = 0
     status = STATUS_DONE
     steps = 0
     for _ in range(n_steps):
@@ -553,9 +554,10 @@ def run_steps(n_steps, t, pos, vel, omega, x, v, system, group, force, torque, f
                     work[q, s] += 0.5 * dt * (last_powers[q, s] + p_now[q, s])
                 last_powers[q, s] = p_now[q, s]
         steps += 1
+        contact_steps += n_contacts
         if max_ov > peak:
             peak = max_ov
         if max_ov > stop_overlap:
             status = STATUS_OVERLAP
             break
-    return steps, t, pairs, n_pairs, builds, peak, max_ov, n_contacts, status
+    return steps, t, pairs, n_pairs, builds, peak, max_ov, n_contacts, contact_steps, status
