@@ -3,20 +3,11 @@
 
 from __future__ import annotations
 
-import os
-
 from refdem.cli.config_args import ConfigError
+from refdem.run.sweep import available_cores
 
 #: Default of --max-batch (refdem.run.sweep.MAX_BATCH).
 MAX_BATCH = 20
-
-
-def available_cores() -> int:
-    """The cores this process may run on (its CPU affinity; os.cpu_count elsewhere)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
 
 
 def add_parallel_args(p) -> None:

@@ -149,6 +149,15 @@ def plan_batches(configs, max_batch=MAX_BATCH, min_batches=1):
     return batches
 
 
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity; os.cpu_count elsewhere): the
+    default number of worker processes of refdem sweep and refdem figure."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
 def executor_workers(executor) -> int:
     """How many batches an executor runs at once: a process pool's max_workers, a Dask
     client's worker count (ClientExecutor), else 1."""

@@ -988,6 +988,8 @@ STUDIES = {
     "precision": ("precision", "speed against error: integrator x time step x stiffness"),
     "shortcuts": ("shortcuts", "what each 'model only what a scene needs' shortcut saves and costs"),
     "lammps": ("lammps", "refdem against LAMMPS (GRANULAR, Hertz + Tsuji) on the same scene"),
+    "agreement": ("agreement", "a backend's long-run statistics against the reference's "
+                  "(rms over seeds, ledger, decorrelation)"),
 }
 
 
