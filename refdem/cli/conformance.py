@@ -12,7 +12,7 @@ import json
 import sys
 from dataclasses import asdict
 
-from refdem.backends.protocol import backend_name, load_backend
+from refdem.backends.protocol import backend_name, resolve_backend
 from refdem.backends.reference import REFERENCE
 from refdem.backends.conformance.kit import PRECISIONS, check, load_golden, passed, regenerate, report
 
@@ -28,9 +28,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "short trajectories and binary impacts. Prints each case, its error norm, the "
                     "tolerances (float64 and float32 columns) and pass/fail; exit status 0 if "
                     "every case passes, 1 if one fails, 2 for bad input.")
-    p.add_argument("--backend", metavar="MODULE:ATTRIBUTE", default=None,
-                   help="the backend to check (default: the NumPy reference); MODULE may also be "
-                        "a path to a .py file; the current directory is searched for MODULE")
+    p.add_argument("--backend", metavar="NAME", default=None,
+                   help="the backend to check: 'reference' (default: the NumPy reference), 'fast' "
+                        "(refdem's compiled backend, refdem[fast]) or MODULE:ATTRIBUTE; MODULE may "
+                        "also be a path to a .py file; the current directory is searched for MODULE")
     p.add_argument("--precision", choices=PRECISIONS, default=None,
                    help="tolerance column (default: the backend's 'precision' attribute, else "
                         "float64)")
@@ -61,7 +62,7 @@ def main(argv=None) -> int:
             for spec, refs in load_golden(args.golden):
                 print(f"{spec.name:40s} {spec.kind:7s} {spec.description}  [{', '.join(refs)}]")
             return 0
-        backend = load_backend(args.backend) if args.backend else REFERENCE
+        backend = resolve_backend(args.backend) or REFERENCE
         precision = args.precision or getattr(backend, "precision", "float64")
         rows = check(backend, precision=precision, cases=args.cases, directory=args.golden)
     except (ValueError, TypeError, ImportError, AttributeError, FileNotFoundError) as exc:
