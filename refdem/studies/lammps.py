@@ -55,8 +55,8 @@ from pathlib import Path
 
 import numpy as np
 
-DEFAULTS = dict(case="320", batch=20, repeats=5, steps=500, warmup=2000)
-QUICK = dict(case="q32", batch=4, repeats=2, steps=100, warmup=200)
+DEFAULTS = dict(case="320", batch=20, repeats=5, steps=500, warmup=2000, backends=None)
+QUICK = dict(case="q32", batch=4, repeats=2, steps=100, warmup=200, backends=None)
 #: The issue's aim: batched refdem throughput per core >= LAMMPS's on one core.
 AIM = "batched refdem particle-steps/s per core >= LAMMPS (1 system, 1 core)"
 MARKER = "REFDEM_BLOCK_DONE"
@@ -73,10 +73,11 @@ def prescribed_configs(case: str, systems: int):
 # refdem side (refdem.studies.speed.Run, set up from the prescribed initial state)
 # ---------------------------------------------------------------------------
 
-def build_refdem_run(case: str, configs, state, scene):
-    """A refdem.studies.speed.Run of these configs from ``state`` (as simulate_batch sets it up)."""
+def build_refdem_run(case: str, configs, state, scene, backend="reference"):
+    """A refdem.studies.speed.Run of these configs from ``state`` (as simulate_batch sets it
+    up), stepped by ``backend``."""
     from refdem.studies.speed import Run
-    return Run.of(case, configs, state, scene)
+    return Run.of(case, configs, state, scene, backend)
 
 
 def refdem_plausibility(run) -> dict:
@@ -242,7 +243,10 @@ def study(settings: dict, binary: str, workdir: Path, log) -> dict:
     info = lammps_info(binary)
     if not info["granular"]:
         raise RuntimeError(f"{binary} lacks the GRANULAR package (pair granular, wall/gran/region)")
+    from refdem.studies.speed import warm_up_backends
     case = settings["case"]
+    backends = settings.get("backends") or ["reference"]
+    compile_info = warm_up_backends(backends, log)
     sizes = sorted({1, settings["batch"]})
     refdem_runs, lammps_runs = [], []
     mp = None
@@ -250,7 +254,8 @@ def study(settings: dict, binary: str, workdir: Path, log) -> dict:
         configs = prescribed_configs(case, systems)
         log(f"preparing {case} grains x {systems} system(s) (settled packings are cached)")
         state, scene = prescribed_initial_state(configs)
-        refdem_runs.append(build_refdem_run(case, configs, state, scene))
+        for backend in backends:      # every backend from the same settled bed
+            refdem_runs.append(build_refdem_run(case, configs, state, scene, backend))
         mp = mapping(configs[0])
         wd = workdir / f"x{systems}"
         wd.mkdir(parents=True, exist_ok=True)
@@ -273,35 +278,67 @@ def study(settings: dict, binary: str, workdir: Path, log) -> dict:
     for run in lammps_runs:
         run.warmup = run.advance(W, first=True) if W else run.advance(0, first=True)
         log(f"  LAMMPS {run.label}: warm-up {W} steps in {run.warmup['seconds']:.1f} s")
-    # refdem x1, LAMMPS x1, refdem xS, LAMMPS xS in every round
-    time_interleaved([run for pair in zip(refdem_runs, lammps_runs) for run in pair],
-                     settings["repeats"], N, log)
+    # refdem x1 (each backend), LAMMPS x1, refdem xS, LAMMPS xS in every round
+    nb = len(backends)
+    order = [run for k, lam in enumerate(lammps_runs)
+             for run in (*refdem_runs[k * nb:(k + 1) * nb], lam)]
+    time_interleaved(order, settings["repeats"], N, log)
     for run in refdem_runs:
         run.check()
     for run in lammps_runs:
         run.close()
     ref = [summarise(r, N) for r in refdem_runs]
     for r in ref:
-        r["code"] = "refdem"
+        r["code"] = "refdem" if r["backend"] == "reference" else f"refdem {r['backend']}"
         r["label"] = f"{r['case']} x{r['systems']}"
     lam = [lammps_summary(r, N) for r in lammps_runs]
     plaus = []
-    for rr, lr, ls in zip(refdem_runs, lammps_runs, lam):
+    first_backend = [r for r in refdem_runs if r.backend == backends[0]]
+    for rr, lr, ls in zip(first_backend, lammps_runs, lam):
         th = ls["final_thermo"] or {}
         plaus.append({"systems": rr.systems, "refdem": refdem_plausibility(rr),
                       "lammps": {"t_s": th.get("Time"), "kinetic_energy_J": th.get("KinEng"),
                                  "pair_contacts": (th["c_n_contacts"] / 2.0
                                                    if "c_n_contacts" in th else None)}})
-    ratios = ratios_of(ref, lam)
+    ratios = ratios_of([r for r in ref if r["backend"] == "reference"], lam) \
+        if "reference" in backends else None
+    by_backend = {b: ratios_of([r for r in ref if r["backend"] == b], lam) for b in backends}
+    aim_backend = backends[-1]
     return {
         "format": "refdem-bench-lammps-1", "command": "refdem bench lammps",
         "settings": settings, "machine": machine_info(), "lammps": info, "git": source,
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "load_average_start": list(load_start), "load_average_end": list(os.getloadavg()),
         "mapping": mp.to_dict(), "mapping_table": mapping_table(mp),
-        "impact_check": impacts, "runs": ref + lam, "ratios": ratios, "plausibility": plaus,
-        "aim": AIM, "aim_met": ratios["batched_refdem_over_lammps_1"] >= 1.0,
+        "impact_check": impacts, "runs": ref + lam, "ratios": ratios or by_backend[aim_backend],
+        "ratios_by_backend": by_backend, "compile": compile_info, "plausibility": plaus,
+        "aim": AIM, "aim_met": by_backend[aim_backend]["batched_refdem_over_lammps_1"] >= 1.0,
+        "fast_aims": fast_aims(by_backend.get("fast")),
     }
+
+
+#: The compiled backend's aims (per core): one system at least as fast per step as LAMMPS
+#: serial, and a batch of 20 at least twice LAMMPS's particle-steps per second.
+FAST_AIMS = ("one system: refdem fast / LAMMPS throughput >= 1",
+             "batch: refdem fast batch / LAMMPS throughput (same batch) >= 2")
+
+
+def fast_aims(r) -> dict | None:
+    """The fast backend's two aims from its ratios (None without a fast run)."""
+    if r is None:
+        return None
+    one = r["per_systems"].get("1")
+    batch = max((v for k, v in r["per_systems"].items() if k != "1"),
+                key=lambda v: v["refdem"], default=None)
+    out = {"aims": list(FAST_AIMS)}
+    if one:
+        out["single_ratio"] = one["refdem_over_lammps"]
+        out["single_met"] = one["refdem_over_lammps"] >= 1.0
+    if batch:
+        out["batch_ratio"] = batch["refdem_over_lammps"]
+        out["batch_over_lammps_single"] = r["batched_refdem_over_lammps_1"]
+        out["batch_met"] = batch["refdem_over_lammps"] >= 2.0
+    return out
 
 
 def ratios_of(ref: list[dict], lam: list[dict]) -> dict:
@@ -367,15 +404,32 @@ def report(result: dict) -> str:
            "binary impacts (LAMMPS from the exported input vs refdem.model.impact.binary_impact):",
            impact_table(result["impact_check"]), "",
            results_table(result["runs"]), ""]
-    for k, v in rat["per_systems"].items():
-        out.append(f"{k} system(s): refdem/LAMMPS throughput per core = {v['refdem_over_lammps']:.3f} "
-                   f"(per CPU-second {v['refdem_over_lammps_per_cpu_s']:.3f}; per step "
-                   f"{1e3 * v['time_per_step_refdem_s']:.3f} ms vs "
-                   f"{1e3 * v['time_per_step_lammps_s']:.3f} ms)")
-    out.append(f"aim ({result['aim']}): {'met' if result['aim_met'] else 'not met'} "
-               f"(refdem x{rat['batched_systems']} / LAMMPS x1 = "
-               f"{rat['batched_refdem_over_lammps_1']:.3f}; per CPU-second "
-               f"{rat['batched_refdem_over_lammps_1_per_cpu_s']:.3f})")
+    for b, rb in result.get("ratios_by_backend", {"reference": rat}).items():
+        for k, v in rb["per_systems"].items():
+            out.append(f"{k} system(s): refdem {b}/LAMMPS throughput per core = "
+                       f"{v['refdem_over_lammps']:.3f} (per CPU-second "
+                       f"{v['refdem_over_lammps_per_cpu_s']:.3f}; per step "
+                       f"{1e3 * v['time_per_step_refdem_s']:.3f} ms vs "
+                       f"{1e3 * v['time_per_step_lammps_s']:.3f} ms)")
+    fa = result.get("fast_aims")
+    if fa:
+        if "single_ratio" in fa:
+            out.append(f"fast aim, one system as fast as LAMMPS: "
+                       f"{'met' if fa['single_met'] else 'not met'} ({fa['single_ratio']:.2f})")
+        if "batch_ratio" in fa:
+            out.append(f"fast aim, a batch at twice LAMMPS's throughput on the same batch: "
+                       f"{'met' if fa['batch_met'] else 'not met'} ({fa['batch_ratio']:.2f}; "
+                       f"over LAMMPS x1: {fa['batch_over_lammps_single']:.2f})")
+    for name, c in result.get("compile", {}).items():
+        out.append(f"backend {name}: kernels {'loaded from the cache' if c['cached'] else 'compiled'} "
+                   f"in {c['seconds']:.1f} s (not in the timings)")
+    backends = result["settings"].get("backends") or ["reference"]
+    ra = result.get("ratios_by_backend", {}).get(backends[-1], rat)
+    out.append(f"aim ({result['aim']}), refdem {backends[-1]}: "
+               f"{'met' if result['aim_met'] else 'not met'} "
+               f"(refdem x{ra['batched_systems']} / LAMMPS x1 = "
+               f"{ra['batched_refdem_over_lammps_1']:.3f}; per CPU-second "
+               f"{ra['batched_refdem_over_lammps_1_per_cpu_s']:.3f})")
     out.append(f"LAMMPS x{rat['batched_systems']} in one run / LAMMPS x1 throughput = "
                f"{rat['lammps_batch_over_single']:.3f} (separate runs would keep the x1 rate)")
     for p in result["plausibility"]:
@@ -440,8 +494,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="refdem bench lammps",
                                 description="refdem against LAMMPS (GRANULAR, Hertz + Tsuji) on the "
                                             "same prescribed-motion scene, side by side.")
+    from refdem.studies.speed import add_backends_option
     p.add_argument("--case", help="a refdem bench case (default 320; --quick: q32)")
     add_timing_options(p, DEFAULTS, QUICK)
+    add_backends_option(p)
     p.add_argument("--lammps", metavar="BINARY", help="LAMMPS executable (default: lmp on PATH "
                                                       "or $REFDEM_LAMMPS)")
     p.add_argument("--workdir", metavar="DIR",

@@ -58,7 +58,7 @@ STATUS_DONE, STATUS_OVERLAP, STATUS_BAD_POSITION = 0, 1, 2
 CACHE = True
 
 
-@njit(cache=CACHE, inline="always")
+@njit(cache=CACHE, inline="always", error_model="numpy")
 def contact(overlap, n0, n1, n2, vr0, vr1, vr2, s0, s1, s2, k, c, mu, m_t,
             dt, slip_speed, frictionless, no_attraction, mutation):
     """The laws of one contact (Eqs. 4, 5, 13) with its kinematics (Eq. 6).
@@ -123,7 +123,7 @@ def contact(overlap, n0, n1, n2, vr0, vr1, vr2, s0, s1, s2, k, c, mu, m_t,
     return f0, f1, f2, t0, t1, t2, f_d * rate, p_fric, 0.4 * k * delta * delta * sq
 
 
-@njit(cache=CACHE)
+@njit(cache=CACHE, error_model="numpy")
 def forces(pos, vel, omega, x, v_primary, system, group, pairs, n_pairs,
            kind_table, group_table, system_table, scalars, flags, force, torque, fs):
     """Forces, torques and per-system results of every contact (compute_forces' pipeline).
@@ -163,9 +163,10 @@ def forces(pos, vel, omega, x, v_primary, system, group, pairs, n_pairs,
             continue
         dist = math.sqrt(dist2)
         if dist > 0.0:
-            n0 = d0 / dist
-            n1 = d1 / dist
-            n2 = d2 / dist
+            inv = 1.0 / dist          # one division (the reference divides three times)
+            n0 = d0 * inv
+            n1 = d1 * inv
+            n2 = d2 * inv
         else:
             n0, n1, n2 = 0.0, 1.0, 0.0     # FALLBACK_NORMAL
         overlap = (r + r) - dist
@@ -263,7 +264,7 @@ def forces(pos, vel, omega, x, v_primary, system, group, pairs, n_pairs,
     return max_ov / r, count
 
 
-@njit(cache=CACHE, inline="always")
+@njit(cache=CACHE, inline="always", error_model="numpy")
 def _wall_sum(i, s, r, res, force, torque, fs):
     """Add one wall contact's results (:func:`contact`) to particle i and system s
     (a wall does not turn: only i gets a torque, r n x f_t); returns its x-force."""
@@ -280,7 +281,7 @@ def _wall_sum(i, s, r, res, force, torque, fs):
     return f0
 
 
-@njit(cache=CACHE)
+@njit(cache=CACHE, error_model="numpy")
 def support(system_table, s, t):
     """(u, du/dt) of system s at time t (refdem.model.state.Scene.support)."""
     amp = system_table[SY_AMP, s]
@@ -291,7 +292,7 @@ def support(system_table, s, t):
     return amp * math.cos(phase), amp * w * -math.sin(phase)
 
 
-@njit(cache=CACHE)
+@njit(cache=CACHE, error_model="numpy")
 def primary_acc(system_table, fs, s, t, x, v, prescribed):
     """dv/dt of system s: Eq. (3) (refdem.model.integrate.primary_acceleration), or
     -w^2 u in the prescribed model."""
@@ -302,7 +303,7 @@ def primary_acc(system_table, fs, s, t, x, v, prescribed):
              - system_table[SY_K, s] * (x - u)) / system_table[SY_M, s])
 
 
-@njit(cache=CACHE)
+@njit(cache=CACHE, error_model="numpy")
 def powers(system_table, fs, t, x, v, prescribed, out):
     """The ledger's powers (refdem.model.energy.powers) into out (6, S), W."""
     for s in range(x.shape[0]):
@@ -321,7 +322,7 @@ def powers(system_table, fs, t, x, v, prescribed, out):
         out[5, s] = mult * fs[FS_FRIC_PW, s]
 
 
-@njit(cache=CACHE)
+@njit(cache=CACHE, error_model="numpy")
 def positions_ok(rel, half_spacing):
     """True if every position is finite and within half the group spacing of its axis
     (refdem.model.neighbors.VerletList._check_positions)."""
@@ -335,7 +336,7 @@ def positions_ok(rel, half_spacing):
     return True
 
 
-@njit(cache=CACHE)
+@njit(cache=CACHE, error_model="numpy")
 def build_pairs(rel, group, n_groups, reach):
     """All pairs (i < j) of the same group with |p_i - p_j| <= reach, sorted by (i, j).
 
@@ -432,7 +433,7 @@ def build_pairs(rel, group, n_groups, reach):
     return pairs[:P].copy(), P
 
 
-@njit(cache=CACHE)
+@njit(cache=CACHE, error_model="numpy")
 def relative_positions(pos, x, system, rel):
     """rel = pos - (x[system], 0, 0) (refdem.model.state.State.relative_positions)."""
     for i in range(pos.shape[0]):
@@ -441,7 +442,7 @@ def relative_positions(pos, x, system, rel):
         rel[i, 2] = pos[i, 2]
 
 
-@njit(cache=CACHE)
+@njit(cache=CACHE, error_model="numpy")
 def run_steps(n_steps, t, pos, vel, omega, x, v, system, group, force, torque, fs,
               pairs, n_pairs, ref, reach, half_skin, half_spacing, n_groups,
               kind_table, group_table, system_table, scalars, flags,
