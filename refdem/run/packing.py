@@ -255,7 +255,13 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None, 
             f"bed reaches y = {highest:.4g} m > H = {H:g} m")
     if cache:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, pos=pos)
-        os.replace(tmp, path)
+        # a temporary name of this process alone: two processes settling the same bed at
+        # once (parallel tests, a sweep's workers) each write their own file, and the last
+        # rename wins with identical contents
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.{os.urandom(4).hex()}.tmp.npz")
+        try:
+            np.savez(tmp, pos=pos)
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
     return pos
