@@ -74,8 +74,9 @@ SINGLE_FREQUENCY = 8.3
 #: The issue's aim for the batched cases (particle-steps per second per core).
 TARGET_PER_CORE = 1.0e6
 
-DEFAULTS = dict(cases=["192", "320"], batch=20, repeats=5, steps=500, warmup=2000, backends=None)
-QUICK = dict(cases=["q32"], batch=4, repeats=2, steps=100, warmup=200, backends=None)
+DEFAULTS = dict(cases=["192", "320"], batch=20, repeats=5, steps=500, warmup=2000, backends=None,
+                sizes=None)
+QUICK = dict(cases=["q32"], batch=4, repeats=2, steps=100, warmup=200, backends=None, sizes=None)
 
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                     "NUMEXPR_NUM_THREADS", "OPENBLAS_CORETYPE")
@@ -808,6 +809,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "N: saeki2005(per_cavity=N)) or q32 (tiny); default 192 320 (--quick: q32)")
     add_timing_options(p, DEFAULTS, QUICK)
     add_backends_option(p)
+    p.add_argument("--sizes", type=int, nargs="+", metavar="S",
+                   help="also time these numbers of systems (the time per step against the particle "
+                        "count: e.g. --cases 320 --sizes 2 5 10 20 gives 320 to 6400 particles)")
     p.add_argument("--profile", action="store_true",
                    help="also profile the step per phase, and print cProfile's top functions")
     p.add_argument("--output", metavar="FILE.json", help="write the results as JSON")
@@ -843,6 +847,9 @@ def _settings(args, defaults=None, quick=None) -> dict:
             raise ValueError(f"--{k} = {s[k]} is out of range: must be >= 1")
     if "backends" in s:
         s["backends"] = list(dict.fromkeys(s["backends"] or default_backends()))
+    for size in s.get("sizes") or ():
+        if size < 1:
+            raise ValueError(f"--sizes {size} is out of range: must be >= 1")
     if s["warmup"] < 0:
         raise ValueError(f"--warmup = {s['warmup']} is out of range: must be >= 0")
     return s
@@ -888,7 +895,7 @@ def bench(settings: dict, profile: bool = False, log=None) -> dict:
     backends = settings.get("backends", ["reference"])
     compile_info = warm_up_backends(backends, log)
     for case in settings["cases"]:
-        for systems in sorted({1, settings["batch"]}):
+        for systems in sorted(set(settings.get("sizes") or ()) | {1, settings["batch"]}):
             log(f"preparing {case} grains x {systems} system(s)")
             first = build_run(case, systems, log, backends[0])
             configs = [case_config(case, float(f)) for f in first.frequencies]
@@ -910,9 +917,10 @@ def bench(settings: dict, profile: bool = False, log=None) -> dict:
     ratios = []
     for case in settings["cases"]:
         for backend in backends:
-            pair = [r for r in runs if r.case == case and r.backend == backend]
-            if len(pair) == 2:
-                ratios.append(ratio(pair[0], pair[1]))
+            pair = sorted((r for r in runs if r.case == case and r.backend == backend),
+                          key=lambda r: r.systems)
+            for batched in pair[1:]:           # every batch size against 1 system
+                ratios.append(ratio(pair[0], batched))
     result = {
         "format": "refdem-bench-1",
         "command": "refdem bench",
