@@ -212,3 +212,12 @@ def test_result_without_backend_field_loads_as_reference(tmp_path):
     res = dataclasses.replace(res, backend="x")
     path = res.save(tmp_path / "r.npz")
     assert type(res).load(path).backend == "x"
+
+
+def test_long_commands_say_the_fast_backend_is_installed(tmp_path, capsys):
+    # fig2 is the zeta(R) curve: no simulation, so the command is quick
+    assert main(["figure", "fig2", "--out", str(tmp_path)]) == 0
+    assert "--backend fast" in capsys.readouterr().err
+    assert main(["figure", "fig2", "--out", str(tmp_path), "--backend", "fast"]) == 0
+    err = capsys.readouterr().err
+    assert "add --backend fast" not in err and "kernels" in err

@@ -364,7 +364,7 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
         out_dir.mkdir(parents=True, exist_ok=True)
         store_dir.mkdir(parents=True, exist_ok=True)
         manifest = {**(definition if definition is not None else {"changes": changes}),
-                    "points": ids}
+                    "backend": backend_label(backend_obj), "points": ids}
         mpath = out_dir / "sweep.json"
         if mpath.exists():
             try:
