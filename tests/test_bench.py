@@ -33,7 +33,12 @@ def test_quick_json(cache, tmp_path, monkeypatch, capsys):
         assert key in data["machine"]
     assert "commit" in data["git"] and "dirty" in data["git"]
     runs = data["runs"]
-    assert [(r["case"], r["systems"]) for r in runs] == [("q32", 1), ("q32", 4)]
+    # the reference and (installed with the test extra) the fast backend, from the same bed
+    assert [(r["case"], r["systems"], r["backend"]) for r in runs] == [
+        ("q32", 1, "reference"), ("q32", 1, "fast"), ("q32", 4, "reference"), ("q32", 4, "fast")]
+    assert data["settings"]["backends"] == ["reference", "fast"]
+    for a, b in ((runs[0], runs[1]), (runs[2], runs[3])):   # the same bed, the same contacts
+        assert a["contacts_per_step"] == pytest.approx(b["contacts_per_step"], rel=0.05)
     for r in runs:
         assert r["particles"] == 32 * r["systems"]
         assert len(r["block_times_s"]) == 2 and all(map(_positive_finite, r["block_times_s"]))
@@ -49,12 +54,16 @@ def test_quick_json(cache, tmp_path, monkeypatch, capsys):
         assert r["verlet_rebuilds_timed"] >= 0 and r["verlet_rebuilds_warmup"] >= 0
         assert r["frequencies_hz"] and len(r["frequencies_hz"]) == r["systems"]
     # the batch spreads its frequencies over 7.0-9.5 Hz
-    assert runs[1]["frequencies_hz"][0] == pytest.approx(7.0)
-    assert runs[1]["frequencies_hz"][-1] == pytest.approx(9.5)
-    (rat,) = data["ratios"]
-    assert rat["case"] == "q32" and rat["systems"] == 4
-    assert _positive_finite(rat["throughput_ratio"])
-    assert _positive_finite(rat["throughput_ratio_of_medians"])
+    assert runs[2]["frequencies_hz"][0] == pytest.approx(7.0)
+    assert runs[2]["frequencies_hz"][-1] == pytest.approx(9.5)
+    assert [(r["case"], r["systems"], r["backend"]) for r in data["ratios"]] == [
+        ("q32", 4, "reference"), ("q32", 4, "fast")]
+    for rat in data["ratios"]:
+        assert _positive_finite(rat["throughput_ratio"])
+        assert _positive_finite(rat["throughput_ratio_of_medians"])
+    assert [(b["systems"], b["backend"]) for b in data["backend_ratios"]] == [(1, "fast"), (4, "fast")]
+    assert all(_positive_finite(b["over_reference_wall"]) for b in data["backend_ratios"])
+    assert set(data["compile"]) == {"fast"} and data["compile"]["fast"]["seconds"] >= 0
     text = capsys.readouterr().out
     assert "particle-steps/s" in text and "batched/unbatched" in text
 
@@ -64,7 +73,7 @@ def test_quick_profile_and_markdown(cache, tmp_path, monkeypatch, capsys):
     out, md = tmp_path / "p.json", tmp_path / "p.md"
     assert bench.main(["--quick", "--batch", "2", "--repeats", "3", "--steps", "20",
                        "--warmup", "10", "--profile", "--output", str(out),
-                       "--markdown", str(md)]) == 0
+                       "--markdown", str(md), "--backend", "reference"]) == 0
     data = json.loads(out.read_text())
     assert [r["systems"] for r in data["runs"]] == [1, 2]
     for prof in data["profile"]:

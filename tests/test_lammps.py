@@ -275,7 +275,11 @@ def test_bench_lammps_quick(tmp_path, monkeypatch, capsys):
     data = json.loads(out.read_text())
     assert data["format"] == "refdem-bench-lammps-1"
     assert [(r["code"], r["systems"]) for r in data["runs"]] == [
-        ("refdem", 1), ("refdem", 4), ("LAMMPS", 1), ("LAMMPS", 4)]
+        ("refdem", 1), ("refdem fast", 1), ("refdem", 4), ("refdem fast", 4), ("LAMMPS", 1),
+        ("LAMMPS", 4)]
+    assert set(data["ratios_by_backend"]) == {"reference", "fast"}
+    fa = data["fast_aims"]
+    assert fa["single_ratio"] > 0 and fa["batch_ratio"] > 0 and isinstance(fa["batch_met"], bool)
     for r in data["runs"]:
         assert r["particles"] == 32 * r["systems"] and len(r["block_times_s"]) == 2
         assert all(t > 0 for t in r["block_times_s"])
