@@ -211,44 +211,35 @@ def forces(pos, vel, omega, x, v_primary, system, group, pairs, n_pairs,
         s1 = r * omega[i, 1]
         s2 = r * omega[i, 2]
         fx_wall = 0.0
-        # side wall (Eq. 8)
         dx = pos[i, 0] - x[s]
         dz = pos[i, 2]
-        rho2 = dx * dx + dz * dz
-        if rho2 > (R - r) ** 2:
-            rho = math.sqrt(rho2)
-            overlap = rho + r - R
-            if overlap > 0.0:
-                if rho == 0.0:
-                    n0, n2 = 1.0, 0.0      # AXIS_FALLBACK_NORMAL
-                else:
-                    inv = 1.0 / rho
-                    n0 = dx * inv
-                    n2 = dz * inv
-                kk = 2 + g
-                res = contact(overlap, n0, 0.0, n2, vr0, vr1, vr2, s0, s1, s2,
-                              kind_table[0, kk], kind_table[1, kk], mu_w, mt_w, dt, slip_speed,
-                              frictionless, no_attraction, mutation)
-                fx_wall += _wall_sum(i, s, r, res, force, torque, fs)
-                if overlap > max_ov:
-                    max_ov = overlap
-                count += 1
-        # floor (Eq. 7)
         y = pos[i, 1]
-        if y < r:
-            overlap = r - y
-            res = contact(overlap, 0.0, -1.0, 0.0, vr0, vr1, vr2, s0, s1, s2,
-                          kind_table[0, 1], kind_table[1, 1], mu_w, mt_w, dt, slip_speed,
-                          frictionless, no_attraction, mutation)
-            fx_wall += _wall_sum(i, s, r, res, force, torque, fs)
-            if overlap > max_ov:
-                max_ov = overlap
-            count += 1
-        # lid (Eq. 7)
-        if y > H - r:
-            overlap = y + r - H
-            res = contact(overlap, 0.0, 1.0, 0.0, vr0, vr1, vr2, s0, s1, s2,
-                          kind_table[0, 1], kind_table[1, 1], mu_w, mt_w, dt, slip_speed,
+        for wall in range(3):       # side wall (Eq. 8), floor and lid (Eq. 7)
+            overlap = 0.0
+            n0, n1, n2, kk = 0.0, 0.0, 0.0, 1
+            if wall == 0:
+                rho2 = dx * dx + dz * dz
+                if rho2 > (R - r) ** 2:
+                    rho = math.sqrt(rho2)
+                    overlap = rho + r - R
+                    if rho == 0.0:
+                        n0 = 1.0           # AXIS_FALLBACK_NORMAL
+                    else:
+                        inv = 1.0 / rho
+                        n0 = dx * inv
+                        n2 = dz * inv
+                    kk = 2 + g
+            elif wall == 1:
+                if y < r:
+                    overlap = r - y
+                    n1 = -1.0
+            elif y > H - r:
+                overlap = y + r - H
+                n1 = 1.0
+            if not overlap > 0.0:
+                continue
+            res = contact(overlap, n0, n1, n2, vr0, vr1, vr2, s0, s1, s2,
+                          kind_table[0, kk], kind_table[1, kk], mu_w, mt_w, dt, slip_speed,
                           frictionless, no_attraction, mutation)
             fx_wall += _wall_sum(i, s, r, res, force, torque, fs)
             if overlap > max_ov:
