@@ -221,3 +221,17 @@ def test_long_commands_say_the_fast_backend_is_installed(tmp_path, capsys):
     assert main(["figure", "fig2", "--out", str(tmp_path), "--backend", "fast"]) == 0
     err = capsys.readouterr().err
     assert "add --backend fast" not in err and "kernels" in err
+
+
+def test_sweep_on_a_process_pool_equals_serial(tmp_path):
+    from concurrent.futures import ProcessPoolExecutor
+    from refdem.run.sweep import sweep
+    cfg = small_config(per_cavity=10, duration=0.01, amplitude=0.003)
+    serial = sweep(cfg, [9.0, 12.0], backend="fast", progress=False)
+    with ProcessPoolExecutor(2) as pool:
+        par = sweep(cfg, [9.0, 12.0], backend="fast", executor=pool, progress=False,
+                    out=tmp_path / "s")
+    assert [r.backend for r in par.results] == ["refdem-numba"] * 2
+    for a, b in zip(serial.results, par.results):
+        np.testing.assert_array_equal(a.x, b.x)
+    assert json.loads((tmp_path / "s" / "sweep.json").read_text())["backend"] == "refdem-numba"
