@@ -9,6 +9,11 @@ from hypothesis import strategies as st
 
 from refdem.figures import paper as figures
 from refdem.figures.paper import PAPER_FREQUENCIES, PEAK_START, next_frequencies, peak_search
+from refdem.model.presets import table1_contact_model
+
+#: Table 1 contacts with K / 100 for the beds whose verdict (fits or not) is tested: the
+#: verdict is the same, and the time step 6.3 times longer, so they settle in seconds
+SOFT = table1_contact_model().scaled(0.01)
 
 GRID = list(PAPER_FREQUENCIES)
 RADII = [0.026, 0.030, 0.034, 0.038]
@@ -162,9 +167,9 @@ def test_a_radius_whose_bed_does_not_fit_is_left_out_and_reported(tmp_path, monk
 
 def test_does_not_fit_reads_the_packing_verdict():
     from refdem.model.presets import saeki2005
-    tiny = saeki2005(per_cavity=2, radius=0.01, height=0.007)
+    tiny = saeki2005(per_cavity=2, radius=0.01, height=0.007, contacts=SOFT)
     assert figures._does_not_fit(tiny, False) is None
-    crowded = saeki2005(per_cavity=10, radius=0.01, height=0.007)
+    crowded = saeki2005(per_cavity=10, radius=0.01, height=0.007, contacts=SOFT)
     assert "do not fit under the lid" in figures._does_not_fit(crowded, False)
 
 
@@ -173,7 +178,7 @@ def test_a_bed_that_does_not_fit_is_settled_once_per_store(tmp_path, monkeypatch
     reads it instead of settling the bed again; another configuration is settled anew."""
     from refdem.run import packing
     from refdem.model.presets import saeki2005
-    crowded = saeki2005(per_cavity=10, radius=0.01, height=0.007)
+    crowded = saeki2005(per_cavity=10, radius=0.01, height=0.007, contacts=SOFT)
     why = figures._does_not_fit(crowded, False, store=tmp_path)
     assert "do not fit under the lid" in why
     assert len(list(tmp_path.glob("unfit-*.txt"))) == 1
@@ -192,7 +197,7 @@ def test_a_bed_that_does_not_come_to_rest_is_left_out_with_its_reason(tmp_path, 
     from refdem.run import packing
     from refdem.model.errors import BedNotPrepared
     from refdem.model.presets import saeki2005
-    cfg = saeki2005(per_cavity=2, radius=0.01, height=0.007)
+    cfg = saeki2005(per_cavity=2, radius=0.01, height=0.007, contacts=SOFT)
 
     def restless(*a, **kw):
         raise BedNotPrepared(BedNotPrepared.DID_NOT_SETTLE, "the bed did not settle within 2.0 s "
@@ -215,9 +220,9 @@ def test_beds_are_checked_in_parallel_on_a_process_pool(tmp_path, monkeypatch):
     from concurrent.futures import ProcessPoolExecutor
     from refdem.model.presets import saeki2005
     monkeypatch.setenv("REFDEM_CACHE", str(tmp_path / "cache"))
-    tiny = saeki2005(per_cavity=2, radius=0.01, height=0.007)
+    tiny = saeki2005(per_cavity=2, radius=0.01, height=0.007, contacts=SOFT)
     beds = {("tiny", 0.01): tiny, ("crowded", 0.01): saeki2005(per_cavity=10, radius=0.01,
-                                                                height=0.007)}
+                                                                height=0.007, contacts=SOFT)}
     serial = figures._bed_verdicts(beds, None, False, tmp_path / "a")
     with ProcessPoolExecutor(2) as ex:
         par = figures._bed_verdicts(beds, ex, False, tmp_path / "b")
