@@ -6,3 +6,14 @@ from hypothesis import settings
 settings.register_profile("default", max_examples=60, deadline=None)
 settings.register_profile("thorough", max_examples=1000, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+
+
+#: Test files whose tests run longest (the notebooks, the precision study): collected
+#: first, so that with pytest-xdist (-n auto) they start at once on one worker while the
+#: other worker takes the many short tests, instead of ending the run alone.
+LONG_FIRST = ("test_tutorials.py", "test_bench_precision.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: k for k, name in enumerate(LONG_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(LONG_FIRST)))   # stable sort
