@@ -6,7 +6,7 @@ import sys
 
 from refdem import __version__
 
-HELP = ("speed of the simulator; studies: precision, shortcuts, lammps "
+HELP = ("speed of the simulator (both backends); studies: precision, shortcuts, lammps, agreement "
         "(refdem bench --help for its options)")
 
 
