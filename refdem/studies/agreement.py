@@ -91,6 +91,7 @@ def first_records(ref, other, window=1e-3):
 def study(settings, log) -> dict:
     from refdem.run.backend import backend_label, resolve_backend
     from refdem.run.sweep import sweep_points
+    source = source_info()           # the code the run starts with, not what HEAD is at its end
     points = configs(settings)
     backends = ["reference", settings["backend"]]
     runs, walls = {}, {}
@@ -132,7 +133,7 @@ def study(settings, log) -> dict:
         rows.append(row)
     return {"format": "refdem-bench-agreement-1", "command": "refdem bench agreement",
             "settings": settings, "backend_name": label, "machine": machine_info(),
-            "git": source_info(), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "git": source, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "wall_time_s": walls, "rows": rows,
             "all_within_2_sigma": all(abs(r["z"]) < 2.0 for r in rows if math.isfinite(r["z"]))}
 
