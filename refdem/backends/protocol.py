@@ -31,7 +31,7 @@ and :mod:`refdem.backends.conformance` checks it against the reference:
     moving the particles to get candidate pairs). ``init(state, scene,
     neighbors) -> Forces`` gives the forces at the initial state. A backend
     without ``step`` is integrated by the reference velocity Verlet with its
-    own force function (:func:`integrator_for`).
+    own force function (:func:`stepping_for`).
 
 ``advance(state, forces, scene, neighbors, n_steps, stop_overlap) -> Chunk`` (optional)
     Up to ``n_steps`` steps of the backend's ``step`` in one call
@@ -62,10 +62,10 @@ from __future__ import annotations
 from typing import Protocol, runtime_checkable
 
 from refdem.model.forces import Forces
-from refdem.run.backend import (BACKENDS, backend_name, check_backend, integrator_for, load_backend,
+from refdem.run.backend import (BACKENDS, backend_name, check_backend, load_backend,
                                 resolve_backend, stepping_for)
 
-__all__ = ["Backend", "BACKENDS", "backend_name", "check_backend", "integrator_for", "load_backend",
+__all__ = ["Backend", "BACKENDS", "backend_name", "check_backend", "load_backend",
            "resolve_backend", "stepping_for"]
 
 

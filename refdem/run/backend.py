@@ -18,7 +18,7 @@ import os
 import sys
 from pathlib import Path
 
-from refdem.model.integrate import Integrator, Stepping, forces_init, velocity_verlet_step
+from refdem.model.integrate import Stepping
 
 #: Backend names and the ``"module:attribute"`` each is loaded from
 #: (None: the model's own integrators, no backend object).
@@ -80,17 +80,6 @@ def load_backend(spec: str):
     if isinstance(obj, type):
         obj = obj()
     return check_backend(obj)
-
-
-def integrator_for(backend) -> Integrator:
-    """The (init, step) pair that runs ``backend``: its own, or velocity Verlet with its forces."""
-    check_backend(backend)
-    if callable(getattr(backend, "step", None)):
-        return Integrator(backend.init, backend.step)
-    compute = backend.compute_forces
-    return Integrator(lambda state, scene, nl: forces_init(state, scene, nl, compute),
-                      lambda state, forces, scene, nl: velocity_verlet_step(state, forces, scene, nl,
-                                                                            compute))
 
 
 def resolve_backend(spec):
