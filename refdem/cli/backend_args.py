@@ -24,7 +24,7 @@ def add_backend_arg(p, default="reference") -> None:
 def backend_from_args(args, command: str, log=None):
     """The backend object of --backend (None: the reference), compiled or loaded from
     Numba's cache here so that its time is reported; ConfigError if it cannot be loaded."""
-    from refdem.run.backend import backend_name, resolve_backend
+    from refdem.run.backend import backend_name, resolve_backend, warm_up
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     spec = getattr(args, "backend", None)
     try:
@@ -33,11 +33,9 @@ def backend_from_args(args, command: str, log=None):
         raise ConfigError(f"--backend {spec}: {exc}") from None
     except (ValueError, AttributeError, TypeError) as exc:
         raise ConfigError(f"--backend {spec}: {exc}") from None
-    if backend is not None and hasattr(backend, "advance") and type(backend).__module__.startswith(
-            "refdem.backends.fast"):
-        from refdem.backends.fast import warm_up
-        rep = warm_up()
-        how = "loaded from Numba's cache" if rep["cached"] else "compiled (cached for next time)"
+    rep = warm_up(backend)
+    if rep:
+        how = "loaded from Numba's cache" if rep.get("cached") else "compiled (cached for next time)"
         log(f"{command}: backend {backend_name(backend)}: kernels {how} in {rep['seconds']:.1f} s")
     return backend
 

@@ -105,6 +105,16 @@ def backend_label(backend) -> str:
     return REFERENCE_NAME if backend is None else backend_name(backend)
 
 
+def warm_up(backend) -> dict:
+    """Compile (or load) a backend's code before a run, when its module offers
+    ``warm_up() -> dict`` (refdem.backends.fast: {'seconds', 'cached', ...}); {} otherwise,
+    and for the reference (None)."""
+    if backend is None:
+        return {}
+    hook = getattr(sys.modules.get(type(backend).__module__), "warm_up", None)
+    return hook() if callable(hook) else {}
+
+
 def backend_code_hash(backend) -> str:
     """A hash of the source of the package (or module) that defines ``backend``'s class:
     part of a sweep point's name (refdem.run.sweep.point_id), so that a changed backend

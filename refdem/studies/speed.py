@@ -400,15 +400,14 @@ def warm_up_backends(backends, log) -> dict:
     """Load every backend named (refdem.run.backend.resolve_backend) before timing; the
     fast backend's kernels are compiled or loaded from Numba's cache here, and the time
     is returned ({name: refdem.backends.fast.compile_report()})."""
-    from refdem.run.backend import resolve_backend
+    from refdem.run.backend import resolve_backend, warm_up
     out = {}
     for name in backends:
-        backend = resolve_backend(None if name == "reference" else name)
-        warm = getattr(sys.modules.get(type(backend).__module__), "warm_up", None)
-        if backend is not None and callable(warm):
-            out[name] = warm()
-            log(f"backend {name}: kernels ready in {out[name]['seconds']:.1f} s "
-                f"({'from the cache' if out[name]['cached'] else 'compiled'})")
+        rep = warm_up(resolve_backend(None if name == "reference" else name))
+        if rep:
+            out[name] = rep
+            log(f"backend {name}: kernels ready in {rep['seconds']:.1f} s "
+                f"({'from the cache' if rep['cached'] else 'compiled'})")
     return out
 
 
