@@ -235,3 +235,15 @@ def test_sweep_on_a_process_pool_equals_serial(tmp_path):
     for a, b in zip(serial.results, par.results):
         np.testing.assert_array_equal(a.x, b.x)
     assert json.loads((tmp_path / "s" / "sweep.json").read_text())["backend"] == "refdem-numba"
+
+
+def test_another_integrator_is_refused_before_any_work(monkeypatch):
+    from refdem.run import simulate as sim
+
+    def no_settling(*a, **kw):
+        raise AssertionError("settled before the integrator was checked")
+    monkeypatch.setattr(sim, "initial_state", no_settling)
+    cfg = small_config(per_cavity=5, duration=0.01).replace(**{"numerics.integrator": "gear"})
+    with pytest.raises(ValueError, match="numerics.integrator = 'gear' is not allowed with backend "
+                                         "'refdem-numba'"):
+        simulate(cfg, backend="fast", progress=False)

@@ -131,6 +131,17 @@ def backend_code_hash(backend) -> str:
     return h.hexdigest()[:16]
 
 
+def check_integrator(backend, integrator) -> None:
+    """ValueError unless ``backend`` can run ``integrator``: a backend with its own step runs
+    its own method only (its ``integrator`` attribute, default velocity Verlet)."""
+    if backend is None or not callable(getattr(backend, "step", None)):
+        return
+    own = getattr(backend, "integrator", "velocity_verlet")
+    if own != integrator:
+        raise ValueError(f"numerics.integrator = {integrator!r} is not allowed with backend "
+                         f"{backend_name(backend)!r}: it implements {own!r} only")
+
+
 def stepping_for(backend, state, scene, neighbors, integrator="velocity_verlet") -> Stepping:
     """The Stepping of ``state`` run by ``backend`` (None: the model's ``integrator``).
 
@@ -145,10 +156,7 @@ def stepping_for(backend, state, scene, neighbors, integrator="velocity_verlet")
     check_backend(backend)
     if not callable(getattr(backend, "step", None)):
         return Stepping.start(state, scene, neighbors, integrator, compute=backend.compute_forces)
-    own = getattr(backend, "integrator", "velocity_verlet")
-    if own != integrator:
-        raise ValueError(f"numerics.integrator = {integrator!r} is not allowed with backend "
-                         f"{backend_name(backend)!r}: it implements {own!r} only")
+    check_integrator(backend, integrator)
     multistep = getattr(backend, "advance", None)
     return Stepping(state, backend.init(state, scene, neighbors), scene, neighbors, backend.step,
                     multistep=multistep if callable(multistep) else None)

@@ -34,7 +34,7 @@ from refdem.model.neighbors import VerletList
 from refdem.model.params import DamperConfig
 from refdem.model.state import State, check_same_batch, scene_from_configs
 from refdem.run.analysis import default_steady_start, steady_state
-from refdem.run.backend import backend_label, resolve_backend, stepping_for
+from refdem.run.backend import backend_label, check_integrator, resolve_backend, stepping_for
 from refdem.run.observers import (GUARD_EVERY, MAX_ENERGY_RESIDUAL, MAX_OVERLAP, Guards,
                                   LedgerObserver, Progress, Recorder, Snapshots, check_overlap,
                                   check_state, impact_speed_for_overlap)
@@ -115,6 +115,7 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
         raise ValueError("configs is empty")
     check_same_batch(configs)
     backend = resolve_backend(backend)
+    check_integrator(backend, configs[0].numerics.integrator)   # before any settling
     scene = scene_from_configs(configs, configs[0].time_step())   # the numbers, once
     dt = scene.dt
     num = configs[0].numerics
