@@ -65,11 +65,13 @@ class _Packed:
 
 
 def _forces_object(force, torque, fs, max_overlap, n_contacts) -> Forces:
+    """A Forces of the kernels' outputs; ``fs`` is a fresh array of each call, so its rows
+    are taken as they are (views), not copied."""
     k = kernels
-    return Forces(force=force, torque=torque, primary_force=fs[k.FS_PRIMARY].copy(),
-                  power_damping_pp=fs[k.FS_DAMP_PP].copy(), power_damping_pw=fs[k.FS_DAMP_PW].copy(),
-                  power_friction_pp=fs[k.FS_FRIC_PP].copy(), power_friction_pw=fs[k.FS_FRIC_PW].copy(),
-                  contact_energy=fs[k.FS_ENERGY].copy(), max_overlap=float(max_overlap),
+    return Forces(force=force, torque=torque, primary_force=fs[k.FS_PRIMARY],
+                  power_damping_pp=fs[k.FS_DAMP_PP], power_damping_pw=fs[k.FS_DAMP_PW],
+                  power_friction_pp=fs[k.FS_FRIC_PP], power_friction_pw=fs[k.FS_FRIC_PW],
+                  contact_energy=fs[k.FS_ENERGY], max_overlap=float(max_overlap),
                   n_contacts=int(n_contacts))
 
 
@@ -167,10 +169,8 @@ class FastBackend:
             pairs, len(pairs), ref, neighbors.cutoff + neighbors.skin, 0.5 * neighbors.skin,
             0.5 * neighbors.group_spacing, pk.n_groups, pk.kind_table, pk.group_table,
             pk.system_table, pk.scalars, pk.flags, work, last_powers, float(stop_overlap))
-        if status == kernels.STATUS_BAD_POSITION:
-            rel = pos.copy()
-            rel[:, 0] -= x[system]
-            neighbors.check_positions(rel)        # raises the list's SimulationError
+        if status == kernels.STATUS_BAD_POSITION:   # raises the list's SimulationError
+            neighbors.check_positions(state.replace(pos=pos, x=x).relative_positions())
             raise AssertionError("the compiled position check and VerletList disagree")
         neighbors.adopt(pairs[:n_pairs], ref, builds)
         new_state = state.replace(t=t, pos=pos, vel=vel, omega=omega, x=x, v=v)
