@@ -12,6 +12,8 @@ import json
 import sys
 from dataclasses import asdict
 
+from refdem.run.files import atomic_write_text
+
 from refdem.backends.protocol import backend_name, resolve_backend
 from refdem.backends.reference import REFERENCE
 from refdem.backends.conformance.kit import PRECISIONS, check, load_golden, passed, regenerate, report
@@ -70,10 +72,9 @@ def main(argv=None) -> int:
         return 2
     print(report(rows, backend=backend, precision=precision, verbose=args.verbose))
     if args.output:
-        with open(args.output, "w") as fh:
-            json.dump({"backend": backend_name(backend), "precision": precision,
-                       "passed": passed(rows), "rows": [asdict(r) for r in rows]}, fh, indent=1,
-                      default=float)
+        atomic_write_text(args.output, json.dumps(
+            {"backend": backend_name(backend), "precision": precision, "passed": passed(rows),
+             "rows": [asdict(r) for r in rows]}, indent=1, default=float))
     return 0 if passed(rows) else 1
 
 

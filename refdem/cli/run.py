@@ -25,6 +25,7 @@ import numpy as np
 
 from refdem import __version__
 from refdem.cli.backend_args import add_backend_arg, backend_from_args
+from refdem.run.files import atomic_write_text
 from refdem.cli.config_args import (QUICK, SHORTCUTS, ConfigError, add_config_args, bed_not_prepared,
                                     build_config, dest)
 
@@ -267,7 +268,7 @@ def cmd_run(args) -> int:
         else:
             path = Path(args.dump_config)
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(text)
+            atomic_write_text(path, text)
             print(f"wrote the configuration to {path}; run it with: refdem run --config {path}")
         return 0
 

@@ -34,6 +34,8 @@ from refdem.model.contact import cylinder_stiffness_factor, zeta, zeta_flat
 from refdem.model.errors import BedNotPrepared
 from refdem.model.presets import TABLE1_K_PARTICLE_WALL, saeki2005
 from refdem.run.backend import backend_label, resolve_backend
+from refdem.run.files import atomic_write_text
+from refdem.figures.plotting import save_figure
 from refdem.run.sweep import point_id, sweep, sweep_points, write_table
 
 #: Frequencies of the paper's response curves (Hz): around the primary
@@ -114,7 +116,7 @@ def _subplots(nrows=1, ncols=1, **kw):
 
 def _save(fig, path, dpi=130):
     fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
+    save_figure(fig, path, dpi)
 
 
 def _slug(label):
@@ -314,9 +316,7 @@ def _does_not_fit(cfg, progress, store=None):
     except BedNotPrepared as exc:
         if verdict is not None:
             verdict.parent.mkdir(parents=True, exist_ok=True)
-            tmp = verdict.with_suffix(".tmp")
-            tmp.write_text(str(exc))
-            tmp.replace(verdict)
+            atomic_write_text(verdict, str(exc))
         return str(exc)
     return None
 
@@ -523,6 +523,6 @@ def make_figure(name, out_dir, quick=False, executor=None, progress=True, max_ba
     if max_batch is not None:
         sweep_kw["max_batch"] = max_batch
     data = fig.compute(out, quick, sweep_kw, progress)
-    (out / f"{name}.json").write_text(json.dumps(data, default=float))
+    atomic_write_text(out / f"{name}.json", json.dumps(data, default=float))
     fig.plot(data, out / f"{name}.png")
     return out / f"{name}.png", data

@@ -23,10 +23,19 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from refdem.run.analysis import linear_response
+from refdem.run.files import atomic_write
 
 __all__ = ["linear_response", "linear_response_signal", "plot_time_history"]
 
 MM = 1e3  # m -> mm
+
+
+def save_figure(fig, path, dpi=130) -> Path:
+    """Write a Matplotlib figure to ``path`` atomically (refdem.run.files.atomic_write); the
+    format from the file's suffix (png by default)."""
+    path = Path(path)
+    fmt = path.suffix[1:].lower() or "png"
+    return atomic_write(path, lambda fh: fig.savefig(fh, dpi=dpi, format=fmt))
 
 
 def linear_response_signal(config, t, added_mass: float = 0.0) -> np.ndarray:
@@ -128,7 +137,7 @@ def plot_time_history(result, path, periods: float = 5.0, dpi: int = 120) -> Pat
     ax_all.grid(True, alpha=0.3)
     ax_all.legend(loc="upper left", fontsize=8.5, framealpha=0.9)
 
-    fig.savefig(path, dpi=dpi)
+    save_figure(fig, path, dpi)
     return path
 
 
@@ -166,5 +175,5 @@ def plot_sweep(result, path, dpi: int = 120) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
+    save_figure(fig, path, dpi)
     return path

@@ -132,6 +132,7 @@ from refdem.model.contact.damping import LAMMPS_TSUJI_COEFFS, lammps_tsuji_alpha
 from refdem.model.contact.laws import FRICTION_RAMP_FACTOR, ROLLING_SPHERE_MASS_FACTOR
 from refdem.model.contact.timestep import max_overlap_elastic
 from refdem.model.impact import IncompleteImpactError, impact_summary
+from refdem.run.files import atomic_write_text
 
 #: LAMMPS executables looked for, in order (Debian: lmp; CMake builds: lmp, lmp_serial, lmp_mpi).
 LAMMPS_BINARIES = ("lmp", "lmp_serial", "lmp_mpi")
@@ -574,11 +575,11 @@ def export(configs, directory, state=None, *, steps: int = 0, side_wall: str = "
     directory.mkdir(parents=True, exist_ok=True)
     amp = max(c.excitation.amplitude for c in configs)
     data = directory / "data.refdem"
-    data.write_text(data_file(state, mp, amp))
+    atomic_write_text(data, data_file(state, mp, amp))
     script = directory / "in.refdem"
-    script.write_text(input_script(configs, state, mp, data.name, steps=steps))
+    atomic_write_text(script, input_script(configs, state, mp, data.name, steps=steps))
     table = directory / "mapping.md"
-    table.write_text(mapping_table(mp) + "\n")
+    atomic_write_text(table, mapping_table(mp) + "\n")
     return {"input": script, "data": data, "mapping": table, "mapping_dict": mp.to_dict()}
 
 

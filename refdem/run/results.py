@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from refdem.model.params import DamperConfig
+from refdem.run.files import atomic_write
 
 
 @dataclass
@@ -87,11 +87,8 @@ class SimulationResult:
         for k, s in enumerate(self.snapshots):
             for name in ("pos", "vel", "omega"):
                 arrays[f"snapshot{k}_{name}"] = s[name]
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as fh:
-            np.savez(fh, meta=np.array(json.dumps(strict_json(meta), allow_nan=False)), **arrays)
-        os.replace(tmp, path)
-        return path
+        text = np.array(json.dumps(strict_json(meta), allow_nan=False))
+        return atomic_write(path, lambda fh: np.savez(fh, meta=text, **arrays))
 
     @classmethod
     def load(cls, path) -> "SimulationResult":

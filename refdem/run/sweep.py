@@ -49,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from refdem.run.analysis import N_BLOCKS, window_rms
+from refdem.run.files import atomic_write, atomic_write_text
 from refdem.run.backend import backend_code_hash, backend_label, resolve_backend
 from refdem.model.params import DamperConfig
 from refdem.model.errors import SimulationError
@@ -182,9 +183,7 @@ def _write_progress(path, partial_results):
     try:
         res = partial_results[0]
         t = float(res.t[-1]) if len(res.t) else 0.0
-        tmp = Path(path).with_name(Path(path).name + ".tmp")
-        tmp.write_text(json.dumps({"t": t, "duration": res.config.numerics.duration}))
-        os.replace(tmp, path)
+        atomic_write_text(path, json.dumps({"t": t, "duration": res.config.numerics.duration}))
     except (OSError, IndexError, AttributeError):
         pass  # progress is best effort: never stop a run for it
 
@@ -232,14 +231,13 @@ def write_table(path, rows, names=None) -> Path:
     first row's keys)."""
     path = Path(path)
     names = list(rows[0].keys()) if names is None else list(names)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as fh:
+
+    def write(fh):
         w = csv.DictWriter(fh, fieldnames=names, extrasaction="ignore")
         w.writeheader()
         for row in rows:
             w.writerow(row)
-    os.replace(tmp, path)
-    return path
+    return atomic_write(path, write, mode="w")
 
 
 @dataclass
@@ -267,11 +265,8 @@ class SweepResult:
             values = self.column(name)
             if values.dtype.kind in "fiub":
                 arrays[name] = values
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as fh:
-            np.savez(fh, meta=np.array(json.dumps(meta, default=str)), **arrays)
-        os.replace(tmp, path)
-        return path
+        text = np.array(json.dumps(meta, default=str))
+        return atomic_write(path, lambda fh: np.savez(fh, meta=text, **arrays))
 
 
 def _field_value(config: DamperConfig, name: str):
@@ -376,9 +371,7 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
                                       "points: other values, or results of another version of the "
                                       "simulator); use another output directory")
         else:
-            tmp = mpath.with_name("sweep.json.tmp")
-            tmp.write_text(json.dumps(manifest, indent=1, default=str))
-            os.replace(tmp, mpath)
+            atomic_write_text(mpath, json.dumps(manifest, indent=1, default=str))
         for i, (pid, cfg) in enumerate(zip(ids, configs)):
             path = store_dir / f"{pid}.npz"
             if path.exists():

@@ -60,7 +60,6 @@ import argparse
 import functools
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -69,6 +68,7 @@ import numpy as np
 
 from refdem.model._validate import check_int
 from refdem.run.results import strict_json
+from refdem.run.files import atomic_write_text
 from refdem.studies.speed import log_stderr as _log
 
 #: Integrators in the order of the tables and plots.
@@ -400,9 +400,8 @@ class Store:
         if self.path is None:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_text(json.dumps(strict_json(self.data), indent=1, allow_nan=False) + "\n")
-        os.replace(tmp, self.path)
+        atomic_write_text(self.path, json.dumps(strict_json(self.data), indent=1,
+                                                allow_nan=False) + "\n")
 
 
 def key(kind, scale, integrator=None, spc=None):

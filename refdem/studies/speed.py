@@ -67,6 +67,8 @@ from pathlib import Path
 
 import numpy as np
 
+from refdem.run.files import atomic_write_text
+
 #: Frequencies of a batch: evenly spread over this range (Hz).
 BATCH_FREQUENCIES = (7.0, 9.5)
 #: Frequency of the single-system run (Hz): the paper's Fig. 6 value.
@@ -822,7 +824,7 @@ def write_json(path, result) -> Path:
     """Write a study's result as indented JSON (the parent directory is created)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=2) + "\n")
+    atomic_write_text(path, json.dumps(result, indent=2) + "\n")
     return path
 
 
@@ -1029,7 +1031,7 @@ def _write_markdown(args, result) -> None:
           + f", {result['time']}.", "", results_table(result["runs"], result["ratios"])]
     if "profile" in result:
         md += ["", phases_table(result["profile"])]
-    path.write_text("\n".join(md) + "\n")
+    atomic_write_text(path, "\n".join(md) + "\n")
 
 
 if __name__ == "__main__":  # pragma: no cover

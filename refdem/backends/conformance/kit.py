@@ -47,6 +47,7 @@ from refdem.model.impact import impact_summary
 from refdem.model.integrate import Observer, Stepping, advance
 from refdem.model.neighbors import VerletList
 from refdem.model.state import State, scene_from_configs
+from refdem.run.files import atomic_write, atomic_write_text
 from refdem.backends.conformance.cases import CaseSpec, all_cases, configs_from_json
 
 GOLDEN_DIR = Path(__file__).with_name("golden")
@@ -429,10 +430,8 @@ def regenerate(directory=None, cases=None) -> list[str]:
                          f"{spec.name}: changed " + ", ".join(f"{q} {e:.2e}" for q, e in moved.items()))
         arrays = {f"in_{k}": np.asarray(v) for k, v in spec.inputs.items()}
         arrays.update({f"ref_{k}": np.asarray(v) for k, v in refs.items()})
-        tmp = directory / f".{spec.name}.tmp.npz"
-        np.savez_compressed(tmp, **arrays)
-        tmp.replace(directory / f"{spec.name}.npz")
-        (directory / f"{spec.name}.json").write_text(json.dumps(_spec_json(spec), indent=1) + "\n")
+        atomic_write(directory / f"{spec.name}.npz", lambda fh: np.savez_compressed(fh, **arrays))
+        atomic_write_text(directory / f"{spec.name}.json", json.dumps(_spec_json(spec), indent=1) + "\n")
     names = [s.name for s in specs]
     missing = [n for n in names if not (directory / f"{n}.npz").exists()]
     if missing:
@@ -441,5 +440,5 @@ def regenerate(directory=None, cases=None) -> list[str]:
         lines.append(f"{name}: removed")
         for ext in (".json", ".npz"):
             (directory / f"{name}{ext}").unlink(missing_ok=True)
-    (directory / "index.json").write_text(json.dumps({"cases": names}, indent=1) + "\n")
+    atomic_write_text(directory / "index.json", json.dumps({"cases": names}, indent=1) + "\n")
     return lines
