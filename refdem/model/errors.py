@@ -24,6 +24,8 @@ class BedNotPrepared(ValueError):
     DOES_NOT_FIT = "does not fit"
     DID_NOT_SETTLE = "did not settle"
 
+    systems = None   # the batch indices of the configurations concerned (set by simulate_batch)
+
     def __init__(self, reason: str, message: str):
         super().__init__(message)
         self.reason = reason

@@ -68,9 +68,46 @@ class Progress:
 
 
 def check_overlap(state, scene, forces, step):
-    """Raise SimulationError if the largest overlap exceeds MAX_OVERLAP of the radius."""
+    """Raise SimulationError if the largest overlap exceeds MAX_OVERLAP of the radius;
+    its ``systems``: those whose own largest overlap does (:func:`overlaps_by_system`)."""
     if forces.max_overlap > MAX_OVERLAP:
-        raise _overlap_error(state, scene, forces, step)
+        exc = _overlap_error(state, scene, forces, step)
+        by_system = overlaps_by_system(state, scene)
+        bad = np.flatnonzero(by_system > MAX_OVERLAP)
+        exc.systems = bad.tolist() if len(bad) else [int(np.argmax(by_system))]
+        raise exc
+
+
+def overlaps_by_system(state, scene) -> np.ndarray:
+    """The largest overlap over the particle radius of each system at ``state``, (S,):
+    its wall contacts (refdem.model.forces.wall_contacts) and its pairs (centre distance
+    below 2r). For a guard's message: which systems of a batch tripped it."""
+    from refdem.model.forces import wall_contacts
+    from refdem.model.neighbors import VerletList
+    out = np.zeros(state.n_systems)
+    walls = wall_contacts(state, scene)
+    np.maximum.at(out, state.system[walls.particle], walls.overlap / scene.r)
+    rel = state.relative_positions()
+    pairs = VerletList.for_scene(scene, 0.1).build(rel, state.group)
+    if len(pairs):
+        d = np.linalg.norm(rel[pairs[:, 0]] - rel[pairs[:, 1]], axis=1)
+        np.maximum.at(out, state.system[pairs[:, 0]], np.maximum(2 * scene.r - d, 0.0) / scene.r)
+    return out
+
+
+def culprit_systems(state, scene) -> list | None:
+    """The systems of a batch whose state is broken (a NaN or infinity, or a particle
+    centre outside its cavity), for a SimulationError that did not name them; None if
+    every system looks whole."""
+    rel = state.relative_positions()
+    finite = np.all(np.isfinite(rel), axis=1) & np.all(np.isfinite(state.vel), axis=1)
+    g = state.group
+    with np.errstate(invalid="ignore"):
+        inside = finite & geometry.inside_cavity(np.where(finite[:, None], rel, 0.0), 0.0, 0.0,
+                                                 scene.cavity_radius[g], scene.lid_height[g])
+    bad = set(np.unique(state.system[~inside]).tolist())
+    bad |= set(np.flatnonzero(~(np.isfinite(state.x) & np.isfinite(state.v))).tolist())
+    return sorted(int(s) for s in bad) or None
 
 
 def impact_speed_for_overlap(scene, overlap_fraction):
@@ -109,17 +146,23 @@ def check_state(state, scene, ledger, step):
     exchanged (refdem.model.energy.residual_scale, with a floor; below)."""
     if not (np.all(np.isfinite(state.pos)) and np.all(np.isfinite(state.vel))
             and np.all(np.isfinite(state.x)) and np.all(np.isfinite(state.v))):
-        raise SimulationError(f"NaN or infinity in the state at t = {state.t:.6g} s (step {step}); "
-                              f"dt = {scene.dt:.4g} s is probably too large: halve it")
+        exc = SimulationError(f"NaN or infinity in the state at t = {state.t:.6g} s (step {step}); "
+                              f"dt = {scene.dt:.4g} s is probably too large: halve it (use "
+                              f"numerics.dt = {0.5 * scene.dt:.3g})")
+        exc.systems = culprit_systems(state, scene)
+        raise exc
     rel = state.relative_positions()
     g = state.group
     inside = geometry.inside_cavity(rel, 0.0, 0.0, scene.cavity_radius[g], scene.lid_height[g])
     if not np.all(inside):
         i = int(np.flatnonzero(~inside)[0])
-        raise SimulationError(
+        exc = SimulationError(
             f"particle {i} left its cavity at t = {state.t:.6g} s (step {step}), at "
             f"{rel[i].round(5).tolist()} m relative to the axis; a wall contact was passed through: "
-            f"dt = {scene.dt:.4g} s is too large for the impact speeds reached, halve it")
+            f"dt = {scene.dt:.4g} s is too large for the impact speeds reached, halve it (use "
+            f"numerics.dt = {0.5 * scene.dt:.3g})")
+        exc.systems = sorted(set(state.system[~inside].tolist()))
+        raise exc
     # residual relative to the energy exchanged, with a floor: the energy of lifting the
     # grains by one diameter plus the spring energy of the support amplitude, so that the
     # tiny exchanges of a bed at rest (where friction is booked to within its own size)
@@ -131,11 +174,13 @@ def check_state(state, scene, ledger, step):
     bad = np.abs(rel_res) > MAX_ENERGY_RESIDUAL
     if np.any(bad):
         s = int(np.flatnonzero(bad)[0])
-        raise SimulationError(
+        exc = SimulationError(
             f"energy balance of system {s} broken at t = {state.t:.6g} s (step {step}): residual "
             f"{100 * rel_res[s]:.2f} % of the energy exchanged (limit {100 * MAX_ENERGY_RESIDUAL:g} %, "
             f"residual {ledger.residual[s]:.3g} J); "
-            f"dt = {scene.dt:.4g} s is too large: halve it")
+            f"dt = {scene.dt:.4g} s is too large: halve it (use numerics.dt = {0.5 * scene.dt:.3g})")
+        exc.systems = np.flatnonzero(bad).tolist()
+        raise exc
 
 
 

@@ -25,19 +25,24 @@ outside its cavity; an energy-ledger residual above MAX_ENERGY_RESIDUAL
 from __future__ import annotations
 
 import time
+import warnings
+from pathlib import Path
 
 import numpy as np
 
-from refdem.model.errors import SimulationError
-from refdem.model.integrate import advance
+from refdem.model._validate import check_range
+from refdem.model.errors import BedNotPrepared, SimulationError
+from refdem.model.integrate import Observer, advance
 from refdem.model.neighbors import VerletList
 from refdem.model.params import DamperConfig
 from refdem.model.state import State, check_same_batch, scene_from_configs
 from refdem.run.analysis import default_steady_start, steady_state
-from refdem.run.backend import backend_label, check_integrator, resolve_backend, stepping_for
+from refdem.run import checkpoint as state_checkpoint
+from refdem.run.backend import (backend_code_hash, backend_label, check_integrator, resolve_backend,
+                                stepping_for)
 from refdem.run.observers import (GUARD_EVERY, MAX_ENERGY_RESIDUAL, MAX_OVERLAP, Guards,
                                   LedgerObserver, Progress, Recorder, Snapshots, check_overlap,
-                                  check_state, impact_speed_for_overlap)
+                                  check_state, culprit_systems, impact_speed_for_overlap)
 from refdem.run.packing import settled_packing
 from refdem.run.results import SimulationResult
 
@@ -57,8 +62,12 @@ def initial_state(configs, scene, cache=True, progress=None) -> State:
     for s, cfg in enumerate(configs):
         n_groups = cfg.cavities.count if model == "full" else 1
         for c in range(n_groups):
-            p = settled_packing(cfg, cavity_index=c, cache=cache, progress=progress, scene=scene,
-                                group=g)
+            try:
+                p = settled_packing(cfg, cavity_index=c, cache=cache, progress=progress,
+                                    scene=scene, group=g)
+            except BedNotPrepared as exc:
+                exc.systems = [s]      # which configuration of the batch cannot be prepared
+                raise
             pos.append(p)
             system.append(np.full(len(p), s))
             group.append(np.full(len(p), g))
@@ -90,7 +99,7 @@ def _check_initial(state, scene):
 
 def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, checkpoint=None,
                    checkpoint_every=60.0, label="", initial=None,
-                   backend=None) -> list[SimulationResult]:
+                   backend=None, state_file=None) -> list[SimulationResult]:
     """Run several configurations sharing a scene in one set of arrays.
 
     snapshot_times: times (s) at which to store the particles; progress:
@@ -108,19 +117,44 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     None or "reference" (the NumPy model, default), "fast" (compiled,
     refdem[fast]), "module:attribute" or a backend object. The settling is
     the reference's in every case (the cached beds are shared).
+    state_file: path of a whole-state checkpoint (refdem.run.checkpoint): if
+    it holds a run of exactly these configurations, code, backend and
+    snapshot times, the run continues from it (bit-identical to an
+    uninterrupted run); a file of another run is replaced (with a
+    RuntimeWarning). The state is written there every ``checkpoint_every``
+    seconds of wall time and when the run is interrupted (SIGINT or SIGTERM:
+    the run stops at the end of the step in progress, writes the file and
+    raises KeyboardInterrupt); it is removed when the run completes or a
+    guard stops it. Not with ``initial``.
+
+    A guard's :class:`SimulationError` (and a BedNotPrepared of the settling)
+    carries ``systems``: the indices in ``configs`` of the systems that
+    tripped it (None if unknown) and ``partial``: the results recorded up to the stop.
     Returns one :class:`SimulationResult` per configuration.
     """
     configs = list(configs)
     if not configs:
         raise ValueError("configs is empty")
     check_same_batch(configs)
+    check_range("simulate checkpoint_every", checkpoint_every, 0.0, unit="s", allow_inf=True)
+    if state_file is not None and initial is not None:
+        raise ValueError("simulate: state_file and initial cannot be given together (a "
+                         "checkpoint records the configurations, not a given initial state)")
     backend = resolve_backend(backend)
     check_integrator(backend, configs[0].numerics.integrator)   # before any settling
     scene = scene_from_configs(configs, configs[0].time_step())   # the numbers, once
     dt = scene.dt
     num = configs[0].numerics
     prog = Progress(num.duration, label, enabled=progress)
-    if initial is None:
+    ident, resume = None, False
+    if state_file is not None:
+        state_file = Path(state_file)
+        ident = state_checkpoint.identity(configs, backend_label(backend),
+                                          backend_code_hash(backend), snapshot_times)
+        resume = _resumable(state_file, ident)
+    if resume:
+        state = state_checkpoint.load_state(state_file, initial_template(configs, scene))
+    elif initial is None:
         state = initial_state(configs, scene, cache=cache,
                               progress=(lambda msg: prog.message(msg)) if progress else None)
         # shaking starts from the settled bed at rest; the primary system starts at rest at
@@ -139,11 +173,16 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     stepping = stepping_for(backend, state, scene, VerletList.for_scene(scene, num.skin),
                             num.integrator)
     prog.start = time.perf_counter()  # the bar times the shaking, not the settling
-    wall0 = time.perf_counter()
     n_steps = int(round(num.duration / dt))
     ledger = LedgerObserver(stepping)
     recorder = Recorder(stepping, ledger.ledger, n_steps, num.record_every)
     snapshots = Snapshots(snapshot_times, stepping)
+    spent = 0.0
+    if resume:
+        spent = state_checkpoint.restore(state_file, stepping, ledger, recorder, snapshots)
+        prog.message(f"continuing from {state_file} at t = {stepping.state.t:.4g} s "
+                     f"(step {stepping.steps} of {n_steps})", force=True)
+    wall0 = time.perf_counter() - spent
 
     def results(complete):
         return _results(configs, stepping, ledger, recorder, snapshots, complete,
@@ -152,15 +191,81 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     guards = Guards(ledger.ledger, prog,
                     None if checkpoint is None else (lambda: checkpoint(results(False))),
                     checkpoint_every)
-    try:
-        advance(stepping, n_steps, ledger.observers() + recorder.observers()
-                + guards.observers() + snapshots.observers())
-        check_state(stepping.state, scene, ledger.ledger, n_steps)
-    except SimulationError as exc:
-        exc.partial = results(False)   # what was recorded up to the stop
-        raise
+    with state_checkpoint.DeferredInterrupts() as interrupts:
+        saver = _StateSaver(state_file, ident, checkpoint_every, interrupts,
+                            lambda: state_checkpoint.save(state_file, ident, stepping, ledger,
+                                                          recorder, snapshots,
+                                                          time.perf_counter() - wall0))
+        try:
+            advance(stepping, n_steps - stepping.steps,
+                    ledger.observers() + recorder.observers() + guards.observers()
+                    + snapshots.observers() + saver.observers())
+            check_state(stepping.state, scene, ledger.ledger, n_steps)
+        except SimulationError as exc:
+            if getattr(exc, "systems", None) is None:
+                exc.systems = culprit_systems(stepping.state, scene)
+            exc.partial = results(False)   # what was recorded up to the stop
+            saver.discard()
+            raise
     prog.update(stepping.state.t, force=True)
-    return results(True)
+    out = results(True)
+    saver.discard()
+    return out
+
+
+class _StateSaver:
+    """The last observer of a run (every GUARD_EVERY steps, so at the end of a whole step):
+    writes the whole-state checkpoint every ``every`` seconds of wall time, and when an
+    interrupt was requested (refdem.run.checkpoint.DeferredInterrupts) writes it and raises
+    KeyboardInterrupt. Without a path it only raises."""
+
+    def __init__(self, path, ident, every, interrupts, write):
+        self.path, self.ident, self.every = path, ident, every
+        self.interrupts, self.write = interrupts, write
+        self.last = time.perf_counter()
+
+    def observe(self, stepping):
+        if self.interrupts.requested is not None:
+            if self.path is not None:
+                self.write()
+            raise KeyboardInterrupt
+        if self.path is not None and time.perf_counter() - self.last >= self.every:
+            self.write()
+            self.last = time.perf_counter()
+
+    def discard(self):
+        if self.path is not None:
+            self.path.unlink(missing_ok=True)
+
+    def observers(self):
+        return (Observer(GUARD_EVERY, self.observe),)
+
+
+def _resumable(path: Path, ident) -> bool:
+    """True if ``path`` holds a checkpoint of the run ``ident``; a file of another run, or
+    one that cannot be read, is left to be replaced, with a RuntimeWarning saying why."""
+    if not path.exists():
+        return False
+    try:
+        meta = state_checkpoint.read_meta(path)
+    except state_checkpoint.CheckpointFileError as exc:
+        warnings.warn(f"{exc}: it will be replaced", RuntimeWarning, stacklevel=3)
+        return False
+    if state_checkpoint.matches(meta, ident):
+        return True
+    why = "; ".join(state_checkpoint.differences(meta, ident)[:4])
+    warnings.warn(f"checkpoint {path} is of another run ({why}): starting afresh, it will be "
+                  "replaced", RuntimeWarning, stacklevel=3)
+    return False
+
+
+def initial_template(configs, scene) -> State:
+    """An empty State of the batch's shape (systems, no particles): what a checkpoint's
+    arrays are put into (refdem.run.checkpoint.load_state)."""
+    S = len(configs)
+    empty = np.zeros((0, 3))
+    return State(0.0, empty, empty, empty, np.zeros(S), np.zeros(S), np.zeros(0, np.int64),
+                 np.zeros(0, np.int64))
 
 
 def _results(configs, stepping, ledger, recorder, snapshots, complete, wall, backend):
