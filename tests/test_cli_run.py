@@ -178,31 +178,6 @@ def test_help_is_useful(capsys):
     assert "bench" in capsys.readouterr().out
 
 
-def test_checkpoint_saves_a_partial_result(tmp_path, cache, monkeypatch, capsys):
-    import refdem.run.simulate as sim
-    original = sim.simulate
-    seen = []
-    out_dir = tmp_path / "out"
-
-    def spy(config, **kw):
-        cb = kw["checkpoint"]
-
-        def wrapped(partials):
-            cb(partials)
-            part = SimulationResult.load(out_dir / "run.partial.npz")
-            seen.append((part.complete, len(part.t), part.config == config))
-        kw["checkpoint"] = wrapped
-        return original(config, **kw)
-
-    monkeypatch.setattr(sim, "simulate", spy)
-    assert main(["run", *TINY, "--checkpoint-every", "0", "--out", str(out_dir)]) == 0
-    assert seen, "no checkpoint was written"
-    assert all(not complete and same for complete, _, same in seen)
-    assert [n for _, n, _ in seen] == sorted(n for _, n, _ in seen)
-    assert not (out_dir / "run.partial.npz").exists()
-    assert (out_dir / "run.npz").exists()
-
-
 def test_simulation_error_exits_1(tmp_path, cache, monkeypatch, capsys):
     import refdem.run.simulate as sim
 

@@ -20,7 +20,9 @@ run layer (refdem.run) and prints.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import warnings
 
 from refdem import __version__
 from refdem.cli import bench, conformance, export_lammps, figure, run, sweep, table
@@ -55,9 +57,31 @@ def _exit_code(exc: SystemExit) -> int:
     return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """A library warning on the command line: one line, no source location."""
+    print(f"refdem: warning: {message}", file=sys.stderr if file is None else file, flush=True)
+
+
 def main(argv=None) -> int:
     """Entry point of the ``refdem`` console script; returns the exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    shown = warnings.showwarning
+    warnings.showwarning = _show_warning
+    # SIGTERM (a scheduler's kill, a terminal closing) ends a command as Ctrl-C does: it saves
+    # what it can (a run's state, a sweep's finished points) and exits with status 130
+    term = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    try:
+        return _main(argv)
+    finally:
+        warnings.showwarning = shown
+        signal.signal(signal.SIGTERM, term)
+
+
+def _sigterm_as_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _main(argv) -> int:
     if argv and argv[0] in FORWARDED:
         try:
             return FORWARDED[argv[0]][1](argv[1:])

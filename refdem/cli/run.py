@@ -8,8 +8,11 @@ and x - u, the rms of the primary system alone for comparison
 (:func:`refdem.run.analysis.linear_response`) and the energy balance; writes
 ``run.npz`` (:meth:`refdem.run.simulate.SimulationResult.save`) and ``run.png``
 (:func:`refdem.figures.plotting.plot_time_history`) into ``--out``. During the
-run a partial result is saved every ``--checkpoint-every`` seconds of wall
-time to ``run.partial.npz`` (removed when the run completes). Exit status: 0
+run its whole state is saved every ``--checkpoint-every`` seconds of wall
+time and when it is interrupted (Ctrl-C, SIGTERM) to ``run.partial.npz``
+(refdem.run.checkpoint; removed when the run completes): the same command
+continues it, bit-identically. ``--out`` is checked and locked before
+anything runs (refdem.run.files). Exit status: 0
 done, 1 the simulation stopped (a guard of refdem.run.simulate, or settling
 failed), 2 bad input, 130 interrupted.
 """
@@ -66,8 +69,15 @@ Files written into --out DIR:
                    configuration); load with refdem.run.simulate.SimulationResult.load
   run.png          x(t) over the last periods (like the paper's Fig. 6) with
                    u(t) and the primary alone, and the whole run with its transient
-  run.partial.npz  a partial result saved during the run (every
-                   --checkpoint-every seconds), removed when the run completes
+  run.partial.npz  the run's whole state, saved every --checkpoint-every
+                   seconds and when the run is interrupted (Ctrl-C, SIGTERM);
+                   the same command continues from it, with the result an
+                   uninterrupted run gives (a partial run of another
+                   configuration is refused: --restart discards it); removed
+                   when the run completes
+  run.stopped.npz  what was recorded up to a guard's stop (SimulationResult.load)
+  .refdem.lock     held while the run writes into DIR: a second refdem run
+                   with the same --out is refused
 
 Configuration: start from the preset (or --config), then --quick, the
 shortcut options and --set, in that order; later ones win. Any field can be
@@ -114,7 +124,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
     out.add_argument("--no-cache", action="store_true",
                      help="settle the grains again instead of reusing a cached packing")
     out.add_argument("--checkpoint-every", type=float, default=60.0, metavar="S",
-                     help="save run.partial.npz every S seconds of wall time (default 60)")
+                     help="save the run's whole state to run.partial.npz every S seconds of wall "
+                          "time (default 60); an interrupted run continues from it")
+    out.add_argument("--restart", action="store_true",
+                     help="discard an interrupted run's run.partial.npz in --out and start afresh")
     out.add_argument("--plot-periods", type=float, default=5.0, metavar="N",
                      help="excitation periods in the top panel of run.png (default 5)")
     add_backend_arg(p)
@@ -247,17 +260,58 @@ def format_result(result) -> str:
     return "\n".join(lines)
 
 
-def _remove(path: Path):
+def _check_options(args):
+    """ConfigError for an output option out of range (before anything runs)."""
+    import math
+    if not (math.isfinite(args.checkpoint_every) and args.checkpoint_every >= 0):
+        raise ConfigError(f"--checkpoint-every {args.checkpoint_every:g} is not allowed: must be a "
+                          "finite number of seconds >= 0")
+    if not (math.isfinite(args.plot_periods) and args.plot_periods > 0):
+        raise ConfigError(f"--plot-periods {args.plot_periods:g} is not allowed: must be a finite "
+                          "number of periods > 0")
+
+
+def _partial_note(partial: Path, config, restart: bool, backend) -> str | None:
+    """What to do with an interrupted run's run.partial.npz found in --out: None when it is
+    this run's (the run continues from it); a note when it is unreadable, of another
+    version of the simulator or backend, or discarded by --restart (it is removed: a new
+    run starts); ConfigError when it holds another configuration (refused: it would be
+    lost)."""
+    from refdem.run import checkpoint as ck
+    from refdem.run.backend import backend_code_hash, backend_label, resolve_backend
+    if not partial.exists():
+        return ""
     try:
-        path.unlink()
-    except FileNotFoundError:
-        pass
+        meta = ck.read_meta(partial)
+    except ck.CheckpointFileError as exc:
+        partial.unlink(missing_ok=True)
+        return f"note: {exc}: removed, starting afresh"
+    if restart:
+        partial.unlink(missing_ok=True)
+        return f"note: --restart: the interrupted run in {partial} was discarded"
+    if meta.get("configs") != [config.to_dict()]:
+        diff = [d for d in ck.differences(meta, {**meta, "configs": [config.to_dict()]})][:4]
+        raise ConfigError(
+            f"{partial} holds an interrupted run of another configuration ({'; '.join(diff)}); "
+            "run that configuration again to continue it, use another --out, or add --restart "
+            "to discard it")
+    b = resolve_backend(backend)
+    ident = ck.identity([config], backend_label(b), backend_code_hash(b),
+                        (0.0, config.numerics.duration))
+    if not ck.matches(meta, ident):
+        partial.unlink(missing_ok=True)
+        return (f"note: the interrupted run in {partial} cannot be continued "
+                f"({'; '.join(ck.differences(meta, ident))}): removed, starting afresh")
+    return None   # this run's: simulate continues it
 
 
 def cmd_run(args) -> int:
     """``refdem run``; see the module docstring."""
+    from refdem.run.files import (DirectoryInUse, DirectoryLock, OutputError, check_output_dir,
+                                  check_output_file)
     try:
         config = build_config(args)
+        _check_options(args)
     except ConfigError as exc:
         print(f"refdem run: error: {exc}", file=sys.stderr)
         return 2
@@ -267,14 +321,14 @@ def cmd_run(args) -> int:
             sys.stdout.write(text)
         else:
             path = Path(args.dump_config)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(path, text)
+            try:
+                check_output_file(path, "--dump-config")
+                atomic_write_text(path, text)
+            except (OutputError, OSError) as exc:
+                print(f"refdem run: error: {exc}", file=sys.stderr)
+                return 2
             print(f"wrote the configuration to {path}; run it with: refdem run --config {path}")
         return 0
-
-    from refdem.figures.plotting import plot_time_history
-    from refdem.model.errors import BedNotPrepared, SimulationError
-    from refdem.run.simulate import simulate
 
     try:
         backend = backend_from_args(args, "refdem run")
@@ -283,13 +337,37 @@ def cmd_run(args) -> int:
         return 2
 
     out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"refdem run: error: --out {out}: {exc}", file=sys.stderr)
+    npz, png = out / "run.npz", out / "run.png"
+    partial, stopped = out / "run.partial.npz", out / "run.stopped.npz"
+    lock = DirectoryLock(out, "refdem run " + " ".join(sys.argv[2:]))
+    try:   # every file the run will write, checked before it starts
+        check_output_dir(out)
+        for path in (npz, png, partial, stopped):
+            check_output_file(path)
+        lock.acquire()
+    except (OutputError, DirectoryInUse) as exc:
+        print(f"refdem run: error: {exc}", file=sys.stderr)
         return 2
-    npz, png, partial = out / "run.npz", out / "run.png", out / "run.partial.npz"
+    try:
+        return _run_locked(args, config, backend, lock, npz, png, partial, stopped)
+    finally:
+        lock.release()
 
+
+def _run_locked(args, config, backend, lock, npz, png, partial, stopped) -> int:
+    """cmd_run once the output directory is checked and locked (SIGTERM is a
+    KeyboardInterrupt here: refdem.cli.main)."""
+    from refdem.figures.plotting import plot_time_history
+    from refdem.model.errors import BedNotPrepared, SimulationError
+    from refdem.run.simulate import simulate
+    if lock.stale is not None:
+        print(f"note: took over the stale lock of {lock.stale.get('command')} (pid "
+              f"{lock.stale.get('pid')}, no longer running) in {lock.directory}", file=sys.stderr)
+    try:
+        note = _partial_note(partial, config, args.restart, backend)
+    except ConfigError as exc:
+        print(f"refdem run: error: {exc}", file=sys.stderr)
+        return 2
     title = "the paper's Fig. 6 case" if not (args.config or args.set or args.quick or any(
         getattr(args, dest(f)) is not None for f, _, _ in SHORTCUTS)) else "custom configuration"
     print(f"refdem {__version__} run: multi-unit particle damper after Saeki (2005), {title}")
@@ -297,34 +375,42 @@ def cmd_run(args) -> int:
     if args.quick and config.numerics.duration == QUICK["numerics.duration"]:
         print("note: --quick is a smoke test (few grains, a short run): the primary system is still "
               "in its transient, so the rms is not the steady state of the paper")
+    if note:
+        print(note)
+    elif note is None:
+        print(f"note: {partial} holds an interrupted run of this configuration: it continues "
+              "from there (add --restart to start afresh)")
     print(flush=True)
-
-    def checkpoint(partials):
-        partials[0].save(partial)
 
     try:
         result = simulate(config, progress=not args.no_progress, cache=not args.no_cache,
-                          checkpoint=checkpoint, checkpoint_every=args.checkpoint_every,
+                          checkpoint_every=args.checkpoint_every, state_file=partial,
                           snapshot_times=(0.0, config.numerics.duration), backend=backend)
     except KeyboardInterrupt:
-        kept = f"; partial result in {partial}" if partial.exists() else ""
+        kept = (f"; the run's state is saved in {partial}: run the same command to continue it"
+                if partial.exists() else " (before the shaking started: nothing to continue)")
         print(f"\nrefdem run: interrupted{kept}", file=sys.stderr)
         return 130
     except BedNotPrepared as exc:
         return bed_not_prepared("\nrefdem run", exc)
     except SimulationError as exc:
         if exc.partial:
-            exc.partial[0].save(partial)   # everything recorded up to the stop
-        kept = f" (what was recorded up to the stop is in {partial})" if partial.exists() else ""
+            exc.partial[0].save(stopped)   # everything recorded up to the stop
+        kept = f" (what was recorded up to the stop is in {stopped})" if stopped.exists() else ""
         print(f"\nrefdem run: the simulation stopped{kept}: {exc}", file=sys.stderr)
         return 1
     except ValueError as exc:
         print(f"\nrefdem run: error: {exc}", file=sys.stderr)
         return 2
 
-    result.save(npz)
-    plot_time_history(result, png, periods=args.plot_periods)
-    _remove(partial)
+    try:
+        result.save(npz)
+        plot_time_history(result, png, periods=args.plot_periods)
+    except OSError as exc:
+        print(f"refdem run: error: could not write the result into {npz.parent} "
+              f"({exc.strerror or exc})", file=sys.stderr)
+        return 1
+    stopped.unlink(missing_ok=True)   # an earlier run's stop, superseded
     print(format_result(result))
     print(f"wrote {npz} (SimulationResult.load) and {png}")
     return 0

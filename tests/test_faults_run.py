@@ -1,0 +1,243 @@
+"""``refdem run`` under faults: kill -9 and continue, Ctrl-C and continue, concurrent writers,
+read-only and occupied paths, output options checked before anything runs.
+
+Tiny runs (8 grains in one cavity, t_c/10) with the packing cache in a directory shared
+by the module; the subprocesses import this checkout (PYTHONPATH).
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from refdem.cli.main import main
+from refdem.run import checkpoint as ck
+from refdem.run.files import LOCK_NAME, DirectoryLock, atomic_write_text
+from refdem.run.simulate import SimulationResult
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--per-cavity", "8", "--duration", "0.02", "--cavities", "1", "--no-progress",
+        "--set", "numerics.steps_per_contact=10"]
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("cache")
+
+
+@pytest.fixture
+def cache(cache_dir, monkeypatch):
+    monkeypatch.setenv("REFDEM_CACHE", str(cache_dir))
+    return cache_dir
+
+
+def _env(cache_dir):
+    env = dict(os.environ, REFDEM_CACHE=str(cache_dir), PYTHONPATH=str(ROOT))
+    return env
+
+
+def _same_result(a_path, b_path):
+    a, b = SimulationResult.load(a_path), SimulationResult.load(b_path)
+    for name in ("t", "x", "u", "primary_force", "energy", "energy_residual"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert a.ledger == b.ledger and a.config == b.config
+    for sa, sb in zip(a.snapshots, b.snapshots):
+        np.testing.assert_array_equal(sa["pos"], sb["pos"])
+
+
+def test_kill_9_then_the_same_command_continues_to_the_uninterrupted_result(tmp_path, cache):
+    args = [*TINY, "--duration", "0.3", "--checkpoint-every", "0"]
+    assert main(["run", *args, "--out", str(tmp_path / "whole")]) == 0
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "refdem", "run", *args, "--out", str(out)]
+    proc = subprocess.Popen(cmd, env=_env(cache), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    partial = out / "run.partial.npz"
+    deadline = time.monotonic() + 120
+    while not partial.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    if proc.poll() is not None:
+        pytest.skip("the run finished before it could be killed (machine too fast for 0.3 s)")
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(30)
+    assert partial.exists() and (out / LOCK_NAME).exists()       # a stale lock is left
+    t_saved = ck.read_meta(partial)["t"]
+    assert 0 < t_saved < 0.3
+    done = subprocess.run(cmd, env=_env(cache), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "stale lock" in done.stderr and "continues from there" in done.stdout
+    _same_result(out / "run.npz", tmp_path / "whole" / "run.npz")
+    assert not partial.exists() and not (out / LOCK_NAME).exists()
+
+
+def test_sigint_saves_the_state_and_says_how_to_continue(tmp_path, cache):
+    args = [*TINY, "--duration", "0.3", "--checkpoint-every", "1000"]
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-m", "refdem", "run", *args, "--out", str(out)]
+    proc = subprocess.Popen(cmd, env=_env(cache), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    # the configuration is printed just before the run starts: wait for it, then a bit
+    for line in proc.stdout:
+        if line.startswith("  time"):
+            break
+    time.sleep(1.0)
+    if proc.poll() is not None:
+        pytest.skip("the run finished before it could be interrupted")
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert time.monotonic() - t0 < 10
+    assert proc.returncode == 130, err
+    assert "run the same command to continue" in err and "Traceback" not in err
+    assert (out / "run.partial.npz").exists() and not (out / LOCK_NAME).exists()
+
+
+def test_a_second_writer_of_one_out_is_refused(tmp_path, cache, capsys):
+    out = tmp_path / "o"
+    out.mkdir()
+    with DirectoryLock(out, "refdem run --frequency 9"):
+        assert main(["run", *TINY, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert "in use by another refdem process" in err and str(os.getpid()) in err
+        assert err.count("\n") == 1
+    assert not (out / "run.npz").exists()
+    assert main(["run", *TINY, "--out", str(out)]) == 0     # free again
+
+
+def test_a_partial_run_of_another_configuration_is_never_picked_up(tmp_path, cache, capsys):
+    out = tmp_path / "o"
+    import refdem.run.simulate as sim
+    real = sim.simulate
+
+    def interrupted(config, **kw):   # a Ctrl-C at the 2nd guard
+        calls = []
+
+        def cb(p):
+            calls.append(1)
+            if len(calls) == 2:
+                signal.raise_signal(signal.SIGINT)
+        return real(config, checkpoint=cb, **{**kw, "checkpoint_every": 0.0})
+
+    sim.simulate = interrupted
+    try:
+        assert main(["run", *TINY, "--frequency", "9", "--out", str(out)]) == 130
+    finally:
+        sim.simulate = real
+    assert "run the same command to continue" in capsys.readouterr().err
+    assert main(["run", *TINY, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "another configuration" in err and "excitation.frequency = 9.0 (now 8.3)" in err
+    assert (out / "run.partial.npz").exists() and not (out / "run.npz").exists()
+    assert main(["run", *TINY, "--frequency", "9", "--out", str(out)]) == 0
+    assert "continues from there" in capsys.readouterr().out
+    assert main(["run", *TINY, "--frequency", "9", "--out", str(tmp_path / "w")]) == 0
+    _same_result(out / "run.npz", tmp_path / "w" / "run.npz")
+    # --restart discards a partial of another configuration
+    sim.simulate = interrupted
+    try:
+        assert main(["run", *TINY, "--out", str(out)]) == 130
+    finally:
+        sim.simulate = real
+    capsys.readouterr()
+    assert main(["run", *TINY, "--frequency", "9", "--restart", "--out", str(out)]) == 0
+    assert "--restart: the interrupted run" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("make", ["file_out", "npz_is_dir", "png_is_dir", "read_only",
+                                  "under_a_file"])
+def test_output_problems_are_found_before_anything_runs(tmp_path, cache, capsys, monkeypatch, make):
+    import refdem.run.simulate as sim
+    ran = []
+    monkeypatch.setattr(sim, "simulate", lambda *a, **k: ran.append(1))
+    out = tmp_path / "o"
+    if make == "file_out":
+        out.write_text("a file")
+    elif make == "under_a_file":   # cannot be made (the check root cannot skip)
+        out.write_text("a file")
+        out = out / "sub"
+    else:
+        out.mkdir()
+    if make == "npz_is_dir":
+        (out / "run.npz").mkdir()
+    if make == "png_is_dir":
+        (out / "run.png").mkdir()
+    if make == "read_only":
+        if os.geteuid() == 0:
+            pytest.skip("root writes into read-only directories")
+        out.chmod(0o500)
+    try:
+        assert main(["run", *TINY, "--out", str(out)]) == 2
+    finally:
+        if make == "read_only":
+            out.chmod(0o700)
+    err = capsys.readouterr().err
+    assert err.startswith("refdem run: error: ") and err.count("\n") == 1, err
+    assert not ran
+    if out.is_dir():
+        assert not list(out.glob(".*.tmp"))
+
+
+@pytest.mark.parametrize("option", [["--checkpoint-every", "nan"], ["--checkpoint-every", "-1"],
+                                    ["--plot-periods", "0"], ["--plot-periods", "inf"]])
+def test_bad_output_options_are_refused_at_once(tmp_path, cache, capsys, option):
+    assert main(["run", *TINY, *option, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert option[0] in err and err.count("\n") == 1
+    assert not (tmp_path / "run.npz").exists()
+
+
+def test_dump_config_to_an_unwritable_place_is_one_line(tmp_path, capsys):
+    (tmp_path / "d").mkdir()
+    assert main(["run", "--dump-config", str(tmp_path / "d")]) == 2
+    err = capsys.readouterr().err
+    assert "is a directory" in err and err.count("\n") == 1
+
+
+def test_atomic_writes_use_unique_temporary_names_and_readers_see_whole_files(tmp_path):
+    """Two threads writing one file and a reader racing them: every read is one whole version."""
+    import threading
+    path = tmp_path / "f.txt"
+    atomic_write_text(path, "a" * 100_000)
+    stop = threading.Event()
+    bad = []
+
+    def writer(ch):
+        while not stop.is_set():
+            atomic_write_text(path, ch * 100_000)
+
+    def reader():
+        while not stop.is_set():
+            text = path.read_text()
+            if len(text) != 100_000 or len(set(text)) != 1:
+                bad.append(len(text))
+    threads = [threading.Thread(target=writer, args=(c,)) for c in "bc"] + [
+        threading.Thread(target=reader)]
+    for th in threads:
+        th.start()
+    time.sleep(1.0)
+    stop.set()
+    for th in threads:
+        th.join()
+    assert not bad
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_a_stale_lock_is_taken_over_and_a_live_one_is_not(tmp_path):
+    from refdem.run.files import DirectoryInUse
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    import json
+    import socket
+    (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": dead.pid, "host": socket.gethostname(),
+                                                  "command": "refdem sweep", "started": "x"}))
+    with DirectoryLock(tmp_path, "me") as lock:
+        assert lock.stale["pid"] == dead.pid
+        with pytest.raises(DirectoryInUse, match=f"pid {os.getpid()}"):
+            DirectoryLock(tmp_path, "other").acquire()
+    assert not (tmp_path / LOCK_NAME).exists()
