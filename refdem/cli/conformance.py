@@ -12,7 +12,7 @@ import json
 import sys
 from dataclasses import asdict
 
-from refdem.run.files import atomic_write_text
+from refdem.run.files import atomic_write_text, check_output_file
 
 from refdem.backends.protocol import backend_name, resolve_backend
 from refdem.backends.reference import REFERENCE
@@ -54,6 +54,8 @@ def main(argv=None) -> int:
     errors raise SystemExit)."""
     args = build_parser().parse_args(argv)
     try:
+        if args.output:
+            check_output_file(args.output, "--output")   # before the cases run
         if args.regenerate:
             if args.backend:
                 raise ValueError("--regenerate always uses the reference backend; drop --backend")

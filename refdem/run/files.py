@@ -46,6 +46,8 @@ def atomic_write(path, write, mode: str = "wb") -> Path:
     directory, which is flushed to disk and renamed onto ``path``. On any error the
     temporary file is removed and ``path`` is left as it was. Returns ``path``."""
     path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{path} is a directory; refdem must write a file there")
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, mode, **({} if "b" in mode else {"newline": ""})) as fh:

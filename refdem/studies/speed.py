@@ -871,6 +871,7 @@ def study_main(parser: argparse.ArgumentParser, argv, run, report, *, write_outp
     """
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
+        check_study_outputs(args)   # before the work: a study may run for an hour
         result = run(args)
     except ValueError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
@@ -878,12 +879,35 @@ def study_main(parser: argparse.ArgumentParser, argv, run, report, *, write_outp
     except RuntimeError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print(f"\n{parser.prog}: interrupted", file=sys.stderr)
+        return 130
     print(report(result))
-    if write_output and getattr(args, "output", None):
-        write_json(args.output, result)
-    if after is not None:
-        after(args, result)
+    try:
+        if write_output and getattr(args, "output", None):
+            write_json(args.output, result)
+        if after is not None:
+            after(args, result)
+    except OSError as exc:
+        print(f"{parser.prog}: error: could not write the results ({exc})", file=sys.stderr)
+        return 1
     return 0
+
+
+#: Options of the studies that name a file they write, and those that name a directory.
+OUTPUT_FILES, OUTPUT_DIRS = ("output", "markdown"), ("out", "plots", "workdir")
+
+
+def check_study_outputs(args) -> None:
+    """refdem.run.files.OutputError (a ValueError) if a file or directory option of a study
+    (OUTPUT_FILES, OUTPUT_DIRS) names a place that cannot be written."""
+    from refdem.run.files import check_output_dir, check_output_file
+    for name in OUTPUT_FILES:
+        if getattr(args, name, None):
+            check_output_file(getattr(args, name), f"--{name}")
+    for name in OUTPUT_DIRS:
+        if getattr(args, name, None):
+            check_output_dir(getattr(args, name), f"--{name}")
 
 
 def bench(settings: dict, profile: bool = False, log=None) -> dict:
