@@ -6,10 +6,13 @@ class SimulationError(RuntimeError):
 
     ``partial`` holds the results recorded up to the stop (a list of
     SimulationResult, one per system, marked incomplete) when the run loop
-    had started.
+    had started. ``t`` (s) and ``step``: when the guard stopped the run, if known
+    (None otherwise; refdem.model.neighbors.NeighborListError fills them).
     """
 
     partial = None
+    t = None
+    step = None
 
 
 class BedNotPrepared(ValueError):

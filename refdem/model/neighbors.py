@@ -82,7 +82,7 @@ class VerletList:
     def build(self, rel_pos, group):
         """Rebuild from positions relative to each cavity axis, (n, 3), and group (n,).
 
-        Raises SimulationError if a position is not finite or lies farther than
+        Raises :class:`NeighborListError` (a SimulationError) if a position is not finite or lies farther than
         half the group spacing from its axis in x or z (the list's own
         precondition): the integration blew up (a time step beyond the stability
         limit) or a grain escaped, and a cKDTree of such positions would fail
@@ -98,7 +98,7 @@ class VerletList:
         self.builds += 1
         return self.pairs
 
-    def _check_positions(self, rel_pos):
+    def _check_positions(self, rel_pos, t=None, step=None, dt=None):
         rel_pos = np.asarray(rel_pos, float)
         if len(rel_pos) == 0:
             return
@@ -107,12 +107,10 @@ class VerletList:
         bad = ~((far < half) & np.isfinite(rel_pos[:, 1]) & (np.abs(rel_pos[:, 1]) < 1e100))
         if np.any(bad):
             i = int(np.flatnonzero(bad)[0])
-            raise SimulationError(
-                f"neighbour-list rebuild: particle {i} is at {rel_pos[i].tolist()} m relative to "
-                f"its cavity axis, not finite or beyond half the group spacing ({half:.3g} m): the "
-                "integration blew up or a grain escaped its cavity; the time step is probably "
-                "beyond the stability limit of the stiffest contact (about t_c/2; refdem's rule "
-                "Numerics.dt = None takes t_c/50): reduce it")
+            moved = float("nan")
+            if self._ref is not None and len(self._ref) == len(rel_pos):
+                moved = float(np.linalg.norm(rel_pos[i] - self._ref[i]))
+            raise NeighborListError(i, rel_pos[i], moved, half, self.skin, t=t, step=step, dt=dt)
 
     def needs_rebuild(self, rel_pos) -> bool:
         """True if some particle moved more than skin/2 since the last build."""
@@ -141,7 +139,80 @@ class VerletList:
         self._ref = np.array(rel_pos, dtype=float, copy=True)
         self.builds += int(builds)
 
-    def check_positions(self, rel_pos):
-        """Raise the SimulationError of :meth:`build` if ``rel_pos`` breaks the list's
-        precondition (a compiled backend's rebuild found such a position)."""
-        self._check_positions(rel_pos)
+    def check_positions(self, rel_pos, t=None, step=None, dt=None):
+        """Raise the :class:`NeighborListError` of :meth:`build` if ``rel_pos`` breaks the
+        list's precondition (a compiled backend's rebuild found such a position); ``t``
+        (s), ``step`` and ``dt`` (s), when the caller knows them, go into its message."""
+        self._check_positions(rel_pos, t, step, dt)
+
+
+class NeighborListError(SimulationError):
+    """The neighbour list's precondition broke: particle ``particle`` is at ``position``
+    (m, relative to its cavity axis), not finite or beyond ``half_spacing`` (m) from its
+    axis in x or z. ``moved`` (m): its displacement since the list's last build (NaN if
+    unknown or not finite), against the list's ``skin`` (m). ``t`` (s), ``step``, ``dt``
+    (s): when, and the run's time step, None until known; the one who runs the loop fills
+    them with :meth:`locate` (the list itself does not know the clock).
+
+    The remedy is computed from the state: the list is rebuilt as soon as any particle
+    has moved skin/2 since the last build, so this particle jumped at least
+    ``moved - skin/2`` in the last step; the step at which that speed moves it at most
+    skin/2 per step is dt (skin/2) / jump, and the advice is dt <= the smaller of that
+    and dt/2. A larger skin does not help: a grain this far out has passed through a wall.
+    """
+
+    def __init__(self, particle, position, moved, half_spacing, skin, t=None, step=None,
+                 dt=None):
+        self.particle, self.position = int(particle), np.asarray(position, float).tolist()
+        self.moved, self.half_spacing, self.skin = float(moved), float(half_spacing), float(skin)
+        self.t, self.step, self.dt = t, step, dt
+        super().__init__(self.describe())
+
+    def locate(self, t0, steps0, dt, during=None):
+        """Fill in when: the step loop was at time ``t0`` (s) after ``steps0`` steps of
+        ``dt`` (s) when the stepping call that raised began. Without a time of its own the
+        error is of the next step (t0 + dt, step steps0 + 1); with one (a compiled
+        backend's chunk knows its time), its step is steps0 + round((t - t0) / dt).
+        ``during``: what the loop was doing (e.g. "while settling cavity 0"). Returns self."""
+        if self.dt is None:
+            self.dt = float(dt)
+        if self.t is None:
+            self.t, self.step = float(t0) + float(dt), int(steps0) + 1
+        elif self.step is None:
+            self.step = int(steps0) + int(round((self.t - t0) / dt))
+        if during:
+            self.during = during
+        self.args = (self.describe(),)
+        return self
+
+    during = None
+
+    def remedy(self) -> str:
+        """The advice, from the state: the particle's jump against the skin, and the time
+        step that would keep such a jump within half the skin."""
+        dt, half_skin = self.dt, 0.5 * self.skin
+        jump = self.moved - half_skin
+        moved = ""
+        if np.isfinite(self.moved):
+            moved = (f"; it moved {self.moved:.3g} m since the list's last build, "
+                     f"{self.moved / self.skin:.3g} times the skin ({self.skin:.3g} m), at least "
+                     f"{max(jump, 0.0):.3g} m in the last step (a larger skin does not help)")
+        head = (f"{moved}; the time step is probably beyond the stability limit of the stiffest "
+                "contact (about t_c/2; refdem's rule Numerics.dt = None takes t_c/50): reduce it")
+        if dt is None:
+            return head + " (halve it)"
+        fix = 0.5 * dt
+        if np.isfinite(jump) and jump > half_skin:
+            fix = min(fix, dt * half_skin / jump)
+        return (f"{head} from dt = {dt:.4g} s to dt <= {fix:.3g} s (numerics.dt, or a larger "
+                "numerics.steps_per_contact)")
+
+    def describe(self) -> str:
+        """The message: when, where, why and the remedy."""
+        when = "" if self.during is None else f" {self.during}"
+        if self.t is not None:
+            when += f" at t = {self.t:.6g} s" + ("" if self.step is None else f" (step {self.step})")
+        return (f"neighbour-list rebuild{when}: particle {self.particle} is at {self.position} m "
+                f"relative to its cavity axis, not finite or beyond half the group spacing "
+                f"({self.half_spacing:.3g} m): the integration blew up or a grain escaped its "
+                f"cavity{self.remedy()}")

@@ -25,6 +25,26 @@ everything they depend on (particle, contacts, R, H, count, seed, cavity
 index, gravity, time step, this module's settling constants and a hash of
 the source code that settling runs), in
 $REFDEM_CACHE or ~/.cache/refdem; pass ``cache=False`` to skip.
+
+The cache is never trusted blindly and never fatal:
+
+* an entry is checked on load (:func:`packing_problem`: a readable .npz with
+  one array ``pos`` of shape (n, 3), finite, every centre inside its cavity
+  and every overlap, grain-grain and grain-wall, below CACHE_MAX_OVERLAP of
+  r); a bad entry (truncated, garbage, of another bed) is settled afresh,
+  with a RuntimeWarning naming the file and the cause, and replaced;
+* entries are written by refdem.run.files.atomic_write (a unique temporary
+  name, then a rename), so a reader never sees half of one and concurrent
+  writers of one bed do not collide;
+* a cache directory that cannot be written (read-only, a file, a full disk)
+  is warned about once (RuntimeWarning) and the run goes on without saving;
+  :func:`check_cache` tells before any settling.
+
+Settling never hangs silently: a settling that would need more than
+SETTLE_MAX_STEPS steps to reach SETTLE_MAX_TIME (an absurdly small time
+step) is refused before it starts (a ValueError with the numbers), and the
+``progress`` callback hears at least every SETTLE_REPORT_EVERY seconds of
+wall time.
 """
 
 from __future__ import annotations
@@ -34,10 +54,14 @@ import hashlib
 import json
 import os
 import sys
+import time
+import warnings
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
+from refdem.model import geometry
 from refdem.model.errors import BedNotPrepared, SimulationError
 from refdem.model.integrate import Observer, Stepping, advance
 from refdem.model.neighbors import VerletList
@@ -52,6 +76,17 @@ SETTLE_MIN_TIME = 0.05   # s
 SETTLE_MAX_TIME = 5.0    # s (the 320-grain bed at R = 0.029 m needs 2.25 s)
 SETTLE_CHECK_EVERY = 0.005  # s
 PACKING_VERSION = 1
+#: Settling steps (SETTLE_MAX_TIME / the settling step) beyond which the settling is refused
+#: before it starts: the default 320-grain bed needs at most 2.5e5 (SETTLE_MAX_TIME at
+#: 2 x 1e-5 s), so this allows time steps 200 times finer than the rule's; below that the
+#: step is absurd (a stiffness of 1e300 gives dt = 7e-123 s) and the loop would never end.
+SETTLE_MAX_STEPS = 50_000_000
+SETTLE_REPORT_EVERY = 2.0   # s of wall time: the progress callback hears at least this often
+SETTLE_REPORT_STEPS = 20    # steps between two looks at the wall clock
+#: The largest overlap (of r), grain-grain or grain-wall, of a cached bed that is accepted:
+#: a settled bed at rest overlaps far less (<< 1 %: tests/test_faults_cache.py), and the
+#: run's overlap guard (refdem.run.observers.MAX_OVERLAP) stops at 5 %.
+CACHE_MAX_OVERLAP = 0.05
 
 
 def random_insertion(n, cavity_radius, top, r, rng):
@@ -136,7 +171,139 @@ def _cache_key(config, cavity_index, dt):
 
 
 def cache_dir() -> Path:
+    """The packing cache: $REFDEM_CACHE, or ~/.cache/refdem."""
     return Path(os.environ.get("REFDEM_CACHE", Path.home() / ".cache" / "refdem"))
+
+
+#: Cache directories already warned about in this process (one warning each).
+_WARNED_DIRS = set()
+
+
+def _unusable_text(directory, cause) -> str:
+    return (f"the packing cache {directory} cannot be written ({cause}): settled beds will not "
+            "be saved and every run settles its beds afresh; set REFDEM_CACHE to a writable "
+            "directory, or pass --no-cache")
+
+
+def check_cache(cache=True) -> str | None:
+    """None if the packing cache can be used (or ``cache`` is False), else a one-line
+    warning naming the directory, the cause and the remedy.
+
+    Call it before any simulation and print the text: the run then goes on without
+    saving its beds (nothing is lost but time). The directory is made if it does not
+    exist (as a first save would); a directory reported here is not warned about again
+    by :func:`settled_packing` in this process.
+    """
+    if not cache:
+        return None
+    from refdem.run.files import OutputError, check_output_dir
+    directory = cache_dir()
+    try:
+        check_output_dir(directory, "REFDEM_CACHE")
+    except OutputError as exc:
+        _WARNED_DIRS.add(str(directory))
+        head = f"REFDEM_CACHE {directory}: "   # check_output_dir's "<option> <dir>: <cause>"
+        text = str(exc)
+        return _unusable_text(directory, text[len(head):] if text.startswith(head) else text)
+    return None
+
+
+def _warn_unwritable(directory, exc):
+    if str(directory) in _WARNED_DIRS:
+        return
+    _WARNED_DIRS.add(str(directory))
+    cause = (exc.strerror or type(exc).__name__) if isinstance(exc, OSError) else str(exc)
+    warnings.warn(_unusable_text(directory, cause), RuntimeWarning, stacklevel=3)
+
+
+def packing_problem(pos, n, cavity_radius, lid_height, r, max_overlap=CACHE_MAX_OVERLAP):
+    """Why ``pos`` is not a settled bed of ``n`` grains of radius r (m) in a cavity of
+    radius R and height H (m), or None: it must be a float array of shape (n, 3), finite,
+    every centre inside the cavity (refdem.model.geometry.inside_cavity) and every
+    overlap, grain-grain (2r - |p_i - p_j|) and grain-wall (Eqs. 7-8), at most
+    ``max_overlap`` x r. Returns a short text naming the first fault found."""
+    pos = np.asarray(pos)
+    if pos.dtype.kind not in "fiu":
+        return f"positions of dtype {pos.dtype}, not numbers"
+    if pos.shape != (n, 3):
+        return f"positions of shape {pos.shape}, expected ({n}, 3)"
+    pos = pos.astype(float)
+    if not np.all(np.isfinite(pos)):
+        return f"{int(np.count_nonzero(~np.isfinite(pos).all(axis=1)))} positions not finite"
+    outside = ~geometry.inside_cavity(pos, 0.0, 0.0, cavity_radius, lid_height)
+    if np.any(outside):
+        i = int(np.flatnonzero(outside)[0])
+        return (f"grain {i} at {pos[i].round(6).tolist()} m is outside the cavity "
+                f"(R = {cavity_radius:g} m, H = {lid_height:g} m)")
+    tol = max_overlap * r
+    side, _ = geometry.side_wall(pos, 0.0, 0.0, cavity_radius, r)
+    walls = np.maximum(np.maximum(side, geometry.floor(pos, r)[0]),
+                       geometry.lid(pos, lid_height, r)[0])
+    if np.max(walls, initial=-np.inf) > tol:
+        i = int(np.argmax(walls))
+        return (f"grain {i} overlaps a wall by {walls[i] / r:.3g} r (more than "
+                f"{max_overlap:g} r)")
+    pairs = cKDTree(pos).query_pairs(2.0 * r - tol, output_type="ndarray")
+    if len(pairs):
+        d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
+        k = int(np.argmin(d))
+        i, j = pairs[k]
+        return (f"grains {i} and {j} overlap by {(2.0 * r - d[k]) / r:.3g} r (more than "
+                f"{max_overlap:g} r)")
+    return None
+
+
+def _load_cached(path, config):
+    """The cached bed at ``path``, or None (absent, or bad: then a RuntimeWarning)."""
+    try:
+        if not path.exists():
+            return None
+    except OSError:   # an unreadable cache directory: as if empty
+        return None
+    n, r = config.particles_per_cavity, config.particle.radius
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if not hasattr(data, "files"):
+                problem = "not an .npz archive"
+            elif "pos" not in data.files:
+                problem = f"no array 'pos' (it holds {sorted(data.files)})"
+            else:
+                pos = np.array(data["pos"])
+                problem = packing_problem(pos, n, config.cavities.radius, config.cavities.height, r)
+    except Exception as exc:   # truncated, not a zip, a directory, unreadable: recompute
+        problem = f"unreadable: {type(exc).__name__}: {exc}"
+    if problem is None:
+        return pos.astype(float)
+    warnings.warn(f"packing cache entry {path} is bad ({problem}); the bed is settled afresh "
+                  "and the entry replaced", RuntimeWarning, stacklevel=3)
+    return None
+
+
+def _save_cached(path, pos):
+    """Write the bed to the cache (atomically); an unwritable cache warns once and is skipped."""
+    from refdem.run.files import atomic_write
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, lambda fh: np.savez(fh, pos=pos))
+    except OSError as exc:
+        _warn_unwritable(path.parent, exc)
+
+
+def check_settling_steps(settle_dt, cavity_index=0) -> int:
+    """The most steps a settling at step ``settle_dt`` (s) can take (SETTLE_MAX_TIME /
+    settle_dt); a ValueError naming the numbers if above SETTLE_MAX_STEPS (the loop would
+    run for days or forever, e.g. dt = 7e-123 s from a stiffness of 1e300)."""
+    if not (np.isfinite(settle_dt) and settle_dt > 0):
+        raise ValueError(f"settling: the time step {settle_dt!r} s is not a positive number")
+    steps = SETTLE_MAX_TIME / settle_dt
+    if steps > SETTLE_MAX_STEPS:
+        raise ValueError(
+            f"settling cavity {cavity_index}: up to {steps:.3g} steps of {settle_dt:.3g} s "
+            f"(SETTLE_DT_FACTOR {SETTLE_DT_FACTOR:g} x dt = {settle_dt / SETTLE_DT_FACTOR:.3g} s) "
+            f"to reach the settling limit {SETTLE_MAX_TIME:g} s, more than {SETTLE_MAX_STEPS:.3g}: "
+            "the time step is absurdly small; check the contact stiffnesses and "
+            "numerics.dt / numerics.steps_per_contact")
+    return int(steps)
 
 
 def settling_scene(scene, group, top, dt):
@@ -160,11 +327,23 @@ def settling_scene(scene, group, top, dt):
 
 class _SettleCheck:
     """Observer of the settling loop: background damping after every step; every
-    SETTLE_CHECK_EVERY the speed check (stops the loop when the bed is at rest)."""
+    SETTLE_CHECK_EVERY the speed check (stops the loop when the bed is at rest); every
+    SETTLE_REPORT_STEPS steps a look at the wall clock, and ``report(speed, t)`` when
+    SETTLE_REPORT_EVERY seconds have passed since the last report (so that a slow
+    settling is heard from whatever its step; the reports do not change the bed)."""
 
     def __init__(self, decay, steps_per_check, report):
         self.decay, self.steps_per_check, self.report = decay, steps_per_check, report
         self.speed = float("nan")
+        self.last_report = time.perf_counter()
+
+    def clock(self, stepping):
+        now = time.perf_counter()
+        if now - self.last_report >= SETTLE_REPORT_EVERY:
+            self.last_report = now
+            state = stepping.state
+            self.report(float(np.sqrt(np.max(np.einsum("ij,ij->i", state.vel, state.vel),
+                                              initial=0.0))), state.t)
 
     def damp(self, stepping):
         s = stepping.state
@@ -176,8 +355,6 @@ class _SettleCheck:
         if not np.isfinite(speed):
             raise SimulationError(f"settling produced NaN at t = {state.t:.4g} s; "
                                   f"dt = {stepping.scene.dt:g} s is too large for this scene")
-        if self.report is not None:
-            self.report(speed, state.t)
         if state.t >= SETTLE_MIN_TIME and speed < SETTLE_SPEED:
             return True
         if state.t > SETTLE_MAX_TIME:
@@ -188,7 +365,8 @@ class _SettleCheck:
         return False
 
     def observers(self):
-        return (Observer(1, self.damp), Observer(self.steps_per_check, self.check))
+        clock = () if self.report is None else (Observer(SETTLE_REPORT_STEPS, self.clock),)
+        return (Observer(1, self.damp), Observer(self.steps_per_check, self.check)) + clock
 
 
 def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None, *, scene=None,
@@ -219,16 +397,15 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None, 
     dt = scene.dt
     key = _cache_key(config, cavity_index, dt)
     path = cache_dir() / f"packing-{key}.npz"
-    if cache and path.exists():
-        try:
-            with np.load(path) as data:
-                return data["pos"].copy()
-        except (OSError, ValueError, KeyError):
-            pass  # unreadable cache entry: recompute and overwrite it
+    if cache:
+        pos = _load_cached(path, config)
+        if pos is not None:
+            return pos
     n = config.particles_per_cavity
     r = config.particle.radius
     R, H = config.cavities.radius, config.cavities.height
     rng = np.random.default_rng([config.numerics.seed, cavity_index, 20050101])
+    check_settling_steps(SETTLE_DT_FACTOR * dt, cavity_index)   # before anything is computed
     top = insertion_height(n, R, H, r)
     pos = random_insertion(n, R, top, r, rng)
     # settle in the cavity at rest, lid raised to the insertion height
@@ -245,7 +422,16 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None, 
                                   f"max speed {speed:.3g} m/s"))
     check = _SettleCheck(float(np.exp(-SETTLE_DAMPING_RATE * settle.dt)),
                          max(1, int(round(SETTLE_CHECK_EVERY / settle.dt))), report)
-    advance(stepping, sys.maxsize, check.observers())   # until at rest, or BedNotPrepared
+    if progress is not None:
+        progress(f"settling cavity {cavity_index} ({n} grains) at a step of {settle.dt:.3g} s, "
+                 f"at most {SETTLE_MAX_TIME:g} s")
+    try:
+        advance(stepping, sys.maxsize, check.observers())   # until at rest, or BedNotPrepared
+    except SimulationError as exc:
+        if hasattr(exc, "locate"):   # the neighbour list's guard: when, and the step
+            exc.locate(stepping.state.t, stepping.steps, settle.dt,
+                       during=f"while settling cavity {cavity_index}")
+        raise
     pos = stepping.state.pos.copy()
     highest = float(np.max(pos[:, 1])) + r
     if highest > H:
@@ -254,14 +440,5 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None, 
             f"Filling: {n} particles per cavity do not fit under the lid: the settled "
             f"bed reaches y = {highest:.4g} m > H = {H:g} m")
     if cache:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        # a temporary name of this process alone: two processes settling the same bed at
-        # once (parallel tests, a sweep's workers) each write their own file, and the last
-        # rename wins with identical contents
-        tmp = path.with_name(f".{path.stem}.{os.getpid()}.{os.urandom(4).hex()}.tmp.npz")
-        try:
-            np.savez(tmp, pos=pos)
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
+        _save_cached(path, pos)
     return pos
