@@ -154,11 +154,12 @@ class NeighborListError(SimulationError):
     (s): when, and the run's time step, None until known; the one who runs the loop fills
     them with :meth:`locate` (the list itself does not know the clock).
 
-    The remedy is computed from the state: the list is rebuilt as soon as any particle
+    The diagnosis is computed from the state: the list is rebuilt as soon as any particle
     has moved skin/2 since the last build, so this particle jumped at least
-    ``moved - skin/2`` in the last step; the step at which that speed moves it at most
-    skin/2 per step is dt (skin/2) / jump, and the advice is dt <= the smaller of that
-    and dt/2. A larger skin does not help: a grain this far out has passed through a wall.
+    ``moved - skin/2`` in the last step, a speed of at least that over dt; the remedy is a
+    smaller time step (half the run's). A larger skin does not help: the skin only decides
+    how often the list is rebuilt, never which contacts are found (every evaluation
+    rebuilds when needed), and a grain this far out has passed through a wall.
     """
 
     def __init__(self, particle, position, moved, half_spacing, skin, t=None, step=None,
@@ -168,12 +169,14 @@ class NeighborListError(SimulationError):
         self.t, self.step, self.dt = t, step, dt
         super().__init__(self.describe())
 
-    def locate(self, t0, steps0, dt, during=None):
+    def locate(self, t0, steps0, dt, during=None, run_dt=None):
         """Fill in when: the step loop was at time ``t0`` (s) after ``steps0`` steps of
         ``dt`` (s) when the stepping call that raised began. Without a time of its own the
         error is of the next step (t0 + dt, step steps0 + 1); with one (a compiled
         backend's chunk knows its time), its step is steps0 + round((t - t0) / dt).
-        ``during``: what the loop was doing (e.g. "while settling cavity 0"). Returns self."""
+        ``during``: what the loop was doing (e.g. "while settling cavity 0"); ``run_dt``
+        (s): the run's numerics.dt when the loop's step differs from it (the settling
+        runs at a multiple of it). Returns self."""
         if self.dt is None:
             self.dt = float(dt)
         if self.t is None:
@@ -182,30 +185,33 @@ class NeighborListError(SimulationError):
             self.step = int(steps0) + int(round((self.t - t0) / dt))
         if during:
             self.during = during
+        if run_dt is not None:
+            self.run_dt = float(run_dt)
         self.args = (self.describe(),)
         return self
 
     during = None
+    run_dt = None
 
     def remedy(self) -> str:
-        """The advice, from the state: the particle's jump against the skin, and the time
-        step that would keep such a jump within half the skin."""
+        """The advice, from the state: the particle's jump in the last step against the
+        skin and the speed that jump means, and the time step to use (half the run's)."""
         dt, half_skin = self.dt, 0.5 * self.skin
-        jump = self.moved - half_skin
+        jump = max(self.moved - half_skin, 0.0)
         moved = ""
         if np.isfinite(self.moved):
             moved = (f"; it moved {self.moved:.3g} m since the list's last build, "
                      f"{self.moved / self.skin:.3g} times the skin ({self.skin:.3g} m), at least "
-                     f"{max(jump, 0.0):.3g} m in the last step (a larger skin does not help)")
+                     f"{jump:.3g} m in the last step")
+            if dt is not None and jump > 0:
+                moved += f" (a speed of at least {jump / dt:.3g} m/s)"
         head = (f"{moved}; the time step is probably beyond the stability limit of the stiffest "
                 "contact (about t_c/2; refdem's rule Numerics.dt = None takes t_c/50): reduce it")
         if dt is None:
-            return head + " (halve it)"
-        fix = 0.5 * dt
-        if np.isfinite(jump) and jump > half_skin:
-            fix = min(fix, dt * half_skin / jump)
-        return (f"{head} from dt = {dt:.4g} s to dt <= {fix:.3g} s (numerics.dt, or a larger "
-                "numerics.steps_per_contact)")
+            return head + " (halve it; a larger skin does not help)"
+        run_dt = dt if self.run_dt is None else self.run_dt
+        return (f"{head}: numerics.dt <= {0.5 * run_dt:.3g} s, half of dt = {run_dt:.4g} s, "
+                "or a larger numerics.steps_per_contact (a larger skin does not help)")
 
     def describe(self) -> str:
         """The message: when, where, why and the remedy."""

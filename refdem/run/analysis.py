@@ -122,11 +122,112 @@ def default_steady_start(config) -> float:
         if config.numerics.transient >= config.numerics.duration:
             raise ValueError(f"Numerics.transient = {config.numerics.transient!r} is out of range: "
                              f"must be < duration = {config.numerics.duration!r} (s)")
-        return config.numerics.transient
-    period = 1.0 / config.excitation.frequency
-    half = 0.5 * config.numerics.duration
+    return _default_start(config.numerics.duration, config.numerics.transient,
+                          1.0 / config.excitation.frequency)
+
+
+def _default_start(duration, transient, period) -> float:
+    """:func:`default_steady_start` of a duration (s), transient (s or None) and period (s)."""
+    if transient is not None:
+        return transient
+    half = 0.5 * duration
     start = math.ceil(half / period) * period
-    return start if config.numerics.duration - start >= period else half
+    return start if duration - start >= period else half
+
+
+#: Records the steady window must span, in record intervals (record_every x dt), for a run
+#: to be accepted (:func:`check_window`): two intervals hold at least two records.
+MIN_WINDOW_RECORDS = 2
+
+
+def min_duration(config, dt=None) -> float:
+    """The shortest numerics.duration (s) :func:`check_window` accepts for ``config``
+    (its transient, frequency and record_every; ``dt`` (s) defaults to config.time_step()):
+    the steady window, from :func:`default_steady_start`, must span MIN_WINDOW_RECORDS
+    record intervals."""
+    dt = config.time_step() if dt is None else dt
+    need = MIN_WINDOW_RECORDS * config.numerics.record_every * dt
+    transient, period = config.numerics.transient, 1.0 / config.excitation.frequency
+    if transient is not None:
+        return transient + need
+    if 2.0 * need <= 2.0 * period:        # the window is the second half of the run
+        return 2.0 * need
+    # records sparser than half a period (record_every x dt > P / 2): the whole-period
+    # rounding decides; the first duration, in half-windows, whose window is long enough
+    k = 1
+    while (k * need / MIN_WINDOW_RECORDS - _default_start(k * need / MIN_WINDOW_RECORDS, None,
+                                                          period) < need):
+        k += 1
+    return k * need / MIN_WINDOW_RECORDS
+
+
+def check_window(config, dt=None) -> float:
+    """Refuse a run too short to give any rms; returns the window's start (s).
+
+    A run whose steady window (from :func:`default_steady_start`: numerics.transient, or
+    the second half of the run) spans fewer than MIN_WINDOW_RECORDS record intervals
+    (numerics.record_every x dt, ``dt`` (s) default config.time_step()) holds fewer than
+    two records there: it can only give NaN (a run of zero steps, ``--duration 1e-9``).
+    That is refused with a :class:`refdem.model._validate.ParameterError` naming
+    numerics.duration, its value and the smallest allowed (:func:`min_duration`).
+
+    Shorter than one excitation period is *not* refused: smoke tests (``--quick``, the
+    test suite's 0.02 s runs at 8.3 Hz) legitimately run less than a period; their rms
+    is the plain rms of the window's samples with no error estimate, and
+    :func:`window_note` says so. Call before any settling (the CLI's build_config,
+    simulate_batch).
+    """
+    dt = config.time_step() if dt is None else dt
+    start = default_steady_start(config)
+    need = MIN_WINDOW_RECORDS * config.numerics.record_every * dt
+    if config.numerics.duration - start < need * (1.0 - 1e-9):
+        from refdem.model._validate import ParameterError
+        lo = min_duration(config, dt)
+        allowed = f">= {lo:.3g} (s)"
+        raise ParameterError(
+            f"Numerics.duration = {config.numerics.duration!r} is out of range: must be "
+            f"{allowed}, so that the steady window (t >= {start:.4g} s) spans "
+            f"{MIN_WINDOW_RECORDS} record intervals (numerics.record_every = "
+            f"{config.numerics.record_every} steps of dt = {dt:.4g} s each): a shorter run has "
+            "no rms",
+            field="Numerics.duration", value=config.numerics.duration, allowed=allowed,
+            related=("Numerics.transient", "Numerics.record_every", "Numerics.dt"))
+    return start
+
+
+def window_note(result) -> str | None:
+    """Why a finished result's rms is NaN or has no error bar, or None if it has both.
+
+    ``result``: a SimulationResult (config, t, steady_start, rms_x, n_blocks). The
+    three cases, with the duration that would remove each: no rms (fewer than two
+    records in the window); a window shorter than one excitation period (the plain rms
+    of its samples, no error estimate); a window of one block of whole periods (no
+    block standard error, fewer than two whole periods). Printed by the CLI under
+    the rms.
+    """
+    cfg = result.config
+    period = 1.0 / cfg.excitation.frequency
+    t = np.asarray(result.t, float)
+    start = float(result.steady_start)
+    t_end = float(t[-1]) if len(t) else 0.0
+    transient = cfg.numerics.transient
+    if not np.isfinite(result.rms_x):
+        held = int(np.count_nonzero(t >= start - 1e-12))
+        return (f"no rms: the steady window t >= {start:.4g} s holds {held} record(s) of the "
+                f"run (to t = {t_end:.4g} s); run longer (numerics.duration)")
+    # whole periods in the window: at least one with duration >= 2 P (no transient), or
+    # transient + P; two blocks with 4 P, or transient + 2 P
+    one = 2.0 * period if transient is None else transient + period
+    two = 4.0 * period if transient is None else transient + 2.0 * period
+    if result.n_blocks == 0:
+        return (f"the steady window ({t_end - start:.3g} s from t = {start:.4g} s) is shorter "
+                f"than one excitation period ({period:.3g} s): the rms is the plain rms of its "
+                f"samples, not over whole periods, and has no error estimate; run at least "
+                f"{one:.3g} s (numerics.duration) for whole periods")
+    if result.n_blocks == 1:
+        return (f"the steady window holds one whole excitation period ({period:.3g} s): no "
+                f"block standard error; run at least {two:.3g} s (numerics.duration) for one")
+    return None
 
 
 class SteadyState(NamedTuple):

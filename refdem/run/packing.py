@@ -430,7 +430,7 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None, 
     except SimulationError as exc:
         if hasattr(exc, "locate"):   # the neighbour list's guard: when, and the step
             exc.locate(stepping.state.t, stepping.steps, settle.dt,
-                       during=f"while settling cavity {cavity_index}")
+                       during=f"while settling cavity {cavity_index}", run_dt=dt)
         raise
     pos = stepping.state.pos.copy()
     highest = float(np.max(pos[:, 1])) + r
