@@ -303,7 +303,7 @@ def check_settling_steps(settle_dt, cavity_index=0) -> int:
             f"to reach the settling limit {SETTLE_MAX_TIME:g} s, more than {SETTLE_MAX_STEPS:.3g}: "
             "the time step is absurdly small; check the contact stiffnesses and "
             "numerics.dt / numerics.steps_per_contact")
-    return int(steps)
+    return int(round(steps))
 
 
 def settling_scene(scene, group, top, dt):

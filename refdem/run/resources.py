@@ -3,22 +3,23 @@
 A long run's memory is its records: refdem.run.observers.Recorder keeps t and
 six series per system, (6 S + 1) x R float64 with R = n_steps // record_every
 + 1 records (n_steps = round(duration / dt)), allocated at the start. At the
-end refdem.run.simulate._results copies each system's records into its
-SimulationResult (Recorder.system: t and the six series, 7 R per system,
-kept), while the Recorder's arrays are still alive, and
-refdem.run.analysis.steady_state analyses one system at a time with
-temporaries of about ANALYSIS_TEMPORARIES records (period_rms's bin indices
-and squares, window_rms's x - u, steady_state's selections). So a batch of
-S systems peaks at about::
+end refdem.run.simulate._results copies each system's records
+(Recorder.system: t and the six series) while the Recorder's arrays are still
+alive; its SimulationResult keeps six of them (t, x, u, the force, E and the
+residual: 6 R per system), the seventh (the dissipated energy) and
+refdem.run.analysis.steady_state's temporaries (period_rms's bin indices and
+squares, window_rms's x - u, steady_state's selections) live only while
+that system is analysed, about ANALYSIS_TEMPORARIES records in all. So a
+batch of S systems peaks at about::
 
-    8 bytes x R x (6 S + 1 + 7 S + ANALYSIS_TEMPORARIES)
+    8 bytes x R x (6 S + 1 + 6 S + ANALYSIS_TEMPORARIES)
 
 plus the particles (PARTICLE_BYTES per grain: the State, the forces, the
 integrator's temporaries, the neighbour list and the contact arrays of one
 force evaluation; measured in tests/test_faults_cache.py) and the snapshots
 (refdem.run.observers.Snapshots: positions, velocities and spins of every
 grain, 9 float64, at every requested time within the run). A sweep keeps
-every finished point's result (7 R float64 and its snapshots) besides the
+every finished point's result (6 R float64 and its snapshots) besides the
 batches running.
 
 :func:`check_memory` refuses a need above MEMORY_FRACTION of the memory
@@ -33,8 +34,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-#: Float64 temporaries (in records of one system) of the analysis at the end of a run.
-ANALYSIS_TEMPORARIES = 6
+#: Float64 temporaries (in records of one system) at the end of a run: the dissipated
+#: energy's copy and the analysis's arrays.
+ANALYSIS_TEMPORARIES = 7
 #: Bytes per grain of the state, forces and one step's temporaries: twice the 2 kB per
 #: grain measured (tracemalloc) on an 80-grain batch, for the denser contact networks
 #: of larger beds (a few dozen (n, 3) and (P, 3) float64 arrays).
@@ -99,17 +101,17 @@ def _snapshots(config, dt, snapshot_times) -> int:
 
 
 def result_memory(config, snapshot_times=(), dt=None) -> int:
-    """Bytes one finished SimulationResult keeps: t and six series (7 x records float64)
+    """Bytes one finished SimulationResult keeps: t and five series (6 x records float64)
     and its snapshots (SNAPSHOT_BYTES per grain and snapshot). ``dt`` (s) defaults to
     config.time_step()."""
     dt = config.time_step() if dt is None else dt
-    return int(8 * 7 * _records(config, dt)
+    return int(8 * 6 * _records(config, dt)
                + SNAPSHOT_BYTES * _n_particles(config) * _snapshots(config, dt, snapshot_times))
 
 
 def run_memory(configs, snapshot_times=()) -> int:
     """Peak bytes of refdem.run.simulate.simulate_batch(configs, snapshot_times=...):
-    the Recorder's (6 S + 1) x R float64, the results' copies (7 R per system) and the
+    the Recorder's (6 S + 1) x R float64, the results' copies (6 R per system) and the
     analysis's temporaries, the particles (PARTICLE_BYTES per grain) and the snapshots
     (module docstring). The batch's dt is configs[0].time_step(), as simulate_batch's."""
     configs = list(configs)
