@@ -381,7 +381,12 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None, 
     :func:`settling_scene` of it, through the one step loop
     (refdem.model.integrate.advance). Raises
     :class:`refdem.model.errors.BedNotPrepared` if the bed does not settle
-    within SETTLE_MAX_TIME or does not fit under the lid.
+    within SETTLE_MAX_TIME or does not fit under the lid, a ValueError
+    before settling if it would need more than SETTLE_MAX_STEPS steps
+    (:func:`check_settling_steps`). A bad cache entry is settled afresh and
+    replaced, an unwritable cache is skipped, each with a RuntimeWarning
+    (module docstring); a neighbour-list guard tripped while settling names
+    the settling's time and step.
     """
     if progress is False or progress is True:   # a flag instead of a callable: print or not
         progress = (lambda msg: print(msg, flush=True)) if progress else None
