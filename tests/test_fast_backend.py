@@ -155,7 +155,7 @@ def test_a_particle_out_of_the_cavities_raises_the_neighbour_lists_error():
     nl = VerletList.for_scene(scene, 0.1)
     forces = FAST.init(state, scene, nl)
     far = state.replace(pos=pos + np.array([[50.0, 0.0, 0.0]] + [[0.0, 0.0, 0.0]] * 4))
-    with pytest.raises(SimulationError, match="neighbour-list rebuild: particle 0"):
+    with pytest.raises(SimulationError, match="neighbour-list rebuild at t = .*: particle 0"):
         FAST.advance(far, forces, scene, nl, 3)
 
 

@@ -193,7 +193,7 @@ def _window_rule(config) -> str:
 
 def format_result(result) -> str:
     """The response and energy report printed after the run."""
-    from refdem.run.analysis import linear_response
+    from refdem.run.analysis import linear_response, window_note
     cfg = result.config
     T = 1.0 / cfg.excitation.frequency
     t_end = float(result.t[-1])
@@ -219,6 +219,9 @@ def format_result(result) -> str:
     ]
     if cfg.numerics.model == "prescribed":
         lines.append("  (prescribed model: the cavity follows u, so x = u)")
+    note = window_note(result)
+    if note:
+        lines.append(f"  note: {note}")
     v_est, v_rule = result.impact_speed_estimate, cfg.numerics.impact_speed
     lines.append(f"  largest overlap {100 * result.max_overlap:.3g} % of r, as from an impact at "
                  f"{v_est:.3g} m/s (the time-step rule assumed {v_rule:g} m/s"
@@ -363,6 +366,10 @@ def _run_locked(args, config, backend, lock, npz, png, partial, stopped) -> int:
     if lock.stale is not None:
         print(f"note: took over the stale lock of {lock.stale.get('command')} (pid "
               f"{lock.stale.get('pid')}, no longer running) in {lock.directory}", file=sys.stderr)
+    from refdem.run.packing import check_cache
+    cache_problem = check_cache(not args.no_cache)
+    if cache_problem:
+        print(f"refdem run: warning: {cache_problem}", file=sys.stderr)
     try:
         note = _partial_note(partial, config, args.restart, backend)
     except ConfigError as exc:

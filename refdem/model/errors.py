@@ -8,11 +8,14 @@ class SimulationError(RuntimeError):
     SimulationResult, one per system, marked incomplete) when the run loop
     had started. ``t`` (s) and ``step``: when the guard stopped the run, if known
     (None otherwise; refdem.model.neighbors.NeighborListError fills them).
+    ``systems``: the indices (in the batch given to refdem.run.simulate.simulate_batch)
+    of the systems that tripped the guard, or None when unknown.
     """
 
     partial = None
     t = None
     step = None
+    systems = None
 
 
 class BedNotPrepared(ValueError):
@@ -23,6 +26,8 @@ class BedNotPrepared(ValueError):
     the settling time limit); the message says by how much. A ValueError:
     the configuration, not the integration, is what cannot be run.
     """
+
+    systems = None   # the batch indices of the configurations concerned (simulate_batch sets it)
 
     DOES_NOT_FIT = "does not fit"
     DID_NOT_SETTLE = "did not settle"

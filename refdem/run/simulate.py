@@ -36,7 +36,7 @@ from refdem.model.integrate import Observer, advance
 from refdem.model.neighbors import VerletList
 from refdem.model.params import DamperConfig
 from refdem.model.state import State, check_same_batch, scene_from_configs
-from refdem.run.analysis import default_steady_start, steady_state
+from refdem.run.analysis import check_window, default_steady_start, steady_state
 from refdem.run import checkpoint as state_checkpoint
 from refdem.run.backend import (backend_code_hash, backend_label, check_integrator, resolve_backend,
                                 stepping_for)
@@ -44,6 +44,7 @@ from refdem.run.observers import (GUARD_EVERY, MAX_ENERGY_RESIDUAL, MAX_OVERLAP,
                                   LedgerObserver, Progress, Recorder, Snapshots, check_overlap,
                                   check_state, culprit_systems, impact_speed_for_overlap)
 from refdem.run.packing import settled_packing
+from refdem.run.resources import check_memory, run_memory
 from refdem.run.results import SimulationResult
 
 __all__ = ["simulate", "simulate_batch", "SimulationResult", "SimulationError", "initial_state",
@@ -145,6 +146,9 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     scene = scene_from_configs(configs, configs[0].time_step())   # the numbers, once
     dt = scene.dt
     num = configs[0].numerics
+    for cfg in configs:     # before any settling: a run that can give no rms, or needs
+        check_window(cfg, dt)   # more memory than the machine has, is refused
+    check_memory(run_memory(configs, snapshot_times), "the run")
     prog = Progress(num.duration, label, enabled=progress)
     ident, resume = None, False
     if state_file is not None:
@@ -202,6 +206,8 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
                     + snapshots.observers() + saver.observers())
             check_state(stepping.state, scene, ledger.ledger, n_steps)
         except SimulationError as exc:
+            if hasattr(exc, "locate"):    # a model-layer guard: when it tripped
+                exc.locate(stepping.state.t, stepping.steps, scene.dt)
             if getattr(exc, "systems", None) is None:
                 exc.systems = culprit_systems(stepping.state, scene)
             exc.partial = results(False)   # what was recorded up to the stop

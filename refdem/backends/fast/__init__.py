@@ -170,7 +170,8 @@ class FastBackend:
             0.5 * neighbors.group_spacing, pk.n_groups, pk.kind_table, pk.group_table,
             pk.system_table, pk.scalars, pk.flags, work, last_powers, float(stop_overlap))
         if status == kernels.STATUS_BAD_POSITION:   # raises the list's SimulationError
-            neighbors.check_positions(state.replace(pos=pos, x=x).relative_positions())
+            neighbors.check_positions(state.replace(pos=pos, x=x).relative_positions(), t=t,
+                                      dt=scene.dt)
             raise AssertionError("the compiled position check and VerletList disagree")
         neighbors.adopt(pairs[:n_pairs], ref, builds)
         new_state = state.replace(t=t, pos=pos, vel=vel, omega=omega, x=x, v=v)
