@@ -115,7 +115,7 @@ def _error(make):
     (lambda: Particle(-0.006, ParticleMaterial(1190.0)), "Particle.diameter", -0.006, "> 0 (m)",
      "Particle.diameter = -0.006 is out of range: must be > 0 (m)"),
     (lambda: ParticleMaterial("abc"), "ParticleMaterial.density", "abc", "a real number",
-     "ParticleMaterial.density = 'abc' is not allowed: must be a real number"),
+     "ParticleMaterial.density = 'abc' is not allowed: must be a real number (got str)"),
     (lambda: WallMaterial(1e9, 0.7), "WallMaterial.poisson_ratio", 0.7, "> -1 and <= 0.5",
      "WallMaterial.poisson_ratio = 0.7 is out of range: must be > -1 and <= 0.5"),
     (lambda: table1_contact_model(damping_mass="foo"), "ContactModel.damping_mass", "foo",

@@ -56,19 +56,50 @@ def _describe_range(lo, hi, lo_open, hi_open) -> str:
     return " and ".join(parts) if parts else "finite"
 
 
+def _type_name(value) -> str:
+    return type(value).__name__
+
+
+def _not_number(name: str, value, what: str = "a real number"):
+    return ParameterError(f"{name} = {value!r} is not allowed: must be {what} "
+                          f"(got {_type_name(value)})", field=name, value=value, allowed=what)
+
+
+def _refused_kind(value) -> bool:
+    """True for values that numpy would convert to a number but are not one: a bool
+    (Python or numpy), a str or bytes (``"1e-5"`` is text, not 1e-5), or an array or
+    list holding any of those."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        return True
+    if isinstance(value, (list, tuple, np.ndarray)):
+        arr = np.asarray(value, dtype=object) if not isinstance(value, np.ndarray) else value
+        if arr.dtype.kind in "bUSV":
+            return True
+        if arr.dtype.kind == "O":
+            return any(isinstance(v, (bool, np.bool_, str, bytes, list, tuple))
+                       for v in arr.ravel())
+    return False
+
+
 def check_range(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=False,
-                unit: str = "", allow_inf: bool = False):
+                unit: str = "", allow_inf: bool = False, scalar: bool = False):
     """Return ``value`` as a float (or float array) after checking lo <= value <= hi.
 
     ``lo_open``/``hi_open`` make the bound strict. NaN is always refused and
-    infinity is refused unless ``allow_inf``. Raises ParameterError naming
-    ``name``, the value and the allowed range.
+    infinity is refused unless ``allow_inf``. A bool (Python or numpy), a str
+    or bytes (even "1e-5") and arrays of them are not numbers and are refused;
+    with ``scalar=True`` (the dataclass fields) so is a list or an array of any
+    shape but (). Raises ParameterError naming ``name``, the value (and its type
+    when of the wrong kind) and the allowed range.
     """
+    if _refused_kind(value):
+        raise _not_number(name, value)
+    if scalar and (isinstance(value, (list, tuple, dict, set)) or np.ndim(value) != 0):
+        raise _not_number(name, value, "a real number (a scalar, not a list or array)")
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ParameterError(f"{name} = {value!r} is not allowed: must be a real number",
-                             field=name, value=value, allowed="a real number") from None
+        raise _not_number(name, value) from None
     bad = np.isnan(arr)
     if not allow_inf:
         bad |= np.isinf(arr)
@@ -98,13 +129,17 @@ def check_choice(name: str, value, choices):
 
 
 def check_int(name: str, value, lo=None, hi=None):
-    """Check that ``value`` is an integer in [lo, hi]; ParameterError otherwise."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+    """Check that ``value`` is an integer in [lo, hi]; ParameterError otherwise.
+
+    An int or numpy integer, or a float with an integral value (3.0, as JSON may
+    write it); a bool, a str, a list or a fractional float is refused, the
+    message naming its type."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        if (isinstance(value, (float, np.floating)) and not isinstance(value, np.bool_)
+                and math.isfinite(value) and float(value).is_integer()):
             value = int(value)
         else:
-            raise ParameterError(f"{name} = {value!r} is not allowed: must be an integer",
-                                 field=name, value=value, allowed="an integer")
+            raise _not_number(name, value, "an integer")
     value = int(value)
     if (lo is not None and value < lo) or (hi is not None and value > hi):
         allowed = f"an integer {_describe_range(lo, hi, False, False)}"

@@ -30,7 +30,7 @@ DAMPING_MASS_CONVENTIONS = ("reduced", "particle")
 
 def _field_range(obj, name, lo=None, hi=None, **kw):
     value = getattr(obj, name)
-    checked = check_range(f"{type(obj).__name__}.{name}", value, lo, hi, **kw)
+    checked = check_range(f"{type(obj).__name__}.{name}", value, lo, hi, scalar=True, **kw)
     object.__setattr__(obj, name, checked)
 
 
@@ -54,6 +54,14 @@ class ParticleMaterial:
             _field_range(self, "youngs_modulus", 0.0, lo_open=True, unit="Pa")
         if self.poisson_ratio is not None:
             _field_range(self, "poisson_ratio", -1.0, 0.5, lo_open=True)
+        _check_name(self)
+
+
+def _check_name(obj):
+    if not isinstance(obj.name, str):
+        raise ParameterError(f"{type(obj).__name__}.name = {obj.name!r} is not allowed: must be "
+                             f"a string (got {type(obj.name).__name__})",
+                             field=f"{type(obj).__name__}.name", value=obj.name, allowed="a string")
 
 
 @dataclass(frozen=True)
@@ -68,6 +76,7 @@ class WallMaterial:
     def __post_init__(self):
         _field_range(self, "youngs_modulus", 0.0, lo_open=True, unit="Pa", allow_inf=True)
         _field_range(self, "poisson_ratio", -1.0, 0.5, lo_open=True)
+        _check_name(self)
 
 
 @dataclass(frozen=True)
@@ -555,20 +564,94 @@ class DamperConfig:
         from dataclasses import asdict
         return asdict(self)
 
+    def to_file_dict(self) -> dict:
+        """:meth:`to_dict` with the file format first: ``{"format": CONFIG_FORMAT, ...}``,
+        what refdem writes to a configuration file (--dump-config). to_dict itself
+        carries no version: it is hashed into the ids of stored sweep points."""
+        return {"format": CONFIG_FORMAT, **self.to_dict()}
+
     @classmethod
     def from_dict(cls, data: dict) -> "DamperConfig":
-        """Inverse of :meth:`to_dict`."""
-        p = data["particle"]
-        c = data["contacts"]
+        """Inverse of :meth:`to_dict` and :meth:`to_file_dict`, strict.
+
+        Every section and every field of a section must be present (a file
+        without "numerics" is refused, not run with the default 3 s), and no
+        other key is allowed (a misspelt or unknown key, e.g. "version", is
+        refused naming it and the allowed ones). The optional top-level
+        "format" must be a version this refdem reads (CONFIG_FORMATS). Raises
+        ParameterError (a ValueError) in one line.
+        """
+        _check_format(data)
+        body = {k: v for k, v in data.items() if k != "format"}
+        _check_keys("configuration", body, cls, extra=("format",))
+        sec = {}
+        for name, sub in (("primary", PrimarySystem), ("excitation", Excitation),
+                          ("cavities", Cavities), ("filling", Filling), ("numerics", Numerics)):
+            _check_keys(name, body[name], sub)
+            sec[name] = sub(**body[name])
+        p, c = body["particle"], body["contacts"]
+        _check_keys("particle", p, Particle)
+        _check_keys("particle.material", p["material"], ParticleMaterial)
+        _check_keys("contacts", c, ContactModel)
+        for kind in ("particle_particle", "particle_wall"):
+            _check_keys(f"contacts.{kind}", c[kind], ContactParams)
         return cls(
-            primary=PrimarySystem(**data["primary"]),
-            excitation=Excitation(**data["excitation"]),
-            cavities=Cavities(**data["cavities"]),
             particle=Particle(p["diameter"], ParticleMaterial(**p["material"])),
             contacts=ContactModel(ContactParams(**c["particle_particle"]),
                                   ContactParams(**c["particle_wall"]),
                                   **{k: v for k, v in c.items()
                                      if k not in ("particle_particle", "particle_wall")}),
-            filling=Filling(**data["filling"]),
-            numerics=Numerics(**data.get("numerics", {})),
-        )
+            **sec)
+
+
+#: The format of the configuration files refdem writes (DamperConfig.to_file_dict);
+#: CONFIG_FORMATS: those DamperConfig.from_dict reads.
+CONFIG_FORMAT = "refdem-config-1"
+CONFIG_FORMATS = (CONFIG_FORMAT,)
+
+
+def _check_format(data):
+    if not isinstance(data, dict):
+        raise ParameterError(f"a configuration must be a JSON object of sections, got "
+                             f"{type(data).__name__}", field="DamperConfig", value=None,
+                             allowed="a JSON object")
+    if "format" not in data:
+        return
+    fmt = data["format"]
+    if fmt in CONFIG_FORMATS:
+        return
+    prefix = CONFIG_FORMAT.rsplit("-", 1)[0] + "-"
+    newest = int(CONFIG_FORMAT[len(prefix):])
+    if isinstance(fmt, str) and fmt.startswith(prefix) and fmt[len(prefix):].isdigit() \
+            and int(fmt[len(prefix):]) > newest:
+        why = f"written by a newer refdem (format {fmt!r}); this refdem reads {', '.join(CONFIG_FORMATS)}"
+    else:
+        why = f"format = {fmt!r} is not a refdem configuration format; this refdem reads " \
+              f"{', '.join(CONFIG_FORMATS)}"
+    raise ParameterError(f"configuration {why}", field="DamperConfig.format", value=fmt,
+                         allowed=f"one of {list(CONFIG_FORMATS)}")
+
+
+def _check_keys(where: str, data, cls, extra=()):
+    """``data`` must be a dict with exactly the fields of dataclass ``cls`` (plus ``extra``)."""
+    names = list(cls.__dataclass_fields__)
+    if not isinstance(data, dict):
+        raise ParameterError(f"{where} = {data!r} is not allowed: must be a JSON object with the "
+                             f"keys {', '.join(names)} (got {type(data).__name__})",
+                             field=f"{cls.__name__}", value=data,
+                             allowed=f"an object with the keys {names}")
+    unknown = [k for k in data if k not in names]
+    if unknown:
+        raise ParameterError(f"{where}: unknown key{'s' if len(unknown) > 1 else ''} "
+                             f"{', '.join(map(repr, unknown))}; allowed: "
+                             f"{', '.join(names + list(extra))}",
+                             field=f"{cls.__name__}.{unknown[0]}", value=data[unknown[0]],
+                             allowed=f"one of the keys {names + list(extra)}")
+    missing = [k for k in names if k not in data]
+    if missing:
+        kind = "section" if cls is DamperConfig else "key"
+        raise ParameterError(f"{where}: missing {kind}{'s' if len(missing) > 1 else ''} "
+                             f"{', '.join(map(repr, missing))} (a configuration file names every "
+                             f"{kind}: write one with refdem run --dump-config)",
+                             field=f"{cls.__name__}.{missing[0]}", value=None,
+                             allowed=f"every key of {names}")
