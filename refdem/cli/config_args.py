@@ -163,9 +163,12 @@ def parse_set(text: str, config):
 
 
 def load_config_file(path):
-    """A DamperConfig from a JSON file written by --dump-config (DamperConfig.to_dict),
-    or from a run.npz written by refdem run."""
+    """A DamperConfig from a JSON file written by --dump-config (DamperConfig.to_file_dict),
+    or from a run.npz written by refdem run. Raises ConfigError, one line naming the
+    file and the cause (missing, unreadable, truncated or corrupt, bad JSON, not a
+    configuration, a newer format, a refused value)."""
     from refdem.model.params import DamperConfig
+    from refdem.run.results import ResultFileError
     path = Path(path)
     try:
         if path.suffix == ".npz":
@@ -173,7 +176,14 @@ def load_config_file(path):
             return SimulationResult.load(path).config
         data = json.loads(path.read_text())
         return DamperConfig.from_dict(data)
-    except ValueError as exc:  # includes json.JSONDecodeError and the params checks
+    except ResultFileError as exc:   # names the file already
+        raise ConfigError(f"--config {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"--config {path}: corrupt or truncated JSON ({exc})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"--config {path}: not a text (JSON) file; give a configuration "
+                          "written by refdem run --dump-config, or a run.npz") from None
+    except ValueError as exc:  # the params checks
         raise ConfigError(f"--config {path}: {exc}") from None
     except (OSError, KeyError, TypeError) as exc:
         raise ConfigError(f"--config {path}: not a refdem configuration "

@@ -4,13 +4,41 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from refdem.model._validate import ParameterError
 from refdem.model.params import DamperConfig
 from refdem.run.files import atomic_write
+
+#: The format SimulationResult.save writes (meta["format"]); RESULT_FORMATS: those load reads.
+RESULT_FORMAT = "refdem-result-1"
+RESULT_FORMATS = (RESULT_FORMAT,)
+
+
+class ResultFileError(ValueError):
+    """A result file that cannot be read: missing, truncated or corrupt (not a zip,
+    a bad member, a missing array, bad metadata JSON) or of a format this refdem does
+    not read. The one-line message names the file and the cause."""
+
+
+def _check_result_format(path, meta):
+    if not isinstance(meta, dict):
+        raise ResultFileError(f"{path}: not a refdem result (its metadata is not a JSON object)")
+    fmt = meta.get("format")
+    if fmt in RESULT_FORMATS:
+        return
+    prefix = RESULT_FORMAT.rsplit("-", 1)[0] + "-"
+    if isinstance(fmt, str) and fmt.startswith(prefix) and fmt[len(prefix):].isdigit() \
+            and int(fmt[len(prefix):]) > int(RESULT_FORMAT[len(prefix):]):
+        raise ResultFileError(f"{path}: written by a newer refdem (format {fmt!r}); this refdem "
+                              f"reads {', '.join(RESULT_FORMATS)}")
+    raise ResultFileError(f"{path}: not a refdem result (format {fmt!r}; this refdem reads "
+                          f"{', '.join(RESULT_FORMATS)})")
 
 
 @dataclass
@@ -79,7 +107,7 @@ class SimulationResult:
             "n_blocks": self.n_blocks, "mean_power": self.mean_power, "dt": self.dt,
             "n_steps": self.n_steps, "wall_time": self.wall_time, "complete": self.complete,
             "max_overlap": self.max_overlap, "impact_speed_estimate": self.impact_speed_estimate,
-            "snapshot_times": [s["t"] for s in self.snapshots], "format": "refdem-result-1",
+            "snapshot_times": [s["t"] for s in self.snapshots], "format": RESULT_FORMAT,
             "backend": self.backend,
         }
         arrays = {"t": self.t, "x": self.x, "u": self.u, "primary_force": self.primary_force,
@@ -92,9 +120,39 @@ class SimulationResult:
 
     @classmethod
     def load(cls, path) -> "SimulationResult":
-        """Inverse of :meth:`save`."""
-        with np.load(path, allow_pickle=False) as data:
+        """Inverse of :meth:`save`. Raises ResultFileError (a ValueError), one line naming
+        the file and the cause, for a missing, truncated or corrupt file, a missing
+        array, bad metadata or configuration, or a format other than RESULT_FORMATS."""
+        path = Path(path)
+        try:
+            return cls._load(path)
+        except ResultFileError:
+            raise
+        except FileNotFoundError:
+            raise ResultFileError(f"{path}: no such file") from None
+        except KeyError as exc:
+            what = str(exc.args[0]) if exc.args else ""
+            what = what if " " in what else f"no {what!r} in its metadata"
+            raise ResultFileError(f"{path}: not a complete refdem result ({what})") from None
+        except json.JSONDecodeError as exc:
+            raise ResultFileError(f"{path}: corrupt metadata (bad JSON: {exc})") from None
+        except ParameterError as exc:
+            raise ResultFileError(f"{path}: its configuration is refused: {exc}") from None
+        except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
+            raise ResultFileError(f"{path}: truncated or corrupt file (not a readable .npz: "
+                                  f"{exc or type(exc).__name__})") from None
+        except (OSError, ValueError, TypeError, AttributeError) as exc:
+            raise ResultFileError(f"{path}: cannot be read as a refdem result "
+                                  f"({type(exc).__name__}: {exc})") from None
+
+    @classmethod
+    def _load(cls, path) -> "SimulationResult":
+        data = np.load(path, allow_pickle=False)
+        if not hasattr(data, "files"):
+            raise ResultFileError(f"{path}: not a refdem result (a single array, not an .npz)")
+        with data:
             meta = json.loads(str(data["meta"]))
+            _check_result_format(path, meta)
             for key in ("rms_x", "rms_x_stderr", "rms_relative", "rms_relative_stderr",
                         "mean_power", "dt", "wall_time", "max_overlap", "impact_speed_estimate"):
                 if meta.get(key, 0.0) is None:
