@@ -269,9 +269,22 @@ def explain(exc: Exception, overrides: dict, base) -> str:
     return f"{message} [from {', '.join(sources)}]" if sources else message
 
 
+def check_steps(config, force_dt=False):
+    """The time step of ``config`` before anything runs: the run's step count (settling
+    limit refdem.run.packing.SETTLE_MAX_TIME plus numerics.duration, over dt) within
+    refdem.model.params.MAX_STEPS, and dt within the explicit stability limit unless
+    ``force_dt``. Returns the TimeStepCheck (its ``warning()`` says when dt is above
+    the rule's step); raises ParameterError."""
+    from refdem.run.packing import SETTLE_MAX_TIME
+    config.check_step_count(SETTLE_MAX_TIME)
+    return config.check_time_step(force=force_dt)
+
+
 def build_config(args):
     """The DamperConfig of ``refdem run``: the preset (or --config), then --quick,
-    the shortcuts and --set in that order, applied at once (validated together)."""
+    the shortcuts and --set in that order, applied at once (validated together),
+    and its time step checked (:func:`check_steps`; ``args.force_dt``, when the
+    command has --force-dt, lets a dt above the stability limit through)."""
     from refdem.model.presets import saeki2005
     base = load_config_file(args.config) if args.config else saeki2005()
     overrides = collect_overrides(args, base)
@@ -280,7 +293,7 @@ def build_config(args):
         # checks made only when the run starts: catch them before anything runs
         from refdem.run.analysis import default_steady_start
         default_steady_start(config)
-        config.time_step()
+        check_steps(config, force_dt=getattr(args, "force_dt", False))
     except ConfigError:
         raise
     except (ValueError, TypeError) as exc:

@@ -44,9 +44,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from refdem.model._validate import check_choice, check_range
+from refdem.model._validate import ParameterError, check_choice, check_range
 from refdem.model.contact.laws import damping_coefficient, normal_force
-from refdem.model.contact.timestep import contact_time
+from refdem.model.contact.timestep import contact_time, max_stable_alpha, stable_time_step
 from refdem.model.integrate import Observer, Stepping, advance
 
 #: Default resolution of binary_impact: steps per elastic contact time. The
@@ -335,6 +335,28 @@ def line_step(state: LineState, forces: LineForces, line: LineScene, neighbors=N
                           v2=v2h + 0.5 * dt * new.force * line.inv_m2), new
 
 
+def _check_stable(K, m_eff, alpha, v, dt, steps_per_contact):
+    """Refuse impacts whose step is above stable_time_step (the explicit scheme would blow up)."""
+    limit = stable_time_step(m_eff, K, v, alpha)
+    bad = np.broadcast_to(np.asarray(dt) > np.asarray(limit), np.broadcast_shapes(
+        *(np.shape(a) for a in (K, m_eff, alpha, v, dt))))
+    if not np.any(bad):
+        return
+    i = np.unravel_index(int(np.flatnonzero(bad)[0]), bad.shape) if bad.ndim else ()
+    K_, m_, a_, v_, dt_ = (float(np.broadcast_to(x, bad.shape)[i]) for x in (K, m_eff, alpha, v, dt))
+    t_c = contact_time(m_, K_, v_)
+    a_max = max_stable_alpha(m_, K_, v_, dt_)
+    where = "" if not bad.ndim else f" (impact {int(np.ravel_multi_index(i, bad.shape))})"
+    steps = t_c / dt_
+    raise ParameterError(
+        f"alpha = {a_!r}{where} is out of range: must be <= {a_max:.4g} for dt = {dt_:.4g} s "
+        f"({steps:.4g} steps per contact time t_c = {t_c:.4g} s): the explicit step is "
+        f"unstable for this damping (its limit is {stable_time_step(m_, K_, v_, a_):.4g} s = "
+        f"t_c/{t_c / stable_time_step(m_, K_, v_, a_):.4g}); use a smaller dt (more "
+        f"steps_per_contact) or a smaller alpha", field="alpha", value=a_,
+        allowed=f"<= {a_max:.4g} at dt = {dt_:.4g} s", related=("dt",))
+
+
 def binary_impact(K, m_eff, alpha, v, dt=None, no_attraction=False, *, geometry="wall",
                   steps_per_contact=IMPACT_STEPS_PER_CONTACT, record=False):
     """Simulate one normal impact with the Hertz-Tsuji law of Eq. (4).
@@ -354,7 +376,12 @@ def binary_impact(K, m_eff, alpha, v, dt=None, no_attraction=False, *, geometry=
     record : keep the time history.
 
     Returns an :class:`ImpactResult` with ``restitution``, ``contact_time``,
-    ``max_overlap`` and the rest. Raises ValueError for bad input and
+    ``max_overlap`` and the rest. Raises ValueError for bad input, and a
+    ParameterError naming alpha (its value and the largest stable alpha at that
+    step) when the step is above the explicit stability limit for the damping
+    (refdem.model.contact.timestep.stable_time_step: the result would be
+    garbage, e.g. e = 3.24 for alpha = 1000 at the default 500 steps, whose
+    limit is 1/845 of t_c); and
     RuntimeError if a contact does not end within MAX_CONTACT_TIMES t_c
     (alpha near or above the critical sqrt(5) with attraction allowed).
     """
@@ -377,6 +404,7 @@ def binary_impact(K, m_eff, alpha, v, dt=None, no_attraction=False, *, geometry=
                              "fewer than 10 steps per contact the restitution is wrong by more "
                              "than 0.01, and near t_c/2 the integration creates energy; use a "
                              "smaller dt or the default (dt=None)")
+    _check_stable(K, m_eff, alpha, v, dt, steps_per_contact)
     shape = np.broadcast_shapes(*(np.shape(a) for a in (K, m_eff, alpha, v, dt)))
     K, m_eff, alpha, v, dt, t_c = (np.broadcast_to(np.asarray(a, float), shape).ravel().copy()
                                    for a in (K, m_eff, alpha, v, dt, t_c))

@@ -18,6 +18,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 from refdem.model import integrate as _integrate
 from refdem.model._validate import ParameterError, check_choice, check_int, check_range
@@ -523,6 +524,100 @@ class DamperConfig:
             return self.numerics.dt
         return _rule_time_step(self.particle, self.contacts, self.cavities.radius, self.numerics)
 
+    def time_step_check(self) -> "TimeStepCheck":
+        """The step against the rule and the stability limit (a :class:`TimeStepCheck`).
+
+        dt = time_step(); dt_rule = the rule's step t_c(impact_speed)/steps_per_contact
+        of the stiffest contact; dt_limit = the explicit stability limit of the
+        scene's contacts at numerics.impact_speed, the smaller of particle-particle
+        (m_eff = m/2) and particle-wall (m_eff = m, the stiffer of the side wall and
+        the floor) by refdem.model.contact.timestep.stable_time_step, with each
+        kind's alpha and damping mass (ContactModel.damping_masses).
+        """
+        from refdem.model.contact.timestep import stable_time_step
+        m, c, v = self.particle.mass, self.contacts, self.numerics.impact_speed
+        m_pp, m_pw = c.damping_masses(self.particle)
+        k_wall = max(c.wall_stiffness(self.particle, self.cavities.radius), c.particle_wall.stiffness)
+        limits = {"particle_particle": stable_time_step(0.5 * m, c.particle_particle.stiffness, v,
+                                                        c.particle_particle.alpha, m_pp),
+                  "particle_wall": stable_time_step(m, k_wall, v, c.particle_wall.alpha, m_pw)}
+        kind = min(limits, key=limits.get)
+        dt_rule = _rule_time_step(self.particle, self.contacts, self.cavities.radius,
+                                  self.numerics)
+        return TimeStepCheck(self.time_step(), dt_rule, limits[kind], kind,
+                             self.numerics.steps_per_contact)
+
+    def check_time_step(self, force: bool = False) -> "TimeStepCheck":
+        """:meth:`time_step_check`, refusing a step above the stability limit unless ``force``.
+
+        Raises ParameterError naming numerics.dt (when set) or, when the rule's
+        own step is unstable (a large alpha at few steps_per_contact), the alpha
+        of the limiting contact kind; the message gives dt, the limit and the
+        remedy. A dt above the rule's step but stable is accepted: print
+        ``check.warning()`` (None when there is nothing to say).
+        """
+        check = self.time_step_check()
+        if force or check.dt <= check.dt_limit:
+            return check
+        kind = check.kind.replace("_", "-")
+        limit_txt = (f"the explicit stability limit {check.dt_limit:.4g} s of the {kind} contact "
+                     f"(alpha = {getattr(self.contacts, check.kind).alpha:g}, impact speed "
+                     f"{self.numerics.impact_speed:g} m/s; refdem.model.contact.timestep."
+                     "stable_time_step)")
+        if self.numerics.dt is not None:
+            raise ParameterError(
+                f"Numerics.dt = {check.dt!r} is out of range: must be <= {check.dt_limit:.4g} s, "
+                f"{limit_txt}; the rule gives {check.dt_rule:.4g} s (leave dt unset), or force it "
+                "(force=True, refdem run --force-dt)", field="Numerics.dt", value=check.dt,
+                allowed=f"<= {check.dt_limit:.4g} (s)",
+                related=("ContactParams.stiffness", "Numerics.impact_speed"))
+        need = check.rule_steps * check.dt / check.dt_limit
+        raise ParameterError(
+            f"ContactParams.alpha = {getattr(self.contacts, check.kind).alpha!r} makes the rule's "
+            f"step dt = {check.dt:.4g} s (steps_per_contact = {check.rule_steps:g}) unstable: above "
+            f"{limit_txt}; use steps_per_contact > {need:.3g} or a smaller alpha",
+            field="ContactParams.alpha", value=getattr(self.contacts, check.kind).alpha,
+            allowed=f"stable at steps_per_contact = {check.rule_steps:g}",
+            related=("Numerics.steps_per_contact",))
+
+    def step_count(self, settle_time: float = 0.0) -> float:
+        """Steps of a run, (settle_time + numerics.duration)/dt (settle_time in s: the
+        settling time limit, refdem.run.packing.SETTLE_MAX_TIME, for a bed not yet
+        cached; settling steps at twice dt, so this bounds the count from above)."""
+        return (float(settle_time) + self.numerics.duration) / self.time_step()
+
+    def check_step_count(self, settle_time: float = 0.0, max_steps: float = None) -> float:
+        """:meth:`step_count`, refused above ``max_steps`` (default MAX_STEPS = 1e10)
+        with the numbers: a stiffness of 1e300 makes dt = 7e-123 s and the run
+        would never end. Raises ParameterError naming numerics.duration or the
+        stiffness (or numerics.dt when set), whichever is out of proportion."""
+        limit = MAX_STEPS if max_steps is None else max_steps
+        n = self.step_count(settle_time)
+        if n <= limit:
+            return n
+        dt = self.time_step()
+        txt = (f"{n:.3g} steps of dt = {dt:.3g} s for {settle_time:g} s of settling (at most) and "
+               f"numerics.duration = {self.numerics.duration:g} s: more than the {limit:.3g} "
+               "a run can take (days at the fastest step)")
+        if (float(settle_time) + min(self.numerics.duration, 1.0)) / dt <= limit:
+            raise ParameterError(f"Numerics.duration = {self.numerics.duration!r} is out of "
+                                 f"range: {txt}; use a duration <= {limit * dt - settle_time:.3g} s",
+                                 field="Numerics.duration", value=self.numerics.duration,
+                                 allowed=f"<= {limit * dt - settle_time:.3g} (s)",
+                                 related=("Numerics.dt",))
+        if self.numerics.dt is not None:
+            raise ParameterError(f"Numerics.dt = {dt!r} is out of range: {txt}; use a larger dt "
+                                 "or leave it unset (the contact-time rule)", field="Numerics.dt",
+                                 value=dt, allowed=f">= {n * dt / limit:.3g} (s)",
+                                 related=("Numerics.duration",))
+        stiff = max(self.contacts.particle_particle.stiffness, self.contacts.particle_wall.stiffness)
+        raise ParameterError(f"DamperConfig: {txt}; the time step is absurdly small (contact "
+                             f"stiffness K = {stiff:.3g} N/m^1.5, particle mass "
+                             f"{self.particle.mass:.3g} kg): check the units", field="ContactParams.stiffness", value=stiff,
+                             allowed=f"a time step giving <= {limit:.3g} steps",
+                             related=("Numerics.dt", "Particle.diameter",
+                                      "ParticleMaterial.density"))
+
     def replace(self, **changes) -> "DamperConfig":
         """A copy with fields changed; dotted names reach into sections:
         ``cfg.replace(**{"excitation.frequency": 9.0, "numerics.seed": 2})``."""
@@ -602,6 +697,44 @@ class DamperConfig:
                                   **{k: v for k, v in c.items()
                                      if k not in ("particle_particle", "particle_wall")}),
             **sec)
+
+
+#: Most steps a run may take (DamperConfig.check_step_count). The default Fig. 6
+#: run is 1.4e6 steps of 2.19e-6 s for 3 s, plus at most 1.1e6 settling steps (5 s
+#: at twice dt); 1e10 is 4000 times that, days of computing even at the fastest
+#: per-step cost of a tiny bed (~10 us): a scene beyond it is a unit mistake
+#: (a stiffness of 1e300 gives dt = 7e-123 s), not a run.
+MAX_STEPS = 1e10
+
+
+class TimeStepCheck(NamedTuple):
+    """The time step of a configuration against its rule and stability limit (s).
+
+    dt: the step used; dt_rule: the rule's, t_c(impact_speed)/steps_per_contact;
+    dt_limit: the explicit stability limit of the limiting contact ``kind``
+    ("particle_particle" or "particle_wall"); rule_steps: numerics.steps_per_contact.
+    """
+
+    dt: float
+    dt_rule: float
+    dt_limit: float
+    kind: str
+    rule_steps: float
+
+    @property
+    def steps_per_contact(self) -> float:
+        """Steps per rule contact time t_c(impact_speed) at dt."""
+        return self.rule_steps * self.dt_rule / self.dt
+
+    def warning(self):
+        """A one-line warning when dt is above the rule's step (else None), e.g.
+        "dt = 8.1e-06 s is 3.7 times the rule's step 2.187e-06 s (contact resolved by
+        13.5 steps instead of 50)"."""
+        if self.dt <= self.dt_rule * (1.0 + 1e-9):
+            return None
+        return (f"dt = {self.dt:.4g} s is {self.dt / self.dt_rule:.3g} times the rule's step "
+                f"{self.dt_rule:.4g} s (contact resolved by {self.steps_per_contact:.3g} steps "
+                f"instead of {self.rule_steps:g}; stability limit {self.dt_limit:.4g} s)")
 
 
 #: The format of the configuration files refdem writes (DamperConfig.to_file_dict);

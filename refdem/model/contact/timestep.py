@@ -73,3 +73,78 @@ def time_step(m_eff, K, v_impact=DEFAULT_IMPACT_SPEED, steps_per_contact=DEFAULT
     """
     steps = check_range("steps_per_contact", steps_per_contact, 1.0)
     return contact_time(m_eff, K, v_impact) / steps
+
+
+def stable_time_step(m_eff, K, v, alpha=0.0, m_damping=None):
+    """Largest stable time step (s) of the damper's velocity Verlet for a Hertz-Tsuji impact.
+
+    m_eff (kg), K (N/m^1.5), impact speed v (m/s), Tsuji alpha (>= 0) of
+    c_n = alpha sqrt(m_damping K) (Eq. 4; m_damping defaults to m_eff, the
+    "reduced" convention; the "particle" one passes the particle mass);
+    all broadcast.
+
+    The scheme (refdem.model.integrate.velocity_verlet_step; line_step in
+    refdem.model.impact) with the velocity-dependent force read at the
+    predicted velocity, for the contact linearised about an overlap delta
+    (m a = -k x - c v, k = (3/2) K delta^(1/2) the tangent stiffness,
+    c = c_n delta^(1/4)), maps (x, v dt, a dt^2) by the matrix::
+
+        [[1,       1,                 1/2             ],
+         [-W^2/2,  1 - (W^2 + G)/2,   1/2 - W^2/4 - G/2],
+         [-W^2,   -(W^2 + G),        -W^2/2 - G        ]]
+
+    with W = omega dt, omega^2 = k/m_eff, G = gamma dt, gamma = c/m_eff. Its
+    characteristic polynomial p has p(-1) = -4 (1 - W^2/4 - G) and the
+    instability is always an eigenvalue leaving through -1 (checked by
+    tests/test_strict_inputs.py against the eigenvalues), so the step is stable
+    for W^2/4 + G < 1::
+
+        dt < 2/(gamma + sqrt(gamma^2 + omega^2))
+
+    (2/omega undamped). gamma/omega = alpha sqrt(m_damping/m_eff)/sqrt(3/2) does
+    not depend on delta and both grow as delta^(1/4), so the limit is set at
+    the largest overlap of the impact, bounded by the elastic peak
+    (5 m_eff v^2/(4 K))^(2/5) and by the damping alone, (5 m_eff v/(4 c_n))^(4/5)
+    (each force alone stops the approach); the smaller is used. At alpha = 0
+    this is 2/omega_max = 0.4963 t_c (docs/theory.md Sec. 3.4); the paper's
+    alpha = 0.077 lowers it to 0.466 t_c, alpha = 1 to 0.235 t_c.
+    """
+    m_eff = check_range("m_eff", m_eff, 0.0, lo_open=True, unit="kg")
+    K = check_range("K", K, 0.0, lo_open=True, unit="N/m^1.5")
+    v = check_range("v", v, 0.0, lo_open=True, unit="m/s")
+    alpha = check_range("alpha", alpha, 0.0)
+    m_d = m_eff if m_damping is None else check_range("m_damping", m_damping, 0.0, lo_open=True,
+                                                      unit="kg")
+    m_eff, K, v, alpha, m_d = (np.asarray(a, float) for a in (m_eff, K, v, alpha, m_d))
+    c_n = alpha * np.sqrt(m_d * K)
+    d_el = (1.25 * m_eff * v ** 2 / K) ** 0.4
+    with np.errstate(divide="ignore"):
+        d_damp = np.where(c_n > 0, (1.25 * m_eff * v / np.where(c_n > 0, c_n, 1.0)) ** 0.8, np.inf)
+    delta = np.minimum(d_el, d_damp)
+    omega = np.sqrt(1.5 * K * np.sqrt(delta) / m_eff)
+    gamma = c_n * delta ** 0.25 / m_eff
+    out = 2.0 / (gamma + np.sqrt(gamma ** 2 + omega ** 2))
+    return float(out) if np.ndim(out) == 0 else out
+
+
+def max_stable_alpha(m_eff, K, v, dt, m_damping=None) -> float:
+    """The largest Tsuji alpha (>= 0) for which ``dt`` (s) is stable by :func:`stable_time_step`
+    (scalars; bisection, the limit falls monotonically with alpha); 0.0 when dt is
+    unstable even undamped."""
+    dt = float(check_range("dt", dt, 0.0, lo_open=True, unit="s"))
+    if stable_time_step(m_eff, K, v, 0.0, m_damping) <= dt:
+        return 0.0
+    lo, hi = 0.0, 1.0
+    while stable_time_step(m_eff, K, v, hi, m_damping) > dt:
+        lo, hi = hi, 2.0 * hi
+        if hi > 1e300:
+            return float("inf")
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if stable_time_step(m_eff, K, v, mid, m_damping) > dt:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= 1e-12 * hi:
+            break
+    return lo
