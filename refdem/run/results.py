@@ -147,10 +147,12 @@ class SimulationResult:
 
     @classmethod
     def _load(cls, path) -> "SimulationResult":
-        data = np.load(path, allow_pickle=False)
-        if not hasattr(data, "files"):
-            raise ResultFileError(f"{path}: not a refdem result (a single array, not an .npz)")
-        with data:
+        with open(path, "rb") as fh:
+            head = fh.read(4)
+        if head != b"PK\x03\x04":   # the zip signature every .npz starts with
+            raise ResultFileError(f"{path}: truncated or corrupt file (not an .npz archive"
+                                  f"{': empty' if not head else ''})")
+        with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
             _check_result_format(path, meta)
             for key in ("rms_x", "rms_x_stderr", "rms_relative", "rms_relative_stderr",

@@ -118,7 +118,7 @@ def stable_time_step(m_eff, K, v, alpha=0.0, m_damping=None):
     m_eff, K, v, alpha, m_d = (np.asarray(a, float) for a in (m_eff, K, v, alpha, m_d))
     c_n = alpha * np.sqrt(m_d * K)
     d_el = (1.25 * m_eff * v ** 2 / K) ** 0.4
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", over="ignore"):
         d_damp = np.where(c_n > 0, (1.25 * m_eff * v / np.where(c_n > 0, c_n, 1.0)) ** 0.8, np.inf)
     delta = np.minimum(d_el, d_damp)
     omega = np.sqrt(1.5 * K * np.sqrt(delta) / m_eff)
