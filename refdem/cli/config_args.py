@@ -163,9 +163,12 @@ def parse_set(text: str, config):
 
 
 def load_config_file(path):
-    """A DamperConfig from a JSON file written by --dump-config (DamperConfig.to_dict),
-    or from a run.npz written by refdem run."""
+    """A DamperConfig from a JSON file written by --dump-config (DamperConfig.to_file_dict),
+    or from a run.npz written by refdem run. Raises ConfigError, one line naming the
+    file and the cause (missing, unreadable, truncated or corrupt, bad JSON, not a
+    configuration, a newer format, a refused value)."""
     from refdem.model.params import DamperConfig
+    from refdem.run.results import ResultFileError
     path = Path(path)
     try:
         if path.suffix == ".npz":
@@ -173,7 +176,14 @@ def load_config_file(path):
             return SimulationResult.load(path).config
         data = json.loads(path.read_text())
         return DamperConfig.from_dict(data)
-    except ValueError as exc:  # includes json.JSONDecodeError and the params checks
+    except ResultFileError as exc:   # names the file already
+        raise ConfigError(f"--config {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"--config {path}: corrupt or truncated JSON ({exc})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"--config {path}: not a text (JSON) file; give a configuration "
+                          "written by refdem run --dump-config, or a run.npz") from None
+    except ValueError as exc:  # the params checks
         raise ConfigError(f"--config {path}: {exc}") from None
     except (OSError, KeyError, TypeError) as exc:
         raise ConfigError(f"--config {path}: not a refdem configuration "
@@ -259,9 +269,22 @@ def explain(exc: Exception, overrides: dict, base) -> str:
     return f"{message} [from {', '.join(sources)}]" if sources else message
 
 
+def check_steps(config, force_dt=False):
+    """The time step of ``config`` before anything runs: the run's step count (settling
+    limit refdem.run.packing.SETTLE_MAX_TIME plus numerics.duration, over dt) within
+    refdem.model.params.MAX_STEPS, and dt within the explicit stability limit unless
+    ``force_dt``. Returns the TimeStepCheck (its ``warning()`` says when dt is above
+    the rule's step); raises ParameterError."""
+    from refdem.run.packing import SETTLE_MAX_TIME
+    config.check_step_count(SETTLE_MAX_TIME)
+    return config.check_time_step(force=force_dt)
+
+
 def build_config(args):
     """The DamperConfig of ``refdem run``: the preset (or --config), then --quick,
-    the shortcuts and --set in that order, applied at once (validated together)."""
+    the shortcuts and --set in that order, applied at once (validated together),
+    and its time step checked (:func:`check_steps`; ``args.force_dt``, when the
+    command has --force-dt, lets a dt above the stability limit through)."""
     from refdem.model.presets import saeki2005
     base = load_config_file(args.config) if args.config else saeki2005()
     overrides = collect_overrides(args, base)
@@ -270,7 +293,7 @@ def build_config(args):
         # checks made only when the run starts: catch them before anything runs
         from refdem.run.analysis import default_steady_start
         default_steady_start(config)
-        config.time_step()
+        check_steps(config, force_dt=getattr(args, "force_dt", False))
     except ConfigError:
         raise
     except (ValueError, TypeError) as exc:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 from refdem.model import integrate as _integrate
 from refdem.model._validate import ParameterError, check_choice, check_int, check_range
@@ -30,7 +31,7 @@ DAMPING_MASS_CONVENTIONS = ("reduced", "particle")
 
 def _field_range(obj, name, lo=None, hi=None, **kw):
     value = getattr(obj, name)
-    checked = check_range(f"{type(obj).__name__}.{name}", value, lo, hi, **kw)
+    checked = check_range(f"{type(obj).__name__}.{name}", value, lo, hi, scalar=True, **kw)
     object.__setattr__(obj, name, checked)
 
 
@@ -54,6 +55,14 @@ class ParticleMaterial:
             _field_range(self, "youngs_modulus", 0.0, lo_open=True, unit="Pa")
         if self.poisson_ratio is not None:
             _field_range(self, "poisson_ratio", -1.0, 0.5, lo_open=True)
+        _check_name(self)
+
+
+def _check_name(obj):
+    if not isinstance(obj.name, str):
+        raise ParameterError(f"{type(obj).__name__}.name = {obj.name!r} is not allowed: must be "
+                             f"a string (got {type(obj.name).__name__})",
+                             field=f"{type(obj).__name__}.name", value=obj.name, allowed="a string")
 
 
 @dataclass(frozen=True)
@@ -68,6 +77,7 @@ class WallMaterial:
     def __post_init__(self):
         _field_range(self, "youngs_modulus", 0.0, lo_open=True, unit="Pa", allow_inf=True)
         _field_range(self, "poisson_ratio", -1.0, 0.5, lo_open=True)
+        _check_name(self)
 
 
 @dataclass(frozen=True)
@@ -514,6 +524,100 @@ class DamperConfig:
             return self.numerics.dt
         return _rule_time_step(self.particle, self.contacts, self.cavities.radius, self.numerics)
 
+    def time_step_check(self) -> "TimeStepCheck":
+        """The step against the rule and the stability limit (a :class:`TimeStepCheck`).
+
+        dt = time_step(); dt_rule = the rule's step t_c(impact_speed)/steps_per_contact
+        of the stiffest contact; dt_limit = the explicit stability limit of the
+        scene's contacts at numerics.impact_speed, the smaller of particle-particle
+        (m_eff = m/2) and particle-wall (m_eff = m, the stiffer of the side wall and
+        the floor) by refdem.model.contact.timestep.stable_time_step, with each
+        kind's alpha and damping mass (ContactModel.damping_masses).
+        """
+        from refdem.model.contact.timestep import stable_time_step
+        m, c, v = self.particle.mass, self.contacts, self.numerics.impact_speed
+        m_pp, m_pw = c.damping_masses(self.particle)
+        k_wall = max(c.wall_stiffness(self.particle, self.cavities.radius), c.particle_wall.stiffness)
+        limits = {"particle_particle": stable_time_step(0.5 * m, c.particle_particle.stiffness, v,
+                                                        c.particle_particle.alpha, m_pp),
+                  "particle_wall": stable_time_step(m, k_wall, v, c.particle_wall.alpha, m_pw)}
+        kind = min(limits, key=limits.get)
+        dt_rule = _rule_time_step(self.particle, self.contacts, self.cavities.radius,
+                                  self.numerics)
+        return TimeStepCheck(self.time_step(), dt_rule, limits[kind], kind,
+                             self.numerics.steps_per_contact)
+
+    def check_time_step(self, force: bool = False) -> "TimeStepCheck":
+        """:meth:`time_step_check`, refusing a step above the stability limit unless ``force``.
+
+        Raises ParameterError naming numerics.dt (when set) or, when the rule's
+        own step is unstable (a large alpha at few steps_per_contact), the alpha
+        of the limiting contact kind; the message gives dt, the limit and the
+        remedy. A dt above the rule's step but stable is accepted: print
+        ``check.warning()`` (None when there is nothing to say).
+        """
+        check = self.time_step_check()
+        if force or check.dt <= check.dt_limit:
+            return check
+        kind = check.kind.replace("_", "-")
+        limit_txt = (f"the explicit stability limit {check.dt_limit:.4g} s of the {kind} contact "
+                     f"(alpha = {getattr(self.contacts, check.kind).alpha:g}, impact speed "
+                     f"{self.numerics.impact_speed:g} m/s; refdem.model.contact.timestep."
+                     "stable_time_step)")
+        if self.numerics.dt is not None:
+            raise ParameterError(
+                f"Numerics.dt = {check.dt!r} is out of range: must be <= {check.dt_limit:.4g} s, "
+                f"{limit_txt}; the rule gives {check.dt_rule:.4g} s (leave dt unset), or force it "
+                "(force=True, refdem run --force-dt)", field="Numerics.dt", value=check.dt,
+                allowed=f"<= {check.dt_limit:.4g} (s)",
+                related=("ContactParams.stiffness", "Numerics.impact_speed"))
+        need = check.rule_steps * check.dt / check.dt_limit
+        raise ParameterError(
+            f"ContactParams.alpha = {getattr(self.contacts, check.kind).alpha!r} makes the rule's "
+            f"step dt = {check.dt:.4g} s (steps_per_contact = {check.rule_steps:g}) unstable: above "
+            f"{limit_txt}; use steps_per_contact > {need:.3g} or a smaller alpha",
+            field="ContactParams.alpha", value=getattr(self.contacts, check.kind).alpha,
+            allowed=f"stable at steps_per_contact = {check.rule_steps:g}",
+            related=("Numerics.steps_per_contact",))
+
+    def step_count(self, settle_time: float = 0.0) -> float:
+        """Steps of a run, (settle_time + numerics.duration)/dt (settle_time in s: the
+        settling time limit, refdem.run.packing.SETTLE_MAX_TIME, for a bed not yet
+        cached; settling steps at twice dt, so this bounds the count from above)."""
+        return (float(settle_time) + self.numerics.duration) / self.time_step()
+
+    def check_step_count(self, settle_time: float = 0.0, max_steps: float = None) -> float:
+        """:meth:`step_count`, refused above ``max_steps`` (default MAX_STEPS = 1e10)
+        with the numbers: a stiffness of 1e300 makes dt = 7e-123 s and the run
+        would never end. Raises ParameterError naming numerics.duration or the
+        stiffness (or numerics.dt when set), whichever is out of proportion."""
+        limit = MAX_STEPS if max_steps is None else max_steps
+        n = self.step_count(settle_time)
+        if n <= limit:
+            return n
+        dt = self.time_step()
+        txt = (f"{n:.3g} steps of dt = {dt:.3g} s for {settle_time:g} s of settling (at most) and "
+               f"numerics.duration = {self.numerics.duration:g} s: more than the {limit:.3g} "
+               "a run can take (days at the fastest step)")
+        if (float(settle_time) + min(self.numerics.duration, 1.0)) / dt <= limit:
+            raise ParameterError(f"Numerics.duration = {self.numerics.duration!r} is out of "
+                                 f"range: {txt}; use a duration <= {limit * dt - settle_time:.3g} s",
+                                 field="Numerics.duration", value=self.numerics.duration,
+                                 allowed=f"<= {limit * dt - settle_time:.3g} (s)",
+                                 related=("Numerics.dt",))
+        if self.numerics.dt is not None:
+            raise ParameterError(f"Numerics.dt = {dt!r} is out of range: {txt}; use a larger dt "
+                                 "or leave it unset (the contact-time rule)", field="Numerics.dt",
+                                 value=dt, allowed=f">= {n * dt / limit:.3g} (s)",
+                                 related=("Numerics.duration",))
+        stiff = max(self.contacts.particle_particle.stiffness, self.contacts.particle_wall.stiffness)
+        raise ParameterError(f"DamperConfig: {txt}; the time step is absurdly small (contact "
+                             f"stiffness K = {stiff:.3g} N/m^1.5, particle mass "
+                             f"{self.particle.mass:.3g} kg): check the units", field="ContactParams.stiffness", value=stiff,
+                             allowed=f"a time step giving <= {limit:.3g} steps",
+                             related=("Numerics.dt", "Particle.diameter",
+                                      "ParticleMaterial.density"))
+
     def replace(self, **changes) -> "DamperConfig":
         """A copy with fields changed; dotted names reach into sections:
         ``cfg.replace(**{"excitation.frequency": 9.0, "numerics.seed": 2})``."""
@@ -555,20 +659,132 @@ class DamperConfig:
         from dataclasses import asdict
         return asdict(self)
 
+    def to_file_dict(self) -> dict:
+        """:meth:`to_dict` with the file format first: ``{"format": CONFIG_FORMAT, ...}``,
+        what refdem writes to a configuration file (--dump-config). to_dict itself
+        carries no version: it is hashed into the ids of stored sweep points."""
+        return {"format": CONFIG_FORMAT, **self.to_dict()}
+
     @classmethod
     def from_dict(cls, data: dict) -> "DamperConfig":
-        """Inverse of :meth:`to_dict`."""
-        p = data["particle"]
-        c = data["contacts"]
+        """Inverse of :meth:`to_dict` and :meth:`to_file_dict`, strict.
+
+        Every section and every field of a section must be present (a file
+        without "numerics" is refused, not run with the default 3 s), and no
+        other key is allowed (a misspelt or unknown key, e.g. "version", is
+        refused naming it and the allowed ones). The optional top-level
+        "format" must be a version this refdem reads (CONFIG_FORMATS). Raises
+        ParameterError (a ValueError) in one line.
+        """
+        _check_format(data)
+        body = {k: v for k, v in data.items() if k != "format"}
+        _check_keys("configuration", body, cls, extra=("format",))
+        sec = {}
+        for name, sub in (("primary", PrimarySystem), ("excitation", Excitation),
+                          ("cavities", Cavities), ("filling", Filling), ("numerics", Numerics)):
+            _check_keys(name, body[name], sub)
+            sec[name] = sub(**body[name])
+        p, c = body["particle"], body["contacts"]
+        _check_keys("particle", p, Particle)
+        _check_keys("particle.material", p["material"], ParticleMaterial)
+        _check_keys("contacts", c, ContactModel)
+        for kind in ("particle_particle", "particle_wall"):
+            _check_keys(f"contacts.{kind}", c[kind], ContactParams)
         return cls(
-            primary=PrimarySystem(**data["primary"]),
-            excitation=Excitation(**data["excitation"]),
-            cavities=Cavities(**data["cavities"]),
             particle=Particle(p["diameter"], ParticleMaterial(**p["material"])),
             contacts=ContactModel(ContactParams(**c["particle_particle"]),
                                   ContactParams(**c["particle_wall"]),
                                   **{k: v for k, v in c.items()
                                      if k not in ("particle_particle", "particle_wall")}),
-            filling=Filling(**data["filling"]),
-            numerics=Numerics(**data.get("numerics", {})),
-        )
+            **sec)
+
+
+#: Most steps a run may take (DamperConfig.check_step_count). The default Fig. 6
+#: run is 1.4e6 steps of 2.19e-6 s for 3 s, plus at most 1.1e6 settling steps (5 s
+#: at twice dt); 1e10 is 4000 times that, days of computing even at the fastest
+#: per-step cost of a tiny bed (~10 us): a scene beyond it is a unit mistake
+#: (a stiffness of 1e300 gives dt = 7e-123 s), not a run.
+MAX_STEPS = 1e10
+
+
+class TimeStepCheck(NamedTuple):
+    """The time step of a configuration against its rule and stability limit (s).
+
+    dt: the step used; dt_rule: the rule's, t_c(impact_speed)/steps_per_contact;
+    dt_limit: the explicit stability limit of the limiting contact ``kind``
+    ("particle_particle" or "particle_wall"); rule_steps: numerics.steps_per_contact.
+    """
+
+    dt: float
+    dt_rule: float
+    dt_limit: float
+    kind: str
+    rule_steps: float
+
+    @property
+    def steps_per_contact(self) -> float:
+        """Steps per rule contact time t_c(impact_speed) at dt."""
+        return self.rule_steps * self.dt_rule / self.dt
+
+    def warning(self):
+        """A one-line warning when dt is above the rule's step (else None), e.g.
+        "dt = 8.1e-06 s is 3.7 times the rule's step 2.187e-06 s (contact resolved by
+        13.5 steps instead of 50)"."""
+        if self.dt <= self.dt_rule * (1.0 + 1e-9):
+            return None
+        return (f"dt = {self.dt:.4g} s is {self.dt / self.dt_rule:.3g} times the rule's step "
+                f"{self.dt_rule:.4g} s (contact resolved by {self.steps_per_contact:.3g} steps "
+                f"instead of {self.rule_steps:g}; stability limit {self.dt_limit:.4g} s)")
+
+
+#: The format of the configuration files refdem writes (DamperConfig.to_file_dict);
+#: CONFIG_FORMATS: those DamperConfig.from_dict reads.
+CONFIG_FORMAT = "refdem-config-1"
+CONFIG_FORMATS = (CONFIG_FORMAT,)
+
+
+def _check_format(data):
+    if not isinstance(data, dict):
+        raise ParameterError(f"a configuration must be a JSON object of sections, got "
+                             f"{type(data).__name__}", field="DamperConfig", value=None,
+                             allowed="a JSON object")
+    if "format" not in data:
+        return
+    fmt = data["format"]
+    if fmt in CONFIG_FORMATS:
+        return
+    prefix = CONFIG_FORMAT.rsplit("-", 1)[0] + "-"
+    newest = int(CONFIG_FORMAT[len(prefix):])
+    if isinstance(fmt, str) and fmt.startswith(prefix) and fmt[len(prefix):].isdigit() \
+            and int(fmt[len(prefix):]) > newest:
+        why = f"written by a newer refdem (format {fmt!r}); this refdem reads {', '.join(CONFIG_FORMATS)}"
+    else:
+        why = f"format = {fmt!r} is not a refdem configuration format; this refdem reads " \
+              f"{', '.join(CONFIG_FORMATS)}"
+    raise ParameterError(f"configuration {why}", field="DamperConfig.format", value=fmt,
+                         allowed=f"one of {list(CONFIG_FORMATS)}")
+
+
+def _check_keys(where: str, data, cls, extra=()):
+    """``data`` must be a dict with exactly the fields of dataclass ``cls`` (plus ``extra``)."""
+    names = list(cls.__dataclass_fields__)
+    if not isinstance(data, dict):
+        raise ParameterError(f"{where} = {data!r} is not allowed: must be a JSON object with the "
+                             f"keys {', '.join(names)} (got {type(data).__name__})",
+                             field=f"{cls.__name__}", value=data,
+                             allowed=f"an object with the keys {names}")
+    unknown = [k for k in data if k not in names]
+    if unknown:
+        raise ParameterError(f"{where}: unknown key{'s' if len(unknown) > 1 else ''} "
+                             f"{', '.join(map(repr, unknown))}; allowed: "
+                             f"{', '.join(names + list(extra))}",
+                             field=f"{cls.__name__}.{unknown[0]}", value=data[unknown[0]],
+                             allowed=f"one of the keys {names + list(extra)}")
+    missing = [k for k in names if k not in data]
+    if missing:
+        kind = "section" if cls is DamperConfig else "key"
+        raise ParameterError(f"{where}: missing {kind}{'s' if len(missing) > 1 else ''} "
+                             f"{', '.join(map(repr, missing))} (a configuration file names every "
+                             f"{kind}: write one with refdem run --dump-config)",
+                             field=f"{cls.__name__}.{missing[0]}", value=None,
+                             allowed=f"every key of {names}")
