@@ -96,14 +96,20 @@ def test_damper_at_ten_steps_per_contact_stays_accurate():
 
 @pytest.mark.parametrize("mult", [25, 28])
 def test_damper_beyond_the_stability_limit_stops_with_a_clear_error(mult):
-    """dt = 0.5 and 0.56 t_c(1 m/s): the run stops (here already while settling the bed) with a
-    SimulationError that names the time step, never a NaN result or a scipy error."""
+    """dt = 0.5 and 0.56 t_c(1 m/s), above the damped stability limit (0.466 t_c at alpha =
+    0.077): refused before anything runs, naming numerics.dt and the limit; forced, the run
+    stops (here already while settling the bed) with a SimulationError that names the time
+    step, never a NaN result or a scipy error."""
+    from refdem.model._validate import ParameterError
     base = small_config(per_cavity=30, amplitude=0.003, frequency=10.0, duration=0.1)
     cfg = base.replace(**{"numerics.dt": mult * base.time_step()})
+    with pytest.raises(ParameterError, match=r"Numerics\.dt = .* stability limit") as info:
+        simulate(cfg, progress=False, cache=False)
+    assert info.value.field == "Numerics.dt"
     with pytest.raises(SimulationError, match=r"not finite or beyond half the group spacing .*"
                        r"the time step is probably beyond the stability limit of the stiffest "
                        r"contact \(about t_c/2; .*\): reduce it"):
-        simulate(cfg, progress=False, cache=False)
+        simulate(cfg, progress=False, cache=False, force_dt=True)
 
 
 # ---------------------------------------------------------------------------

@@ -93,6 +93,9 @@ def add_config_args(p, quick_help: str, exclude=()):
                           "(9.0, 3, true, null), else a string; e.g. --set excitation.frequency=9.0 "
                           "--set contacts.particle_wall.alpha=0.1 --set particle.material.density=2500")
     cfg.add_argument("--quick", action="store_true", help=quick_help)
+    cfg.add_argument("--force-dt", action="store_true",
+                     help="run a numerics.dt above the explicit scheme's stability limit (refused "
+                          "otherwise: the integration would blow up)")
     filling = cfg.add_mutually_exclusive_group()
     for flag, key, kw in SHORTCUTS:
         if flag in exclude:
@@ -280,6 +283,14 @@ def check_steps(config, force_dt=False):
     return config.check_time_step(force=force_dt)
 
 
+def time_step_warning(command: str, config) -> None:
+    """Print on stderr the warning of a numerics.dt above the rule's step (stable, but
+    coarser than the rule's accuracy: refdem.model.params.TimeStepCheck.warning)."""
+    text = config.time_step_check().warning()
+    if text:
+        print(f"{command}: warning: {text}", file=sys.stderr)
+
+
 def build_config(args):
     """The DamperConfig of ``refdem run``: the preset (or --config), then --quick,
     the shortcuts and --set in that order, applied at once (validated together),
@@ -294,6 +305,8 @@ def build_config(args):
         from refdem.run.analysis import default_steady_start
         default_steady_start(config)
         check_steps(config, force_dt=getattr(args, "force_dt", False))
+        from refdem.run.analysis import check_window
+        check_window(config)     # a run too short to give any rms
     except ConfigError:
         raise
     except (ValueError, TypeError) as exc:

@@ -30,7 +30,7 @@ from refdem import __version__
 from refdem.cli.backend_args import add_backend_arg, backend_from_args
 from refdem.run.files import atomic_write_text
 from refdem.cli.config_args import (QUICK, SHORTCUTS, ConfigError, add_config_args, bed_not_prepared,
-                                    build_config, dest)
+                                    build_config, dest, time_step_warning)
 
 HELP = "the main job: simulate the damper (the paper's Fig. 6 case)"
 
@@ -318,8 +318,9 @@ def cmd_run(args) -> int:
     except ConfigError as exc:
         print(f"refdem run: error: {exc}", file=sys.stderr)
         return 2
+    time_step_warning("refdem run", config)
     if args.dump_config:
-        text = json.dumps(config.to_dict(), indent=2) + "\n"
+        text = json.dumps(config.to_file_dict(), indent=2) + "\n"
         if args.dump_config == "-":
             sys.stdout.write(text)
         else:
@@ -392,7 +393,8 @@ def _run_locked(args, config, backend, lock, npz, png, partial, stopped) -> int:
     try:
         result = simulate(config, progress=not args.no_progress, cache=not args.no_cache,
                           checkpoint_every=args.checkpoint_every, state_file=partial,
-                          snapshot_times=(0.0, config.numerics.duration), backend=backend)
+                          snapshot_times=(0.0, config.numerics.duration), backend=backend,
+                          force_dt=args.force_dt)
     except KeyboardInterrupt:
         kept = (f"; the run's state is saved in {partial}: run the same command to continue it"
                 if partial.exists() else " (before the shaking started: nothing to continue)")

@@ -43,7 +43,7 @@ from refdem.run.backend import (backend_code_hash, backend_label, check_integrat
 from refdem.run.observers import (GUARD_EVERY, MAX_ENERGY_RESIDUAL, MAX_OVERLAP, Guards,
                                   LedgerObserver, Progress, Recorder, Snapshots, check_overlap,
                                   check_state, culprit_systems, impact_speed_for_overlap)
-from refdem.run.packing import settled_packing
+from refdem.run.packing import SETTLE_MAX_TIME, settled_packing
 from refdem.run.resources import check_memory, run_memory
 from refdem.run.results import SimulationResult
 
@@ -100,7 +100,7 @@ def _check_initial(state, scene):
 
 def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, checkpoint=None,
                    checkpoint_every=60.0, label="", initial=None,
-                   backend=None, state_file=None) -> list[SimulationResult]:
+                   backend=None, state_file=None, force_dt=False) -> list[SimulationResult]:
     """Run several configurations sharing a scene in one set of arrays.
 
     snapshot_times: times (s) at which to store the particles; progress:
@@ -131,6 +131,12 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     A guard's :class:`SimulationError` (and a BedNotPrepared of the settling)
     carries ``systems``: the indices in ``configs`` of the systems that
     tripped it (None if unknown) and ``partial``: the results recorded up to the stop.
+    Before anything runs, each configuration's time step is checked
+    (DamperConfig.check_step_count with the settling's time limit, and
+    DamperConfig.check_time_step: a numerics.dt above the explicit stability
+    limit is refused unless ``force_dt``), as are its steady window
+    (refdem.run.analysis.check_window) and the memory the records need
+    (refdem.run.resources).
     Returns one :class:`SimulationResult` per configuration.
     """
     configs = list(configs)
@@ -146,8 +152,10 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     scene = scene_from_configs(configs, configs[0].time_step())   # the numbers, once
     dt = scene.dt
     num = configs[0].numerics
-    for cfg in configs:     # before any settling: a run that can give no rms, or needs
-        check_window(cfg, dt)   # more memory than the machine has, is refused
+    for cfg in configs:     # before any settling: a step that cannot work, a run that
+        cfg.check_step_count(SETTLE_MAX_TIME)   # gives no rms or needs more memory
+        cfg.check_time_step(force=force_dt)     # than the machine has, is refused
+        check_window(cfg, dt)
     check_memory(run_memory(configs, snapshot_times), "the run")
     prog = Progress(num.duration, label, enabled=progress)
     ident, resume = None, False
