@@ -30,26 +30,49 @@ DIR/.running-<k>.json every ``progress_every`` seconds (best effort:
 on a cluster without a shared file system only finished batches show), and
 the sweep prints the progress of every running batch with an estimate of
 the time left.
+
+Faults lose nothing either. A batch that stops (a guard's SimulationError,
+a bed that cannot be prepared, another ValueError) is run again without
+the systems that caused it (``exc.systems``) or, when those are unknown,
+split in halves until every failing point is alone: every good point is
+computed and saved, and :class:`SweepFailed` lists each failed point with
+its reason. Each batch keeps a whole-state checkpoint in the store
+(``batch-<hash of its point ids>.partial.npz``, refdem.run.simulate.simulate_batch's
+``state_file``), so an interrupted sweep continues its running batches when
+started again. An interrupt (KeyboardInterrupt) while batches run on a
+process pool cancels the queued batches, asks the running workers to stop
+(SIGTERM: each saves its batch's state and exits; :func:`stop_executor`),
+keeps every finished point and re-raises. The pools of :func:`process_pool`
+start every worker with :func:`worker_init`, so that no worker outlives its
+parent. With ``out`` the sweep's directory is locked
+(refdem.run.files.DirectoryLock) while it runs; a shared points store is not.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
+import inspect
 import itertools
 import json
 import math
 import os
+import signal
+import socket
 import sys
+import threading
 import time
-from concurrent.futures import FIRST_COMPLETED, Executor, wait
+from collections import deque
+from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 
 import numpy as np
 
 from refdem.run.analysis import N_BLOCKS, window_rms
-from refdem.run.files import atomic_write, atomic_write_text
+from refdem.run.files import (LOCK_NAME, DirectoryLock, atomic_write, atomic_write_text,
+                              check_output_dir, check_output_file)
 from refdem.run.backend import backend_code_hash, backend_label, resolve_backend
 from refdem.model.params import DamperConfig
 from refdem.model.errors import SimulationError
@@ -72,6 +95,19 @@ MAX_BATCH = 20
 
 class CheckpointError(RuntimeError):
     """A checkpoint file or directory that cannot be trusted."""
+
+
+class SweepFailed(SimulationError):
+    """Points of a sweep stopped; every other point was computed (and saved, with out).
+
+    ``failures``: [(point index, its changes dict, the exception that stopped it)], in
+    the order of the points; ``saved``: how many points have a result.
+    """
+
+    def __init__(self, message, failures, saved):
+        super().__init__(message)
+        self.failures = failures
+        self.saved = saved
 
 
 def _field_name(name: str) -> str:
@@ -197,15 +233,154 @@ def _read_progress(path) -> float:
         return 0.0
 
 
-def _run_batch(configs, progress_file=None, progress_every=PROGRESS_EVERY, backend=None):
+#: Seconds between two looks of a pool worker at its parent process (worker_init).
+PARENT_WATCH_EVERY = 0.5
+#: Seconds stop_executor waits for the running workers to save and exit before killing them.
+STOP_TIMEOUT = 10.0
+
+_POOL_WORKER = False      # this process is a worker of process_pool (worker_init ran)
+_BATCH_RUNNING = False    # ... and is integrating a batch (_run_batch)
+
+
+def _worker_sigterm(signum, frame):
+    """SIGTERM in a pool worker: interrupt the running batch (KeyboardInterrupt, so that
+    simulate_batch saves its state_file), or, idle, leave at once."""
+    if _BATCH_RUNNING:
+        raise KeyboardInterrupt
+    os._exit(0)
+
+
+def worker_init():
+    """Initializer of every process of :func:`process_pool` (module level: picklable).
+
+    SIGINT is ignored (the parent gets the terminal's Ctrl-C and stops the pool:
+    :func:`stop_executor`); SIGTERM interrupts the running batch, which saves its
+    state and exits (:func:`_run_batch`). A daemon thread looks at the parent
+    every :data:`PARENT_WATCH_EVERY` s; when it is gone (killed), the worker
+    interrupts itself the same way, so that no worker outlives its parent.
+    """
+    global _POOL_WORKER
+    _POOL_WORKER = True
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _worker_sigterm)
+    parent = os.getppid()
+    main = threading.main_thread().ident
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(PARENT_WATCH_EVERY)
+        if not _BATCH_RUNNING:
+            os._exit(0)
+        signal.pthread_kill(main, signal.SIGTERM)   # the main thread saves and leaves
+        time.sleep(6 * STOP_TIMEOUT)                 # ... or, stuck, is ended here
+        os._exit(1)
+    threading.Thread(target=watch, name="refdem-watch-parent", daemon=True).start()
+
+
+def process_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of ``workers`` local processes started by :func:`worker_init` (the executor
+    of refdem sweep / refdem figure --workers N)."""
+    check_int("process_pool workers", workers, 1)
+    return ProcessPoolExecutor(workers, initializer=worker_init)
+
+
+def stop_executor(executor, timeout=STOP_TIMEOUT) -> None:
+    """Stop ``executor`` now (after an interrupt): cancel its queued calls, ask the
+    running workers to stop (SIGTERM: :func:`worker_init`'s handler makes each save
+    its batch's state and exit) and kill those still alive after ``timeout`` s.
+    Processes of a ProcessPoolExecutor are signalled; other executors (Dask) get
+    shutdown(wait=False), which cancels their futures. Safe to call twice."""
+    if executor is None:
+        return
+    procs = list((getattr(executor, "_processes", None) or {}).values())
+    with contextlib.suppress(Exception):
+        try:
+            executor.shutdown(wait=False, cancel_futures=True)
+        except TypeError:          # an executor without cancel_futures (Dask's)
+            executor.shutdown(wait=False)
+    for proc in procs:
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            if proc.is_alive():
+                os.kill(proc.pid, signal.SIGTERM)
+    deadline = time.monotonic() + timeout
+    for proc in procs:
+        with contextlib.suppress(Exception):
+            proc.join(max(0.0, deadline - time.monotonic()))
+    for proc in procs:
+        with contextlib.suppress(Exception):
+            if proc.is_alive():
+                proc.kill()
+                proc.join(1.0)
+
+
+def _state_kw(state_file) -> dict:
+    """``{"state_file": path}`` if simulate_batch takes a whole-state checkpoint file (and
+    one is asked for), else {}."""
+    if state_file is None:
+        return {}
+    try:
+        params = inspect.signature(simulate_batch).parameters
+    except (TypeError, ValueError):
+        return {}
+    return {"state_file": Path(state_file)} if "state_file" in params else {}
+
+
+def _save_points(batch_results, point_files):
+    """Write each finished point to its file in the store (best effort: a worker whose
+    store is not reachable, e.g. a cluster node without the shared file system, leaves
+    it to the sweep)."""
+    for res, path in zip(batch_results, point_files or ()):
+        path = Path(path)
+        if path.parent.is_dir():
+            with contextlib.suppress(OSError):
+                res.save(path)
+
+
+def _run_batch(configs, progress_file=None, progress_every=PROGRESS_EVERY, backend=None,
+               state_file=None, point_files=None):
     """Worker entry point (module level, so that process pools can pickle it); ``backend``
-    a name or spec (refdem.run.backend.resolve_backend), resolved in the worker."""
-    checkpoint = None
-    if progress_file is not None:
-        def checkpoint(partial):
-            _write_progress(progress_file, partial)
-    return simulate_batch(configs, progress=False, checkpoint=checkpoint,
-                          checkpoint_every=progress_every, backend=backend)
+    a name or spec (refdem.run.backend.resolve_backend), resolved in the worker.
+
+    state_file: the batch's whole-state checkpoint (see :func:`_state_kw`); point_files:
+    where to save each finished point at once (so that a point finished in a worker is
+    kept even if its parent is gone). In a worker of :func:`process_pool` an interrupt
+    (SIGTERM, or the parent gone) ends the process once the batch's state is saved.
+    """
+    global _BATCH_RUNNING
+    checkpoint = (None if progress_file is None else
+                  lambda partial: _write_progress(progress_file, partial))
+    _BATCH_RUNNING = True
+    try:
+        results = simulate_batch(configs, progress=False, checkpoint=checkpoint,
+                                 checkpoint_every=progress_every, backend=backend,
+                                 **_state_kw(state_file))
+        _BATCH_RUNNING = False
+        _save_points(results, point_files)
+        return results
+    except KeyboardInterrupt:
+        if _POOL_WORKER:     # the state is saved: leave now, never wait on a dead pipe
+            os._exit(130)
+        raise
+    finally:
+        _BATCH_RUNNING = False
+
+
+def _batch_tag(batch_ids) -> str:
+    """Name of a batch's files in the store: a hash of its point ids, in order."""
+    return hashlib.sha256(" ".join(batch_ids).encode()).hexdigest()[:16]
+
+
+def _lock_out(out_dir: Path):
+    """The sweep's lock on its own directory: a refdem.run.files.DirectoryLock, or nothing
+    when this process already holds it (refdem sweep locks DIR for the whole command)."""
+    try:
+        owner = json.loads((out_dir / LOCK_NAME).read_text())
+    except (OSError, ValueError):
+        owner = None
+    if (isinstance(owner, dict) and owner.get("pid") == os.getpid()
+            and owner.get("host") == socket.gethostname()):
+        return contextlib.nullcontext()
+    return DirectoryLock(out_dir, "refdem.run.sweep (" + " ".join(sys.argv) + ")")
 
 
 def summarize(result: SimulationResult, n_blocks=N_BLOCKS) -> dict:
@@ -344,20 +519,36 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
                 or not isinstance(point[1], DamperConfig)):
             raise ValueError(f"sweep point {k} = {point!r:.80} is not allowed: must be a "
                              "(changes dict, DamperConfig) pair")
-    changes = [p[0] for p in points]
-    configs = [p[1] for p in points]
-    backend_obj = resolve_backend(backend)      # fails early (unknown name, Numba missing)
-    ids = [point_id(c, backend_obj) for c in configs]
-    results: list = [None] * len(configs)
     out_dir = Path(out) if out is not None else None
     if points_dir is not None and out_dir is None:
         raise ValueError(f"sweep points_dir = {str(points_dir)!r} needs out (the sweep's directory); "
                          "got out = None")
-    store_dir = None
+    backend_obj = resolve_backend(backend)      # fails early (unknown name, Numba missing)
+    with contextlib.ExitStack() as stack:
+        store_dir = None
+        if out_dir is not None:
+            store_dir = Path(points_dir) if points_dir is not None else out_dir / "points"
+            check_output_dir(out_dir, "sweep out")
+            check_output_dir(store_dir, "sweep points_dir")
+            for name in ("sweep.json", "sweep.csv", "sweep.npz"):
+                check_output_file(out_dir / name, "sweep out")
+            lock = stack.enter_context(_lock_out(out_dir))
+            if getattr(lock, "stale", None) and progress:
+                print(f"sweep: note: took over the stale lock of {out_dir} (pid "
+                      f"{lock.stale.get('pid')}, {lock.stale.get('command')}: gone)",
+                      file=sys.stderr, flush=True)
+        return _run_points(points, out_dir, store_dir, executor, max_batch, progress, n_blocks,
+                           progress_every, definition, backend, backend_obj)
+
+
+def _run_points(points, out_dir, store_dir, executor, max_batch, progress, n_blocks,
+                progress_every, definition, backend, backend_obj) -> SweepResult:
+    """:func:`sweep_points` once its arguments are checked and its directory locked."""
+    changes = [p[0] for p in points]
+    configs = [p[1] for p in points]
+    ids = [point_id(c, backend_obj) for c in configs]
+    results: list = [None] * len(configs)
     if out_dir is not None:
-        store_dir = Path(points_dir) if points_dir is not None else out_dir / "points"
-        out_dir.mkdir(parents=True, exist_ok=True)
-        store_dir.mkdir(parents=True, exist_ok=True)
         manifest = {**(definition if definition is not None else {"changes": changes}),
                     "backend": backend_label(backend_obj), "points": ids}
         mpath = out_dir / "sweep.json"
@@ -366,7 +557,7 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
                 old = json.loads(mpath.read_text())
             except ValueError as exc:
                 raise CheckpointError(f"{mpath} is not valid JSON ({exc})") from exc
-            if old.get("points") != ids:
+            if not isinstance(old, dict) or old.get("points") != ids:
                 raise CheckpointError(f"{out_dir} holds a different sweep (its sweep.json lists other "
                                       "points: other values, or results of another version of the "
                                       "simulator); use another output directory")
@@ -378,10 +569,14 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
                 results[i] = _load_point(path, cfg)
     todo = [i for i, r in enumerate(results) if r is None]
     workers = executor_workers(executor) if executor is not None else 1
-    batches = [[todo[k] for k in b] for b in
-               plan_batches([configs[i] for i in todo], max_batch, workers if executor else 1)]
+    resumed = _partial_batches(store_dir, ids, todo, max_batch) if store_dir is not None else []
+    rest = sorted(set(todo) - {i for b in resumed for i in b})
+    batches = resumed + [[rest[k] for k in b] for b in
+                         plan_batches([configs[i] for i in rest], max_batch,
+                                      workers if executor else 1)]
     t_start = time.perf_counter()
     done_points = len(configs) - len(todo)
+    failed: dict[int, BaseException] = {}   # point -> why it stopped (alone, or named by .systems)
 
     def report(running=()):
         """running: (points in the batch, fraction done) of each batch still running."""
@@ -389,63 +584,141 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
             return
         elapsed = time.perf_counter() - t_start
         new = done_points - (len(configs) - len(todo)) + sum(n * f for n, f in running)
-        remaining = len(configs) - done_points - sum(n * f for n, f in running)
+        remaining = len(configs) - done_points - len(failed) - sum(n * f for n, f in running)
         left = f"{elapsed / new * remaining:.0f} s" if new > 0 else "unknown"
         now = (", running: " + ", ".join(f"{n} points at {100 * f:.0f} %" for n, f in running)
                if running else "")
         print(f"sweep: {done_points}/{len(configs)} points done{now}, elapsed {elapsed:.0f} s, "
               f"left ~{left}", file=sys.stderr, flush=True)
 
+    def state_file(batch):
+        """The batch's whole-state checkpoint in the store (and its list of point ids)."""
+        if store_dir is None or not _state_kw(store_dir):   # (a simulate_batch without state_file)
+            return None
+        path = store_dir / f"batch-{_batch_tag([ids[i] for i in batch])}.partial.npz"
+        sidecar = path.with_suffix(".json")
+        if not sidecar.exists():
+            with contextlib.suppress(OSError):
+                atomic_write_text(sidecar, json.dumps({"points": [ids[i] for i in batch]}))
+        return path
+
+    def drop_state(batch):
+        path = state_file(batch)
+        if path is not None:
+            for f in (path, path.with_suffix(".json")):
+                with contextlib.suppress(OSError):
+                    f.unlink()
+
     def store(batch, batch_results):
         nonlocal done_points
         for i, res in zip(batch, batch_results):
             results[i] = res
             if out_dir is not None:
-                res.save(store_dir / f"{ids[i]}.npz")
+                path = store_dir / f"{ids[i]}.npz"
+                if not path.exists():        # a pool worker saves its points itself
+                    res.save(path)
             done_points += 1
+        drop_state(batch)
         report()
+
+    def retry(batch, exc):
+        """The batches to run again after ``batch`` stopped with ``exc`` (a failing point
+        alone is recorded in ``failed``)."""
+        drop_state(batch)
+        if len(batch) == 1:
+            failed[batch[0]] = exc
+            if progress:
+                print(f"sweep: point {batch[0]} stopped: {exc}", file=sys.stderr, flush=True)
+            return []
+        systems = getattr(exc, "systems", None)
+        culprits = None
+        if systems is not None:
+            try:
+                culprits = sorted({int(s) for s in systems if 0 <= int(s) < len(batch)})
+            except (TypeError, ValueError):
+                culprits = None
+        if culprits:
+            bad = [batch[s] for s in culprits]
+            for i in bad:
+                failed[i] = exc
+            again = [[i for i in batch if i not in bad]]
+            what = f"point(s) {bad} stopped it ({exc}); running the other {len(again[0])} again"
+        else:
+            h = len(batch) // 2
+            again = [batch[:h], batch[h:]]
+            what = (f"stopped ({type(exc).__name__}: {str(exc):.120}); running its halves "
+                    f"({h} and {len(batch) - h} points) to find the failing point(s)")
+        if progress:
+            print(f"sweep: a batch of {len(batch)} points {what}", file=sys.stderr, flush=True)
+        return [b for b in again if b]
 
     if progress:
         print(f"sweep: {len(configs)} points, {len(configs) - len(todo)} already done, "
-              f"{len(batches)} batches to run", file=sys.stderr, flush=True)
-    failures = []   # a failed batch does not stop the others; the sweep reports it at the end
+              f"{len(batches)} batches to run"
+              + (f" ({len(resumed)} continued from their saved state)" if resumed else ""),
+              file=sys.stderr, flush=True)
     if executor is None:
-        for batch in batches:
+        queue = deque(batches)
+        while queue:
+            batch = queue.popleft()
             try:
-                store(batch, simulate_batch([configs[i] for i in batch], progress=progress,
-                                            label=f"batch of {len(batch)}: ", backend=backend_obj))
+                batch_results = simulate_batch([configs[i] for i in batch], progress=progress,
+                                               label=f"batch of {len(batch)}: ",
+                                               backend=backend_obj, **_state_kw(state_file(batch)))
             except (SimulationError, ValueError) as exc:
-                failures.append((batch, exc))
+                queue.extendleft(reversed(retry(batch, exc)))
+                continue
+            store(batch, batch_results)
     else:
-        progress_files = {}
-        futures = {}
-        for k, batch in enumerate(batches):
-            pfile = (out_dir / f".running-{k}.json") if out_dir is not None else None
+        futures = {}          # future -> (batch, its progress file)
+        counter = itertools.count()
+        backend_arg = backend if backend is None or isinstance(backend, str) else backend_obj
+
+        def submit(batch):
+            pfile = (out_dir / f".running-{next(counter)}.json") if out_dir is not None else None
+            files = [store_dir / f"{ids[i]}.npz" for i in batch] if store_dir is not None else None
             fut = executor.submit(_run_batch, [configs[i] for i in batch], pfile, progress_every,
-                                  backend if backend is None or isinstance(backend, str)
-                                  else backend_obj)
-            futures[fut] = batch
-            progress_files[fut] = pfile
-        pending = set(futures)
-        while pending:
-            done, pending = wait(pending, timeout=progress_every, return_when=FIRST_COMPLETED)
-            for fut in done:
-                if progress_files[fut] is not None:
-                    progress_files[fut].unlink(missing_ok=True)
-                try:
-                    store(futures[fut], fut.result())
-                except (SimulationError, ValueError) as exc:
-                    # e.g. a bed that does not fit under the lid, found while settling: the
-                    # other batches go on and are saved, the failure is reported at the end
-                    failures.append((futures[fut], exc))
-            if not done and out_dir is not None:   # a batch counts as running once it writes
-                report([(len(futures[f]), _read_progress(progress_files[f])) for f in pending
-                        if progress_files[f].exists()])
-    if failures:
-        names = "; ".join(f"points {b} ({', '.join(f'{k}={v}' for k, v in changes[b[0]].items())}"
-                          f"{' ...' if len(b) > 1 else ''}): {exc}" for b, exc in failures)
-        raise SimulationError(f"{len(failures)} batch(es) of the sweep stopped, the other points "
-                              f"are {'saved in ' + str(out_dir) if out_dir else 'done'}: {names}")
+                                  backend_arg, state_file=state_file(batch), point_files=files)
+            futures[fut] = (batch, pfile)
+            return fut
+
+        pending = {submit(b) for b in batches}
+        try:
+            while pending:
+                done, pending = wait(pending, timeout=progress_every, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    batch, pfile = futures.pop(fut)
+                    if pfile is not None:
+                        pfile.unlink(missing_ok=True)
+                    try:
+                        batch_results = fut.result()
+                    except (SimulationError, ValueError) as exc:
+                        # e.g. a bed that does not fit under the lid, found while settling, or a
+                        # guard: the batch runs again without its failing points
+                        pending |= {submit(b) for b in retry(batch, exc)}
+                        continue
+                    store(batch, batch_results)
+                if not done and out_dir is not None:   # a batch counts as running once it writes
+                    report([(len(futures[f][0]), _read_progress(futures[f][1])) for f in pending
+                            if futures[f][1].exists()])
+        except BaseException:
+            # interrupted (or the pool broke): stop the workers (each running one saves its
+            # batch's state), keep what finished meanwhile, and let the interrupt go on
+            stop_executor(executor)
+            for fut, (batch, pfile) in list(futures.items()):
+                with contextlib.suppress(BaseException):
+                    if pfile is not None:
+                        pfile.unlink(missing_ok=True)
+                    if fut.done() and not fut.cancelled() and fut.exception() is None:
+                        store(batch, fut.result())
+            raise
+    if failed:
+        order = sorted(failed)
+        names = "; ".join(f"point {i} ({_describe(changes[i])}): {failed[i]}" for i in order)
+        where = (f"saved in {store_dir}" if store_dir is not None else "computed (not saved: no out)")
+        raise SweepFailed(f"{len(order)} of {len(configs)} points stopped; the other "
+                          f"{done_points} points are {where}: {names}",
+                          [(i, changes[i], failed[i]) for i in order], done_points)
     rows = []
     columns = list(dict.fromkeys(name for ch in changes for name in ch))   # union, in order
     for k, (ch, cfg, res) in enumerate(zip(changes, configs, results)):
@@ -460,3 +733,38 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
         out_result.write_csv(out_dir / "sweep.csv")
         out_result.save(out_dir / "sweep.npz")
     return out_result
+
+
+def _describe(changes: dict) -> str:
+    """A point's changes as ``name=value, ...`` (or "the base configuration")."""
+    return ", ".join(f"{k}={v}" for k, v in changes.items()) or "the base configuration"
+
+
+def _partial_batches(store_dir: Path, ids, todo, max_batch) -> list:
+    """Batches of ``todo`` (point indices) whose saved state is in the store (a sweep
+    interrupted before), to be run again as they were so that they continue from it;
+    the saved state of a batch whose points are all done is removed."""
+    free: dict[str, list[int]] = {}
+    for i in todo:
+        free.setdefault(ids[i], []).append(i)
+    done_ids = set(ids) - set(free)
+    batches = []
+    for sidecar in sorted(store_dir.glob("batch-*.partial.json")):
+        try:
+            batch_ids = json.loads(sidecar.read_text())["points"]
+            if not isinstance(batch_ids, list) or not all(isinstance(x, str) for x in batch_ids):
+                continue
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        state = sidecar.with_suffix(".npz")
+        if sidecar.name != f"batch-{_batch_tag(batch_ids)}.partial.json":
+            continue
+        if all(pid in done_ids or (store_dir / f"{pid}.npz").exists() for pid in batch_ids):
+            for f in (state, sidecar):        # stale: every point of that batch is done
+                with contextlib.suppress(OSError):
+                    f.unlink()
+            continue
+        if (state.exists() and len(batch_ids) <= max_batch
+                and all(len(free.get(pid, ())) >= batch_ids.count(pid) for pid in batch_ids)):
+            batches.append([free[pid].pop(0) for pid in batch_ids])
+    return batches
