@@ -11,6 +11,7 @@ import argparse
 import sys
 
 from refdem.cli.config_args import add_config_args, bed_not_prepared, build_config
+from refdem.run.files import check_output_dir, check_output_file
 
 HELP = "write the LAMMPS input of a scene (prescribed motion)"
 
@@ -38,6 +39,8 @@ NOT_OFFERED = ("--duration", "--model")
 QUICK_HELP = "a small bed: 40 grains per cavity; other options override it"
 
 DEFAULT_OUT = "refdem-lammps"
+#: The files refdem.interop.lammps.export writes in --out.
+OUTPUT_FILES = ("in.refdem", "data.refdem", "mapping.md")
 
 
 def add_export_args(p) -> None:
@@ -86,6 +89,8 @@ def cmd_export_lammps(args) -> int:
         configs = [config.replace(**{"excitation.frequency": float(f)}) for f in freqs]
         if args.steps < 0:
             raise ValueError(f"--steps = {args.steps} is out of range: must be >= 0")
+        for name in OUTPUT_FILES:           # before the bed is settled
+            check_output_file(check_output_dir(args.out, "--out") / name, "--out")
         progress = None if args.no_progress else (lambda msg: print(msg, file=sys.stderr,
                                                                     flush=True))
         paths = export(configs, args.out, steps=args.steps, side_wall=args.side_wall,

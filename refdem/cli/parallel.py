@@ -1,13 +1,18 @@
 """The "parallel" options of ``refdem sweep`` and ``refdem figure``: --workers,
---scheduler, --max-batch, and the executor they ask for."""
+--scheduler, --max-batch, the executor they ask for, and the handling of SIGTERM."""
 
 from __future__ import annotations
 
+import contextlib
+import signal
+
 from refdem.cli.config_args import ConfigError
-from refdem.run.sweep import available_cores
+from refdem.run.sweep import available_cores, process_pool
 
 #: Default of --max-batch (refdem.run.sweep.MAX_BATCH).
 MAX_BATCH = 20
+#: Seconds to wait for a --scheduler to answer.
+CONNECT_TIMEOUT = 10.0
 
 
 def add_parallel_args(p) -> None:
@@ -21,27 +26,87 @@ def add_parallel_args(p) -> None:
                    help=f"largest number of systems integrated together (default {MAX_BATCH})")
 
 
+def check_parallel_args(args) -> None:
+    """Refuse a --workers or --max-batch below 1 (ConfigError, one line), before anything runs."""
+    workers = getattr(args, "workers", None)
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers {workers} is not allowed: must be >= 1 (1: in this process)")
+    max_batch = getattr(args, "max_batch", MAX_BATCH)
+    if max_batch is not None and max_batch < 1:
+        raise ConfigError(f"--max-batch {max_batch} is not allowed: must be >= 1")
+
+
 def make_executor(args, n_points=None):
     """A concurrent.futures executor from --workers / --scheduler, or None (serial).
 
     --workers defaults to one process per core (:func:`available_cores`), so that a
     sweep keeps every core busy; never more processes than ``n_points`` (if known),
-    and none for a single point.
+    and none for a single point. The processes are refdem.run.sweep.process_pool's
+    (they stop when asked, after saving their batch, and never outlive this one).
+    A --scheduler that does not answer within :data:`CONNECT_TIMEOUT` s is a
+    ConfigError.
     """
+    check_parallel_args(args)
     if getattr(args, "scheduler", None):
         try:
             from dask.distributed import Client
         except ImportError:
             raise ConfigError("--scheduler needs Dask: pip install 'refdem[cluster]'") from None
-        return Client(args.scheduler).get_executor()
+        try:
+            return Client(args.scheduler, timeout=CONNECT_TIMEOUT).get_executor()
+        except Exception as exc:   # unreachable, refused, a malformed address
+            why = " ".join(str(exc).split()) or type(exc).__name__
+            raise ConfigError(f"--scheduler {args.scheduler}: cannot connect within "
+                              f"{CONNECT_TIMEOUT:g} s ({why:.200})") from None
     workers = getattr(args, "workers", None)
     if workers is None:
         workers = available_cores()
-    elif workers < 1:
-        raise ConfigError(f"--workers {workers} is not allowed: must be >= 1")
     if n_points is not None:
         workers = min(workers, n_points)
     if workers > 1:
-        from concurrent.futures import ProcessPoolExecutor
-        return ProcessPoolExecutor(workers)
+        return process_pool(workers)
     return None
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def sigterm_interrupts():
+    """While inside, SIGTERM raises KeyboardInterrupt (so that ``kill PID`` stops a sweep
+    as Ctrl-C does: workers stopped, finished points kept, exit status 130); the old
+    handler is restored on exit. A no-op outside the main thread."""
+    try:
+        old = signal.signal(signal.SIGTERM, _sigterm)
+    except ValueError:           # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def command_line(name: str, out) -> str:
+    """The command line to name in a directory's lock: this process's arguments when it is
+    the ``refdem`` command (console script or python -m refdem), else ``refdem NAME --out OUT``."""
+    import shlex
+    import sys
+    argv0 = sys.argv[0] if sys.argv else ""
+    if sys.argv[1:2] == [name] and (argv0.endswith("refdem") or argv0.endswith("__main__.py")):
+        return shlex.join(["refdem", *sys.argv[1:]])
+    return f"refdem {name} --out {out}"
+
+
+def lock_directory(name: str, out):
+    """Take refdem.run.files.DirectoryLock on ``out`` for ``refdem NAME``; a stale lock (its
+    process gone) is taken over with a note on stderr. DirectoryInUse if it is held."""
+    import sys
+    from refdem.run.files import DirectoryLock
+    lock = DirectoryLock(out, command_line(name, out)).acquire()
+    if lock.stale is not None:
+        print(f"refdem {name}: note: took over the stale lock of {out} (pid "
+              f"{lock.stale.get('pid')}, {lock.stale.get('command')}: that process is gone)",
+              file=sys.stderr)
+    return lock

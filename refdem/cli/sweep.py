@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+from concurrent.futures import BrokenExecutor
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +13,10 @@ import numpy as np
 from refdem.cli.config_args import (ConfigError, add_config_args, build_config, explain,
                                     parse_set)
 from refdem.cli.backend_args import add_backend_arg, backend_from_args, suggest_fast
-from refdem.cli.parallel import add_parallel_args, make_executor
+from refdem.cli.parallel import (add_parallel_args, check_parallel_args, lock_directory,
+                                 make_executor, sigterm_interrupts)
 from refdem.model.errors import SimulationError
+from refdem.run.files import check_output_dir, check_output_file
 
 HELP = "frequency and parameter sweeps (batched, resumable, parallel)"
 
@@ -33,9 +37,15 @@ examples:
   refdem sweep --frequency-range 7 9.6 0.2 --vary cavities.radius=0.026,0.034 --workers 2
   refdem sweep --frequencies 8 8.3 --vary seed=0,1,2 --scheduler tcp://10.0.0.5:8786
 
+A point that stops (a guard, a bed that does not fit) is reported with its
+reason; every other point is computed and saved. SIGINT or SIGTERM stops the
+sweep within seconds: queued batches are cancelled, running ones save their
+state in DIR/points, finished points are kept. DIR is locked while the sweep
+runs (a second sweep there is refused).
+
 exit status: 0 done, 1 a simulation stopped or the checkpoints in DIR do not
-fit (the message says which), 2 bad input, 130 interrupted (run the same
-command again to resume)."""
+fit (the message says which), 2 bad input (or DIR in use by another refdem
+process), 130 interrupted (run the same command again to resume)."""
 
 QUICK_HELP = ("a short smoke test: every point with 40 grains per cavity and 0.3 s of shaking "
               "(still in its transient: not the paper's rms); other options override it")
@@ -67,8 +77,15 @@ def add_parser(sub) -> argparse.ArgumentParser:
     return p
 
 
+#: Most points one refdem sweep may have (--frequency-range, --vary): a request beyond
+#: it is refused before anything is allocated.
+MAX_POINTS = 100_000
+
+
 def parse_vary(text, base):
-    """``FIELD=V1,V2,...`` -> (dotted key, [values]); FIELD may be a short name."""
+    """``FIELD=V1,V2,...`` -> (dotted key, [values]); FIELD may be a short name. Each value
+    is parsed as --set parses one (refdem.cli.config_args.parse_set); an empty value is
+    refused."""
     if "=" not in text:
         raise ConfigError(f"--vary {text!r}: expected FIELD=V1,V2,...")
     key, values = text.split("=", 1)
@@ -76,63 +93,120 @@ def parse_vary(text, base):
     key = SWEEP_SHORTCUTS.get(key.strip(), key.strip())
     parsed = []
     k = key
-    for v in values.split(","):
-        k, value = parse_set(f"{key}={v.strip()}", base)
+    for n, v in enumerate(values.split(","), 1):
+        if not v.strip():
+            raise ConfigError(f"--vary {text}: value {n} is empty; expected FIELD=V1,V2,...")
+        try:
+            k, value = parse_set(f"{key}={v.strip()}", base)
+        except ConfigError as exc:
+            raise ConfigError(str(exc).replace(f"--set {key}={v.strip()}", f"--vary {text}")) from None
         parsed.append(value)
     return k, parsed
 
 
-def cmd_sweep(args) -> int:
-    from refdem.run.sweep import CheckpointError, expand, sweep
-    executor = None
+def frequency_range(lo, hi, step):
+    """The frequencies of --frequency-range LO HI STEP (Hz): LO, LO+STEP, ..., HI, rounded
+    to 1e-10 Hz; ConfigError for a non-finite value, an empty range or more than
+    :data:`MAX_POINTS` frequencies (counted before any array is made)."""
+    text = f"--frequency-range {lo:g} {hi:g} {step:g}"
+    if not all(math.isfinite(v) for v in (lo, hi, step)):
+        raise ConfigError(f"{text}: every value must be a finite number (Hz)")
+    if not (step > 0 and hi >= lo > 0):
+        raise ConfigError(f"{text}: need 0 < LO <= HI and STEP > 0")
+    count = math.ceil((hi - lo) / step + 0.5)         # the length of the arange below
+    if count > MAX_POINTS:
+        raise ConfigError(f"{text}: makes {count:.4g} frequencies, more than the {MAX_POINTS} "
+                          "points a sweep may have; use a larger STEP")
+    return [float(f) for f in np.round(np.arange(lo, hi + 0.5 * step, step), 10)]
+
+
+def _sweep_inputs(args):
+    """(config, frequencies, axes {field: values}, number of points) from the options,
+    every point validated; ConfigError or ValueError otherwise."""
+    from refdem.run.sweep import expand
+    check_parallel_args(args)
+    config = build_config(args)
+    if args.frequency_range:
+        freqs = frequency_range(*args.frequency_range)
+        freq_source = "--frequency-range " + " ".join(f"{v:g}" for v in args.frequency_range)
+    else:
+        freqs = args.frequencies
+        freq_source = "--frequencies " + " ".join(f"{v:g}" for v in freqs or [])
+    axes, sources = {}, {}
+    if freqs:
+        sources["excitation.frequency"] = freq_source
+    for text in args.vary or []:
+        key, values = parse_vary(text, config)
+        if key in sources:
+            raise ConfigError(f"--vary {text} and {sources[key]} both sweep {key}; give its "
+                              "values once")
+        axes[key], sources[key] = values, f"--vary {text}"
+    n_points = math.prod(len(v) for v in axes.values()) * (len(freqs) if freqs else 1)
+    if n_points > MAX_POINTS:
+        raise ConfigError(f"the sweep would have {n_points} points ({', '.join(sources.values())}), "
+                          f"more than the {MAX_POINTS} allowed; sweep fewer values")
     try:
-        config = build_config(args)
-        if args.frequency_range:
-            lo, hi, step = args.frequency_range
-            if not (step > 0 and hi >= lo > 0):
-                raise ConfigError(f"--frequency-range {lo} {hi} {step}: need 0 < LO <= HI and STEP > 0")
-            freqs = list(np.round(np.arange(lo, hi + 0.5 * step, step), 10))
-            freq_source = "--frequency-range " + " ".join(f"{v:g}" for v in args.frequency_range)
-        else:
-            freqs = args.frequencies
-            freq_source = "--frequencies " + " ".join(f"{v:g}" for v in freqs or [])
-        axes, sources = {}, {}
-        for text in args.vary or []:
-            key, values = parse_vary(text, config)
-            axes[key], sources[key] = values, f"--vary {text}"
-        try:
-            expand(config, freqs, **axes)        # validate every point before anything runs
-        except ValueError as exc:
-            swept = {k: (None, s) for k, s in sources.items()}
-            if freqs:
-                swept["excitation.frequency"] = (None, freq_source)
-            raise ConfigError(explain(exc, swept, config)) from None
+        expand(config, freqs, **axes)        # validate every point before anything runs
+    except ValueError as exc:
+        swept = {k: (None, s) for k, s in sources.items()}
+        raise ConfigError(explain(exc, swept, config)) from None
+    return config, freqs, axes, n_points
+
+
+def _check_outputs(out) -> None:
+    """Every location refdem sweep writes, checked before anything runs (OutputError)."""
+    out = check_output_dir(out, "--out")
+    for name in ("sweep.json", "sweep.csv", "sweep.npz", "sweep.png"):
+        check_output_file(out / name, "--out")
+    check_output_dir(out / "points", "--out")
+
+
+def cmd_sweep(args) -> int:
+    from refdem.run.sweep import CheckpointError, stop_executor, sweep
+    from refdem.run.files import DirectoryInUse
+    executor = lock = None
+    try:
+        config, freqs, axes, n_points = _sweep_inputs(args)
         backend = backend_from_args(args, "refdem sweep")
-        n_points = len(expand(config, freqs, **axes))
-        executor = make_executor(args, n_points)
+        _check_outputs(args.out)
     except (ConfigError, ValueError) as exc:
         print(f"refdem sweep: error: {exc}", file=sys.stderr)
         return 2
-    suggest_fast(args, "refdem sweep")
-    try:
-        result = sweep(config, freqs, out=args.out, executor=executor, max_batch=args.max_batch,
-                       progress=not args.no_progress, backend=args.backend if backend else None,
-                       **axes)
-    except CheckpointError as exc:
-        print(f"refdem sweep: checkpoint problem: {exc}", file=sys.stderr)
-        return 1
-    except SimulationError as exc:
-        print(f"refdem sweep: a simulation stopped: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"\nrefdem sweep: interrupted; finished points are in {args.out}/points, run the "
-              "same command again to resume", file=sys.stderr)
-        return 130
-    finally:
-        if executor is not None and hasattr(executor, "shutdown"):
-            executor.shutdown()
-    from refdem.figures.plotting import plot_sweep
-    png = plot_sweep(result, Path(args.out) / "sweep.png")
+    with sigterm_interrupts():
+        try:
+            lock = lock_directory("sweep", args.out)
+            executor = make_executor(args, n_points)
+            suggest_fast(args, "refdem sweep")
+            result = sweep(config, freqs, out=args.out, executor=executor,
+                           max_batch=args.max_batch, progress=not args.no_progress,
+                           backend=args.backend if backend else None, **axes)
+            from refdem.figures.plotting import plot_sweep
+            png = plot_sweep(result, Path(args.out) / "sweep.png")
+        except (DirectoryInUse, ConfigError, ValueError) as exc:
+            print(f"refdem sweep: error: {exc}", file=sys.stderr)
+            return 2
+        except CheckpointError as exc:
+            print(f"refdem sweep: checkpoint problem: {exc}", file=sys.stderr)
+            return 1
+        except SimulationError as exc:
+            print(f"refdem sweep: a simulation stopped: {exc}", file=sys.stderr)
+            return 1
+        except BrokenExecutor as exc:
+            print(f"refdem sweep: a worker process died ({exc}); the finished points are in "
+                  f"{args.out}/points, run the same command again to resume", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            stop_executor(executor)
+            executor = None
+            print(f"\nrefdem sweep: interrupted; finished points are in {args.out}/points (and the "
+                  "state of the batches that were running), run the same command again to resume",
+                  file=sys.stderr)
+            return 130
+        finally:
+            if executor is not None and hasattr(executor, "shutdown"):
+                executor.shutdown()
+            if lock is not None:
+                lock.release()
     cols = [c for c in result.rows[0] if c not in ("point",)]
     print("  ".join(f"{c:>14}" for c in cols[:6]))
     for row in result.rows:
