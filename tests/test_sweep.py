@@ -232,7 +232,8 @@ def test_a_failed_batch_does_not_lose_the_others(base, tmp_path, monkeypatch):
             raise SimulationError("simulated guard stop")
         return real(configs, **kw)
     monkeypatch.setattr(sw, "simulate_batch", failing_at_8_5)
-    with pytest.raises(SimulationError, match=r"1 batch\(es\) of the sweep stopped.*simulated guard stop"):
+    with pytest.raises(SimulationError, match=r"1 of 3 points stopped; the other 2 points are "
+                       r"saved in .*point 1 \(excitation.frequency=8.5\): simulated guard stop"):
         sweep(base, frequencies=FREQS, out=tmp_path, max_batch=1, progress=False)
     assert len(list((tmp_path / "points").glob("*.npz"))) == 2      # 7.0 and 10.0 Hz were saved
 
