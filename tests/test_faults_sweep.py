@@ -303,6 +303,16 @@ def test_a_second_sweep_in_a_locked_directory_is_refused(tmp_path, capsys):
     assert not (out / "points").exists() or not _points(out)     # nothing ran
 
 
+def test_a_figure_in_a_locked_directory_is_refused(tmp_path, capsys):
+    with DirectoryLock(tmp_path, "refdem figure fig8 --out here"):
+        assert main(["figure", "fig2", "--out", str(tmp_path), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("refdem figure: error: ") and "fig8" in err[0]
+    assert not (tmp_path / "fig2").exists()
+    assert main(["figure", "fig2", "--out", str(tmp_path), "--no-progress"]) == 0   # released
+    assert not (tmp_path / LOCK_NAME).exists()
+
+
 def test_the_library_locks_the_sweep_directory_too(tiny, tmp_path):
     (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": os.getppid(), "host": socket.gethostname(),
                                                   "command": "another sweep"}))
