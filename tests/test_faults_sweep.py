@@ -186,8 +186,11 @@ def test_stale_batch_states_of_finished_points_are_removed(tiny, tmp_path):
     state = tmp_path / "points" / f"batch-{tag}.partial.npz"
     state.write_bytes(b"old")
     state.with_suffix(".json").write_text(json.dumps({"points": [pid]}))
+    orphan = tmp_path / "points" / f"batch-{sw._batch_tag(['0' * 20])}.partial.json"
+    orphan.write_text(json.dumps({"points": ["0" * 20]}))     # a batch that saved no state
     sweep(tiny, frequencies=[8.0], out=tmp_path, progress=False)
     assert not state.exists() and not state.with_suffix(".json").exists()
+    assert not orphan.exists()
 
 
 # --- interrupts and killed parents with workers --------------------------------------------

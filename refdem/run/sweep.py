@@ -743,7 +743,8 @@ def _describe(changes: dict) -> str:
 def _partial_batches(store_dir: Path, ids, todo, max_batch) -> list:
     """Batches of ``todo`` (point indices) whose saved state is in the store (a sweep
     interrupted before), to be run again as they were so that they continue from it;
-    the saved state of a batch whose points are all done is removed."""
+    the saved state of a batch whose points are all done is removed, and so is the list
+    of points of a batch that saved no state."""
     free: dict[str, list[int]] = {}
     for i in todo:
         free.setdefault(ids[i], []).append(i)
@@ -759,12 +760,13 @@ def _partial_batches(store_dir: Path, ids, todo, max_batch) -> list:
         state = sidecar.with_suffix(".npz")
         if sidecar.name != f"batch-{_batch_tag(batch_ids)}.partial.json":
             continue
-        if all(pid in done_ids or (store_dir / f"{pid}.npz").exists() for pid in batch_ids):
-            for f in (state, sidecar):        # stale: every point of that batch is done
+        if not state.exists() or all(pid in done_ids or (store_dir / f"{pid}.npz").exists()
+                                     for pid in batch_ids):
+            for f in (state, sidecar):   # stale: no state was saved, or every point is done
                 with contextlib.suppress(OSError):
                     f.unlink()
             continue
-        if (state.exists() and len(batch_ids) <= max_batch
+        if (len(batch_ids) <= max_batch
                 and all(len(free.get(pid, ())) >= batch_ids.count(pid) for pid in batch_ids)):
             batches.append([free[pid].pop(0) for pid in batch_ids])
     return batches
