@@ -642,14 +642,16 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, n_blo
             for i in bad:
                 failed[i] = exc
             again = [[i for i in batch if i not in bad]]
-            what = f"point(s) {bad} stopped it ({exc}); running the other {len(again[0])} again"
+            what = (f"point(s) {bad} stopped their batch of {len(batch)}: {exc}"
+                    + (f"; running the other {len(again[0])} again" if again[0] else ""))
         else:
             h = len(batch) // 2
             again = [batch[:h], batch[h:]]
-            what = (f"stopped ({type(exc).__name__}: {str(exc):.120}); running its halves "
-                    f"({h} and {len(batch) - h} points) to find the failing point(s)")
+            what = (f"a batch of {len(batch)} points stopped ({type(exc).__name__}: "
+                    f"{str(exc):.120}); running its halves ({h} and {len(batch) - h} points) "
+                    "to find the failing point(s)")
         if progress:
-            print(f"sweep: a batch of {len(batch)} points {what}", file=sys.stderr, flush=True)
+            print(f"sweep: {what}", file=sys.stderr, flush=True)
         return [b for b in again if b]
 
     if progress:
