@@ -291,6 +291,15 @@ def time_step_warning(command: str, config) -> None:
         print(f"{command}: warning: {text}", file=sys.stderr)
 
 
+def cache_warning(command: str, cache: bool = True) -> None:
+    """Print on stderr why the packing cache cannot be used, if it cannot
+    (refdem.run.packing.check_cache: the run goes on, settling every bed)."""
+    from refdem.run.packing import check_cache
+    text = check_cache(cache)
+    if text:
+        print(f"{command}: warning: {text}", file=sys.stderr)
+
+
 def build_config(args):
     """The DamperConfig of ``refdem run``: the preset (or --config), then --quick,
     the shortcuts and --set in that order, applied at once (validated together),

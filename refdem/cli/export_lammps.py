@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from refdem.cli.config_args import add_config_args, bed_not_prepared, build_config
+from refdem.cli.config_args import add_config_args, bed_not_prepared, build_config, cache_warning
 from refdem.run.files import check_output_dir, check_output_file
 
 HELP = "write the LAMMPS input of a scene (prescribed motion)"
@@ -91,6 +91,7 @@ def cmd_export_lammps(args) -> int:
             raise ValueError(f"--steps = {args.steps} is out of range: must be >= 0")
         for name in OUTPUT_FILES:           # before the bed is settled
             check_output_file(check_output_dir(args.out, "--out") / name, "--out")
+        cache_warning("refdem export-lammps")
         progress = None if args.no_progress else (lambda msg: print(msg, file=sys.stderr,
                                                                     flush=True))
         paths = export(configs, args.out, steps=args.steps, side_wall=args.side_wall,

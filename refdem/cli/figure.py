@@ -6,7 +6,7 @@ import argparse
 import sys
 from concurrent.futures import BrokenExecutor
 
-from refdem.cli.config_args import ConfigError
+from refdem.cli.config_args import ConfigError, cache_warning
 from refdem.cli.backend_args import add_backend_arg, backend_from_args, suggest_fast
 from refdem.cli.parallel import (add_parallel_args, check_parallel_args, lock_directory,
                                  make_executor, sigterm_interrupts)
@@ -69,6 +69,7 @@ def cmd_figure(args) -> int:
             backend = backend_from_args(args, "refdem figure")
             check_output_dir(args.out, "--out")
             lock = lock_directory("figure", args.out)
+            cache_warning("refdem figure")
             executor = make_executor(args)
             if not args.no_progress:
                 suggest_fast(args, "refdem figure")

@@ -34,9 +34,16 @@ FORWARDED = {
 }
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with a usage error in one line (and where to read more), exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The parser of ``refdem``; bench and conformance are listed but parse their own arguments."""
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="refdem",
         description="refdem: reference DEM model of a multi-unit particle damper (Saeki 2005).",
         epilog="refdem COMMAND --help describes each command.")

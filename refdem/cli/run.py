@@ -30,7 +30,7 @@ from refdem import __version__
 from refdem.cli.backend_args import add_backend_arg, backend_from_args
 from refdem.run.files import atomic_write_text
 from refdem.cli.config_args import (QUICK, SHORTCUTS, ConfigError, add_config_args, bed_not_prepared,
-                                    build_config, dest, time_step_warning)
+                                    build_config, cache_warning, dest, time_step_warning)
 
 HELP = "the main job: simulate the damper (the paper's Fig. 6 case)"
 
@@ -367,10 +367,7 @@ def _run_locked(args, config, backend, lock, npz, png, partial, stopped) -> int:
     if lock.stale is not None:
         print(f"note: took over the stale lock of {lock.stale.get('command')} (pid "
               f"{lock.stale.get('pid')}, no longer running) in {lock.directory}", file=sys.stderr)
-    from refdem.run.packing import check_cache
-    cache_problem = check_cache(not args.no_cache)
-    if cache_problem:
-        print(f"refdem run: warning: {cache_problem}", file=sys.stderr)
+    cache_warning("refdem run", not args.no_cache)
     try:
         note = _partial_note(partial, config, args.restart, backend)
     except ConfigError as exc:

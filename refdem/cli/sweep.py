@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from refdem.cli.config_args import (ConfigError, add_config_args, build_config, explain,
+from refdem.cli.config_args import (ConfigError, add_config_args, build_config, cache_warning,
+                                    explain, time_step_warning,
                                     parse_set)
 from refdem.cli.backend_args import add_backend_arg, backend_from_args, suggest_fast
 from refdem.cli.parallel import (add_parallel_args, check_parallel_args, lock_directory,
@@ -172,6 +173,8 @@ def cmd_sweep(args) -> int:
     except (ConfigError, ValueError) as exc:
         print(f"refdem sweep: error: {exc}", file=sys.stderr)
         return 2
+    time_step_warning("refdem sweep", config)
+    cache_warning("refdem sweep")
     with sigterm_interrupts():
         try:
             lock = lock_directory("sweep", args.out)
@@ -179,7 +182,8 @@ def cmd_sweep(args) -> int:
             suggest_fast(args, "refdem sweep")
             result = sweep(config, freqs, out=args.out, executor=executor,
                            max_batch=args.max_batch, progress=not args.no_progress,
-                           backend=args.backend if backend else None, **axes)
+                           backend=args.backend if backend else None,
+                           force_dt=args.force_dt, **axes)
             from refdem.figures.plotting import plot_sweep
             png = plot_sweep(result, Path(args.out) / "sweep.png")
         except (DirectoryInUse, ConfigError, ValueError) as exc:

@@ -53,7 +53,6 @@ from __future__ import annotations
 import contextlib
 import csv
 import hashlib
-import inspect
 import itertools
 import json
 import math
@@ -71,6 +70,8 @@ from pathlib import Path
 import numpy as np
 
 from refdem.run.analysis import N_BLOCKS, window_rms
+from refdem.run.checkpoint import simulator_code_hash
+from refdem.run.resources import check_memory, sweep_memory
 from refdem.run.files import (LOCK_NAME, DirectoryLock, atomic_write, atomic_write_text,
                               check_output_dir, check_output_file)
 from refdem.run.backend import backend_code_hash, backend_label, resolve_backend
@@ -158,14 +159,6 @@ def point_id(config: DamperConfig, backend=None) -> str:
     if backend is not None:   # another backend's point is another file (the reference's ids unchanged)
         data.update(backend=backend_label(backend), backend_code=backend_code_hash(backend))
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:20]
-
-
-def simulator_code_hash() -> str:
-    """Hash of the source of the modules a point's result depends on: the model and
-    the run layer's simulate, observers, results, analysis and packing."""
-    from refdem.run.packing import MODEL_DIR, RUN_DIR, source_hash
-    return source_hash(MODEL_DIR.rglob("*.py"), *(RUN_DIR / f"{name}.py" for name in (
-        "simulate", "observers", "results", "analysis", "packing")))
 
 
 def plan_batches(configs, max_batch=MAX_BATCH, min_batches=1):
@@ -314,15 +307,8 @@ def stop_executor(executor, timeout=STOP_TIMEOUT) -> None:
 
 
 def _state_kw(state_file) -> dict:
-    """``{"state_file": path}`` if simulate_batch takes a whole-state checkpoint file (and
-    one is asked for), else {}."""
-    if state_file is None:
-        return {}
-    try:
-        params = inspect.signature(simulate_batch).parameters
-    except (TypeError, ValueError):
-        return {}
-    return {"state_file": Path(state_file)} if "state_file" in params else {}
+    """``{"state_file": path}`` when a whole-state checkpoint file is asked for, else {}."""
+    return {} if state_file is None else {"state_file": Path(state_file)}
 
 
 def _save_points(batch_results, point_files):
@@ -337,7 +323,7 @@ def _save_points(batch_results, point_files):
 
 
 def _run_batch(configs, progress_file=None, progress_every=PROGRESS_EVERY, backend=None,
-               state_file=None, point_files=None):
+               state_file=None, point_files=None, force_dt=False):
     """Worker entry point (module level, so that process pools can pickle it); ``backend``
     a name or spec (refdem.run.backend.resolve_backend), resolved in the worker.
 
@@ -353,7 +339,7 @@ def _run_batch(configs, progress_file=None, progress_every=PROGRESS_EVERY, backe
     try:
         results = simulate_batch(configs, progress=False, checkpoint=checkpoint,
                                  checkpoint_every=progress_every, backend=backend,
-                                 **_state_kw(state_file))
+                                 force_dt=force_dt, **_state_kw(state_file))
         _BATCH_RUNNING = False
         _save_points(results, point_files)
         return results
@@ -444,6 +430,22 @@ class SweepResult:
         return atomic_write(path, lambda fh: np.savez(fh, meta=text, **arrays))
 
 
+def _check_points(configs, changes, todo, force_dt=False):
+    """The checks simulate_batch makes before settling, for every point to run, so that a
+    bad point is refused before any runs: a ValueError naming the point and its changes."""
+    from refdem.run.analysis import check_window
+    from refdem.run.packing import SETTLE_MAX_TIME
+    for i in todo:
+        cfg = configs[i]
+        try:
+            cfg.check_step_count(SETTLE_MAX_TIME)
+            cfg.check_time_step(force=force_dt)
+            check_window(cfg)
+        except ValueError as exc:
+            what = ", ".join(f"{k}={v}" for k, v in changes[i].items())
+            raise type(exc)(f"sweep point {i} ({what}): {exc}") from None
+
+
 def _field_value(config: DamperConfig, name: str):
     """The value of a dotted configuration field (e.g. "excitation.frequency"), or NaN if
     name is not a field (a label such as a figure's "curve")."""
@@ -469,7 +471,7 @@ def _load_point(path: Path, config: DamperConfig) -> SimulationResult:
 
 def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executor | None = None,
           max_batch=MAX_BATCH, progress=True, n_blocks=5, progress_every=PROGRESS_EVERY,
-          points_dir=None, backend=None, **overrides) -> SweepResult:
+          points_dir=None, backend=None, force_dt=False, **overrides) -> SweepResult:
     """Run a sweep (see the module docstring); returns a :class:`SweepResult`.
 
     The points are the cartesian product of ``frequencies`` and the
@@ -491,12 +493,13 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
                   "overrides": {k: _as_list(v) for k, v in overrides.items()}}
     return sweep_points(points, out=out, executor=executor, max_batch=max_batch,
                         progress=progress, n_blocks=n_blocks, progress_every=progress_every,
-                        points_dir=points_dir, definition=definition, backend=backend)
+                        points_dir=points_dir, definition=definition, backend=backend,
+                        force_dt=force_dt)
 
 
 def sweep_points(points, *, out=None, executor: Executor | None = None, max_batch=MAX_BATCH,
                  progress=True, n_blocks=5, progress_every=PROGRESS_EVERY, points_dir=None,
-                 definition=None, backend=None) -> SweepResult:
+                 definition=None, backend=None, force_dt=False) -> SweepResult:
     """Run a given list of points: ``[(changes, DamperConfig), ...]``.
 
     The points need not share a base configuration nor form a cartesian
@@ -506,7 +509,10 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
     what the table shows for the point (its columns: the union of the
     points' keys). Batching, checkpoints, resuming, executors and progress
     are those of :func:`sweep`, whose other arguments these are;
-    ``definition`` (JSON-able) is recorded in DIR/sweep.json.
+    ``definition`` (JSON-able) is recorded in DIR/sweep.json. Before any point runs,
+    every point's time step (step count, stability limit unless ``force_dt``) and
+    steady window are checked, and the memory of the whole sweep
+    (refdem.run.resources.sweep_memory); a ValueError names the first bad point.
     """
     check_int("sweep max_batch", max_batch, 1)
     check_int("sweep n_blocks", n_blocks, 2)
@@ -538,11 +544,11 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
                       f"{lock.stale.get('pid')}, {lock.stale.get('command')}: gone)",
                       file=sys.stderr, flush=True)
         return _run_points(points, out_dir, store_dir, executor, max_batch, progress, n_blocks,
-                           progress_every, definition, backend, backend_obj)
+                           progress_every, definition, backend, backend_obj, force_dt)
 
 
 def _run_points(points, out_dir, store_dir, executor, max_batch, progress, n_blocks,
-                progress_every, definition, backend, backend_obj) -> SweepResult:
+                progress_every, definition, backend, backend_obj, force_dt=False) -> SweepResult:
     """:func:`sweep_points` once its arguments are checked and its directory locked."""
     changes = [p[0] for p in points]
     configs = [p[1] for p in points]
@@ -574,6 +580,11 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, n_blo
     batches = resumed + [[rest[k] for k in b] for b in
                          plan_batches([configs[i] for i in rest], max_batch,
                                       workers if executor else 1)]
+    _check_points(configs, changes, todo, force_dt)
+    local = executor is None or getattr(executor, "_max_workers", None) is not None
+    check_memory(sweep_memory([[configs[i] for i in b] for b in batches],
+                              concurrent=workers if local else 1),
+                 f"the sweep's {len(todo)} points")
     t_start = time.perf_counter()
     done_points = len(configs) - len(todo)
     failed: dict[int, BaseException] = {}   # point -> why it stopped (alone, or named by .systems)
@@ -666,7 +677,8 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, n_blo
             try:
                 batch_results = simulate_batch([configs[i] for i in batch], progress=progress,
                                                label=f"batch of {len(batch)}: ",
-                                               backend=backend_obj, **_state_kw(state_file(batch)))
+                                               backend=backend_obj, force_dt=force_dt,
+                                               **_state_kw(state_file(batch)))
             except (SimulationError, ValueError) as exc:
                 queue.extendleft(reversed(retry(batch, exc)))
                 continue
@@ -680,7 +692,8 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, n_blo
             pfile = (out_dir / f".running-{next(counter)}.json") if out_dir is not None else None
             files = [store_dir / f"{ids[i]}.npz" for i in batch] if store_dir is not None else None
             fut = executor.submit(_run_batch, [configs[i] for i in batch], pfile, progress_every,
-                                  backend_arg, state_file=state_file(batch), point_files=files)
+                                  backend_arg, state_file=state_file(batch), point_files=files,
+                                  force_dt=force_dt)
             futures[fut] = (batch, pfile)
             return fut
 

@@ -60,11 +60,11 @@ def configs(settings):
 
 
 def _executor(workers, n_points):
-    from concurrent.futures import ProcessPoolExecutor
-    from refdem.run.sweep import available_cores     # the CLI's default too
+    """A pool of refdem.run.sweep.process_pool (its workers stop with their parent), or None."""
+    from refdem.run.sweep import available_cores, process_pool     # the CLI's default too
     n = available_cores() if workers is None else int(workers)
     n = min(n, n_points)
-    return ProcessPoolExecutor(n) if n > 1 else None
+    return process_pool(n) if n > 1 else None
 
 
 def mean_and_error(values):
