@@ -80,6 +80,8 @@ def cmd_export_lammps(args) -> int:
     from refdem.model.errors import BedNotPrepared, SimulationError
     try:
         config = build_config(args)
+        for name in OUTPUT_FILES:           # before the bed is settled
+            check_output_file(check_output_dir(args.out, "--out") / name, "--out")
         if config.numerics.model != "prescribed":
             print(f"refdem export-lammps: note: numerics.model = {config.numerics.model!r} "
                   "switched to 'prescribed' (x = a cos(wt) imposed; LAMMPS has no primary system)",
@@ -89,8 +91,6 @@ def cmd_export_lammps(args) -> int:
         configs = [config.replace(**{"excitation.frequency": float(f)}) for f in freqs]
         if args.steps < 0:
             raise ValueError(f"--steps = {args.steps} is out of range: must be >= 0")
-        for name in OUTPUT_FILES:           # before the bed is settled
-            check_output_file(check_output_dir(args.out, "--out") / name, "--out")
         cache_warning("refdem export-lammps")
         progress = None if args.no_progress else (lambda msg: print(msg, file=sys.stderr,
                                                                     flush=True))
