@@ -1,5 +1,6 @@
 import os
 
+import pytest
 from hypothesis import settings
 
 # A fixed, modest profile keeps the default suite fast and reproducible.
@@ -17,3 +18,16 @@ LONG_FIRST = ("test_tutorials.py", "test_bench_precision.py")
 def pytest_collection_modifyitems(config, items):
     rank = {name: k for k, name in enumerate(LONG_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(LONG_FIRST)))   # stable sort
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    """A packing cache shared by the tiny runs of one test module (each settles its beds once)."""
+    return tmp_path_factory.mktemp("cache")
+
+
+@pytest.fixture
+def cache(cache_dir, monkeypatch):
+    """$REFDEM_CACHE set to the module's :func:`cache_dir` (modules may define their own)."""
+    monkeypatch.setenv("REFDEM_CACHE", str(cache_dir))
+    return cache_dir

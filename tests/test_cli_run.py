@@ -23,17 +23,6 @@ TINY = ["--per-cavity", "8", "--duration", "0.02", "--cavities", "1", "--no-prog
         "--set", "numerics.steps_per_contact=10"]
 
 
-@pytest.fixture(scope="module")
-def cache_dir(tmp_path_factory):
-    return tmp_path_factory.mktemp("cache")
-
-
-@pytest.fixture
-def cache(cache_dir, monkeypatch):
-    monkeypatch.setenv("REFDEM_CACHE", str(cache_dir))
-    return cache_dir
-
-
 def _printed_mm(out, label):
     m = re.search(rf"^\s*{re.escape(label)}\s+([-+0-9.eE]+) mm", out, re.M)
     assert m, f"no {label!r} line in:\n{out}"

@@ -25,17 +25,6 @@ TINY = ["--per-cavity", "8", "--duration", "0.02", "--cavities", "1", "--no-prog
         "--set", "numerics.steps_per_contact=10"]
 
 
-@pytest.fixture(scope="module")
-def cache_dir(tmp_path_factory):
-    return tmp_path_factory.mktemp("cache")
-
-
-@pytest.fixture
-def cache(cache_dir, monkeypatch):
-    monkeypatch.setenv("REFDEM_CACHE", str(cache_dir))
-    return cache_dir
-
-
 def _env(cache_dir):
     env = dict(os.environ, REFDEM_CACHE=str(cache_dir), PYTHONPATH=str(ROOT))
     return env

@@ -4,13 +4,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-from concurrent.futures import BrokenExecutor
 
-from refdem.cli.config_args import ConfigError, cache_warning
+from refdem.cli.config_args import ConfigError
 from refdem.cli.backend_args import add_backend_arg, backend_from_args, suggest_fast
-from refdem.cli.parallel import (add_parallel_args, check_parallel_args, lock_directory,
-                                 make_executor, sigterm_interrupts)
-from refdem.model.errors import SimulationError
+from refdem.cli.parallel import add_parallel_args, check_parallel_args, run_with_pool
 
 HELP = "reproduce one of the paper's figures (refdem figure --list)"
 
@@ -53,49 +50,31 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def cmd_figure(args) -> int:
     from refdem.figures.paper import FIGURES, make_figure
-    from refdem.run.files import DirectoryInUse, check_output_dir
-    from refdem.run.sweep import stop_executor
+    from refdem.run.files import check_output_dir
     if args.list or not args.name:
         for name, fig in FIGURES.items():
             print(f"{name:7} {fig.title}: {fig.description}")
         return 0
-    executor = lock = None
-    with sigterm_interrupts():
-        try:
-            if args.name not in FIGURES:
-                raise ConfigError(f"figure {args.name!r} is not allowed: must be one of "
-                                  f"{', '.join(FIGURES)} (refdem figure --list)")
-            check_parallel_args(args)
-            backend = backend_from_args(args, "refdem figure")
-            check_output_dir(args.out, "--out")
-            lock = lock_directory("figure", args.out)
-            cache_warning("refdem figure")
-            executor = make_executor(args)
-            if not args.no_progress:
-                suggest_fast(args, "refdem figure")
-            png, _ = make_figure(args.name, args.out, quick=args.quick, executor=executor,
-                                 progress=not args.no_progress, max_batch=args.max_batch,
-                                 backend=args.backend if backend else None)
-        except (ConfigError, ValueError, DirectoryInUse) as exc:
-            print(f"refdem figure: error: {exc}", file=sys.stderr)
-            return 2
-        except SimulationError as exc:
-            print(f"refdem figure: a simulation stopped: {exc}", file=sys.stderr)
-            return 1
-        except BrokenExecutor as exc:
-            print(f"refdem figure: a worker process died ({exc}); the finished points are in "
-                  f"{args.out}/points, run the same command again to resume", file=sys.stderr)
-            return 1
-        except KeyboardInterrupt:
-            stop_executor(executor)
-            executor = None
-            print(f"\nrefdem figure: interrupted; finished points are in {args.out}/points, run "
-                  "the same command again to resume", file=sys.stderr)
-            return 130
-        finally:
-            if executor is not None and hasattr(executor, "shutdown"):
-                executor.shutdown()
-            if lock is not None:
-                lock.release()
+    try:
+        if args.name not in FIGURES:
+            raise ConfigError(f"figure {args.name!r} is not allowed: must be one of "
+                              f"{', '.join(FIGURES)} (refdem figure --list)")
+        check_parallel_args(args)
+        backend = backend_from_args(args, "refdem figure")
+        check_output_dir(args.out, "--out")
+    except (ConfigError, ValueError) as exc:
+        print(f"refdem figure: error: {exc}", file=sys.stderr)
+        return 2
+
+    def work(executor):
+        if not args.no_progress:
+            suggest_fast(args, "refdem figure")
+        return make_figure(args.name, args.out, quick=args.quick, executor=executor,
+                           progress=not args.no_progress, max_batch=args.max_batch,
+                           backend=args.backend if backend else None)[0]
+
+    status, png = run_with_pool("figure", args, work)
+    if status:
+        return status
     print(f"wrote {png} and its data ({png.with_suffix('.json').name}, sweep directories)")
     return 0

@@ -110,3 +110,56 @@ def lock_directory(name: str, out):
               f"{lock.stale.get('pid')}, {lock.stale.get('command')}: that process is gone)",
               file=sys.stderr)
     return lock
+
+
+def run_with_pool(name: str, args, work, n_points=None, kept=""):
+    """``refdem NAME``'s work on the executor of --workers / --scheduler, under the lock of
+    --out: ``work(executor) -> result``; returns (exit status, result or None).
+
+    The faults become one line on stderr and a status: bad input or a directory in use
+    2; a checkpoint that cannot be trusted, a simulation that stopped, a worker process
+    that died 1; Ctrl-C or SIGTERM 130, after the executor is stopped (queued batches
+    cancelled, running workers asked to save their state and leave:
+    refdem.run.sweep.stop_executor). ``kept``: what the interrupt message says is kept
+    besides the finished points.
+    """
+    import sys
+    from concurrent.futures import BrokenExecutor
+
+    from refdem.cli.config_args import cache_warning
+    from refdem.model.errors import SimulationError
+    from refdem.run.files import DirectoryInUse
+    from refdem.run.sweep import CheckpointError, stop_executor
+    cmd = f"refdem {name}"
+    resume = "run the same command again to resume"
+    executor = lock = None
+    with sigterm_interrupts():
+        try:
+            lock = lock_directory(name, args.out)
+            cache_warning(cmd)
+            executor = make_executor(args, n_points)
+            return 0, work(executor)
+        except (ConfigError, ValueError, DirectoryInUse) as exc:
+            print(f"{cmd}: error: {exc}", file=sys.stderr)
+            return 2, None
+        except CheckpointError as exc:
+            print(f"{cmd}: checkpoint problem: {exc}", file=sys.stderr)
+            return 1, None
+        except SimulationError as exc:
+            print(f"{cmd}: a simulation stopped: {exc}", file=sys.stderr)
+            return 1, None
+        except BrokenExecutor as exc:
+            print(f"{cmd}: a worker process died ({exc}); the finished points are in "
+                  f"{args.out}/points, {resume}", file=sys.stderr)
+            return 1, None
+        except KeyboardInterrupt:
+            stop_executor(executor)
+            executor = None
+            print(f"\n{cmd}: interrupted; finished points are in {args.out}/points{kept}, {resume}",
+                  file=sys.stderr)
+            return 130, None
+        finally:
+            if executor is not None and hasattr(executor, "shutdown"):
+                executor.shutdown()
+            if lock is not None:
+                lock.release()

@@ -5,18 +5,14 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from concurrent.futures import BrokenExecutor
 from pathlib import Path
 
 import numpy as np
 
-from refdem.cli.config_args import (ConfigError, add_config_args, build_config, cache_warning,
-                                    explain, time_step_warning,
-                                    parse_set)
+from refdem.cli.config_args import (ConfigError, add_config_args, build_config, explain,
+                                    parse_set, time_step_warning)
 from refdem.cli.backend_args import add_backend_arg, backend_from_args, suggest_fast
-from refdem.cli.parallel import (add_parallel_args, check_parallel_args, lock_directory,
-                                 make_executor, sigterm_interrupts)
-from refdem.model.errors import SimulationError
+from refdem.cli.parallel import add_parallel_args, check_parallel_args, run_with_pool
 from refdem.run.files import check_output_dir, check_output_file
 
 HELP = "frequency and parameter sweeps (batched, resumable, parallel)"
@@ -163,9 +159,7 @@ def _check_outputs(out) -> None:
 
 
 def cmd_sweep(args) -> int:
-    from refdem.run.sweep import CheckpointError, stop_executor, sweep
-    from refdem.run.files import DirectoryInUse
-    executor = lock = None
+    from refdem.run.sweep import sweep
     try:
         config, freqs, axes, n_points = _sweep_inputs(args)
         backend = backend_from_args(args, "refdem sweep")
@@ -174,43 +168,20 @@ def cmd_sweep(args) -> int:
         print(f"refdem sweep: error: {exc}", file=sys.stderr)
         return 2
     time_step_warning("refdem sweep", config)
-    cache_warning("refdem sweep")
-    with sigterm_interrupts():
-        try:
-            lock = lock_directory("sweep", args.out)
-            executor = make_executor(args, n_points)
-            suggest_fast(args, "refdem sweep")
-            result = sweep(config, freqs, out=args.out, executor=executor,
-                           max_batch=args.max_batch, progress=not args.no_progress,
-                           backend=args.backend if backend else None,
-                           force_dt=args.force_dt, **axes)
-            from refdem.figures.plotting import plot_sweep
-            png = plot_sweep(result, Path(args.out) / "sweep.png")
-        except (DirectoryInUse, ConfigError, ValueError) as exc:
-            print(f"refdem sweep: error: {exc}", file=sys.stderr)
-            return 2
-        except CheckpointError as exc:
-            print(f"refdem sweep: checkpoint problem: {exc}", file=sys.stderr)
-            return 1
-        except SimulationError as exc:
-            print(f"refdem sweep: a simulation stopped: {exc}", file=sys.stderr)
-            return 1
-        except BrokenExecutor as exc:
-            print(f"refdem sweep: a worker process died ({exc}); the finished points are in "
-                  f"{args.out}/points, run the same command again to resume", file=sys.stderr)
-            return 1
-        except KeyboardInterrupt:
-            stop_executor(executor)
-            executor = None
-            print(f"\nrefdem sweep: interrupted; finished points are in {args.out}/points (and the "
-                  "state of the batches that were running), run the same command again to resume",
-                  file=sys.stderr)
-            return 130
-        finally:
-            if executor is not None and hasattr(executor, "shutdown"):
-                executor.shutdown()
-            if lock is not None:
-                lock.release()
+
+    def work(executor):
+        suggest_fast(args, "refdem sweep")
+        result = sweep(config, freqs, out=args.out, executor=executor, max_batch=args.max_batch,
+                       progress=not args.no_progress, backend=args.backend if backend else None,
+                       force_dt=args.force_dt, **axes)
+        from refdem.figures.plotting import plot_sweep
+        return result, plot_sweep(result, Path(args.out) / "sweep.png")
+
+    status, done = run_with_pool("sweep", args, work, n_points,
+                                 kept=" (and the state of the batches that were running)")
+    if status:
+        return status
+    result, png = done
     cols = [c for c in result.rows[0] if c not in ("point",)]
     print("  ".join(f"{c:>14}" for c in cols[:6]))
     for row in result.rows:
