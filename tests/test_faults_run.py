@@ -40,7 +40,7 @@ def _same_result(a_path, b_path):
 
 
 def test_kill_9_then_the_same_command_continues_to_the_uninterrupted_result(tmp_path, cache):
-    args = [*TINY, "--duration", "0.3", "--checkpoint-every", "0"]
+    args = [*TINY, "--duration", "0.1", "--checkpoint-every", "0.3"]
     assert main(["run", *args, "--out", str(tmp_path / "whole")]) == 0
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "refdem", "run", *args, "--out", str(out)]
@@ -52,12 +52,12 @@ def test_kill_9_then_the_same_command_continues_to_the_uninterrupted_result(tmp_
         time.sleep(0.05)
     time.sleep(0.3)
     if proc.poll() is not None:
-        pytest.skip("the run finished before it could be killed (machine too fast for 0.3 s)")
+        pytest.skip("the run finished before it could be killed (machine too fast for 0.1 s)")
     proc.send_signal(signal.SIGKILL)
     proc.wait(30)
     assert partial.exists() and (out / LOCK_NAME).exists()       # a stale lock is left
     t_saved = ck.read_meta(partial)["t"]
-    assert 0 < t_saved < 0.3
+    assert 0 < t_saved < 0.1
     done = subprocess.run(cmd, env=_env(cache), capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "stale lock" in done.stderr and "continues from there" in done.stdout
