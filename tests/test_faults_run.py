@@ -55,14 +55,15 @@ def test_kill_9_then_the_same_command_continues_to_the_uninterrupted_result(tmp_
         pytest.skip("the run finished before it could be killed (machine too fast for 0.1 s)")
     proc.send_signal(signal.SIGKILL)
     proc.wait(30)
-    assert partial.exists() and (out / LOCK_NAME).exists()       # a stale lock is left
+    assert partial.exists() and (out / LOCK_NAME).exists()       # its record is left
     t_saved = ck.read_meta(partial)["t"]
     assert 0 < t_saved < 0.1
     done = subprocess.run(cmd, env=_env(cache), capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "stale lock" in done.stderr and "continues from there" in done.stdout
     _same_result(out / "run.npz", tmp_path / "whole" / "run.npz")
-    assert not partial.exists() and not (out / LOCK_NAME).exists()
+    assert not partial.exists()
+    assert_unlocked(out)
 
 
 def test_sigint_saves_the_state_and_says_how_to_continue(tmp_path, cache):
@@ -84,7 +85,8 @@ def test_sigint_saves_the_state_and_says_how_to_continue(tmp_path, cache):
     assert time.monotonic() - t0 < 10
     assert proc.returncode == 130, err
     assert "run the same command to continue" in err and "Traceback" not in err
-    assert (out / "run.partial.npz").exists() and not (out / LOCK_NAME).exists()
+    assert (out / "run.partial.npz").exists()
+    assert_unlocked(out)
 
 
 def test_a_second_writer_of_one_out_is_refused(tmp_path, cache, capsys):
@@ -217,16 +219,66 @@ def test_atomic_writes_use_unique_temporary_names_and_readers_see_whole_files(tm
     assert not list(tmp_path.glob(".*.tmp"))
 
 
-def test_a_stale_lock_is_taken_over_and_a_live_one_is_not(tmp_path):
+def assert_unlocked(directory):
+    """The directory's lock is free: it can be taken, and the file names no owner."""
+    lock = DirectoryLock(directory, "test").acquire()
+    assert lock.stale is None, lock.stale
+    lock.release()
+
+
+def hold_lock(directory, command="another refdem"):
+    """A subprocess that holds the directory's lock (until it is killed)."""
+    code = ("import sys, time; from refdem.run.files import DirectoryLock; "
+            "DirectoryLock(sys.argv[1], sys.argv[2]).acquire(); print('held', flush=True); "
+            "time.sleep(120)")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(directory), command],
+                            env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=subprocess.PIPE,
+                            text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_killed_owners_lock_is_taken_a_live_ones_is_not(tmp_path):
     from refdem.run.files import DirectoryInUse
-    dead = subprocess.Popen([sys.executable, "-c", "pass"])
-    dead.wait()
-    import json
-    import socket
-    (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": dead.pid, "host": socket.gethostname(),
-                                                  "command": "refdem sweep", "started": "x"}))
-    with DirectoryLock(tmp_path, "me") as lock:
-        assert lock.stale["pid"] == dead.pid
+    holder = hold_lock(tmp_path, "refdem sweep --out here")
+    with pytest.raises(DirectoryInUse, match=f"refdem sweep --out here, pid {holder.pid}"):
+        DirectoryLock(tmp_path, "me").acquire()
+    holder.kill()
+    holder.wait()
+    with DirectoryLock(tmp_path, "me") as lock:       # the kernel released the killed one's lock
+        assert lock.stale["pid"] == holder.pid
         with pytest.raises(DirectoryInUse, match=f"pid {os.getpid()}"):
             DirectoryLock(tmp_path, "other").acquire()
-    assert not (tmp_path / LOCK_NAME).exists()
+    assert_unlocked(tmp_path)
+
+
+def test_many_processes_racing_for_a_stale_lock_never_both_hold_it(tmp_path):
+    """Eight processes take the lock of a killed owner at the same moment: exactly one wins."""
+    import json
+    import socket
+    (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": 999999999, "host": socket.gethostname()}))
+    code = ("import sys, time; from refdem.run.files import DirectoryLock, DirectoryInUse\n"
+            "time.sleep(max(0.0, float(sys.argv[2]) - time.time()))\n"
+            "try:\n    l = DirectoryLock(sys.argv[1], 'racer').acquire(); time.sleep(1.0); print('won')\n"
+            "except DirectoryInUse:\n    print('lost')")
+    start = time.time() + 1.5
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(tmp_path), str(start)],
+                              env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=subprocess.PIPE,
+                              text=True) for _ in range(8)]
+    outcomes = [p.communicate(timeout=60)[0].strip() for p in procs]
+    assert sorted(outcomes) == ["lost"] * 7 + ["won"], outcomes
+
+
+@pytest.mark.parametrize("content", ["[1, 2]", "not json", '{"pid": -1}', '{"pid": 1}'])
+def test_a_lock_file_with_garbage_is_taken(tmp_path, content):
+    (tmp_path / LOCK_NAME).write_text(content)
+    with DirectoryLock(tmp_path, "me") as lock:
+        assert lock.stale is not None
+    assert_unlocked(tmp_path)
+
+
+def test_a_lock_file_that_is_a_directory_is_one_line(tmp_path, cache, capsys):
+    (tmp_path / LOCK_NAME).mkdir()
+    assert main(["run", *TINY, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is a directory" in err

@@ -17,6 +17,7 @@ from refdem.cli.main import main
 from refdem.model.errors import SimulationError
 from refdem.model.presets import saeki2005
 from refdem.run.files import LOCK_NAME, DirectoryInUse, DirectoryLock
+from tests.test_faults_run import assert_unlocked, hold_lock
 from refdem.run.sweep import SweepFailed, process_pool, sweep
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -246,17 +247,25 @@ needs_proc = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="ne
 
 
 @needs_proc
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig,to", [(signal.SIGINT, "parent"), (signal.SIGTERM, "parent"),
+                                    (signal.SIGINT, "group")])
 def test_an_interrupted_sweep_with_workers_stops_within_seconds_and_keeps_its_points(
-        tmp_path, sig):
+        tmp_path, sig, to):
+    """A signal to the sweep (or, as a terminal's Ctrl-C, to its whole process group): it
+    exits 130 within seconds, keeps the finished points, and both running batches save
+    their whole state (points/batch-*.partial.npz) to continue from."""
     out = tmp_path / "sw"
     proc = _start_sweep(out)
     try:
         assert _wait_for(lambda: len(_points(out)) >= 1, 120), "no point finished"
+        time.sleep(1.0)                  # both workers are inside a batch again
         workers = _children(proc.pid)
         assert len(workers) >= 2
         before = set(_points(out))
-        proc.send_signal(sig)
+        if to == "group":
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
         t0 = time.monotonic()
         rc = proc.wait(timeout=30)
         took = time.monotonic() - t0
@@ -269,7 +278,8 @@ def test_an_interrupted_sweep_with_workers_stops_within_seconds_and_keeps_its_po
     assert "interrupted" in err and "Traceback" not in err
     assert before <= set(_points(out)) and len(_points(out)) < N_SLOW
     assert _wait_for(lambda: not any(_alive(w) for w in workers), 5)
-    assert not (out / LOCK_NAME).exists()
+    assert len(list((out / "points").glob("batch-*.partial.npz"))) == 2, err
+    assert_unlocked(out)
 
 
 @needs_proc
@@ -313,14 +323,17 @@ def test_a_figure_in_a_locked_directory_is_refused(tmp_path, capsys):
     assert len(err) == 1 and err[0].startswith("refdem figure: error: ") and "fig8" in err[0]
     assert not (tmp_path / "fig2").exists()
     assert main(["figure", "fig2", "--out", str(tmp_path), "--no-progress"]) == 0   # released
-    assert not (tmp_path / LOCK_NAME).exists()
+    assert_unlocked(tmp_path)
 
 
 def test_the_library_locks_the_sweep_directory_too(tiny, tmp_path):
-    (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": os.getppid(), "host": socket.gethostname(),
-                                                  "command": "another sweep"}))
-    with pytest.raises(DirectoryInUse, match="another sweep"):
-        sweep(tiny, frequencies=[8.0], out=tmp_path, progress=False)
+    holder = hold_lock(tmp_path, "another sweep")
+    try:
+        with pytest.raises(DirectoryInUse, match="another sweep"):
+            sweep(tiny, frequencies=[8.0], out=tmp_path, progress=False)
+    finally:
+        holder.kill()
+        holder.wait()
 
 
 def test_a_stale_lock_is_taken_over_with_a_note(tmp_path, capsys):
@@ -333,7 +346,8 @@ def test_a_stale_lock_is_taken_over_with_a_note(tmp_path, capsys):
     assert main(["sweep", *TINY_ARGS, "--out", str(out), "--workers", "1"]) == 0
     err = capsys.readouterr().err
     assert f"took over the stale lock of {out} (pid {dead.pid}" in err
-    assert len(_points(out)) == 1 and not (out / LOCK_NAME).exists()
+    assert len(_points(out)) == 1
+    assert_unlocked(out)
 
 
 @pytest.mark.parametrize("command", ["sweep", "figure", "export-lammps"])

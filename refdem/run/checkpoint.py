@@ -110,6 +110,14 @@ def save(path, ident: dict, stepping, ledger_obs, recorder, snapshots, wall: flo
 def read_meta(path) -> dict:
     """The JSON header of a checkpoint; :class:`CheckpointFileError` if the file cannot be read."""
     try:
+        with open(path, "rb") as fh:
+            head = fh.read(4)
+    except OSError as exc:
+        raise CheckpointFileError(f"checkpoint {path} cannot be read ({exc.strerror or exc})") from None
+    if head != b"PK\x03\x04":
+        raise CheckpointFileError(f"checkpoint {path} is not an .npz archive (truncated, or "
+                                  "another kind of file)")
+    try:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
@@ -211,20 +219,32 @@ def restore(path, stepping, ledger_obs, recorder, snapshots) -> float:
 class DeferredInterrupts:
     """A context manager under which SIGINT and SIGTERM only set :attr:`requested`; the
     run's checkpoint observer acts on it at the end of a step, where the state is whole
-    (so that what it writes continues exactly), and raises KeyboardInterrupt. A second
-    signal raises at once. Outside the main thread (where Python cannot catch signals)
+    (so that what it writes continues exactly), and raises KeyboardInterrupt.
+
+    A repeated signal raises at once only when it comes ESCALATE_AFTER s or more after
+    the first (a user pressing Ctrl-C again because the run did not stop): the signals
+    that arrive together (a terminal's Ctrl-C to the whole process group and the pool's
+    SIGTERM to its workers, a pool terminating its other workers) must not cut the save
+    short. A signal the process ignores (SIG_IGN: a background job's SIGINT, a pool
+    worker's) stays ignored. Outside the main thread (where Python cannot catch signals)
     it does nothing."""
 
     SIGNALS = ("SIGINT", "SIGTERM")
+    ESCALATE_AFTER = 2.0
 
     def __init__(self):
         self.requested = None
+        self.first = None
         self._old = {}
 
     def _handler(self, signum, frame):
+        import time
+        now = time.monotonic()
         if self.requested is not None:
-            raise KeyboardInterrupt
-        self.requested = signum
+            if now - self.first >= self.ESCALATE_AFTER:
+                raise KeyboardInterrupt
+            return
+        self.requested, self.first = signum, now
 
     def __enter__(self):
         import signal
@@ -232,7 +252,7 @@ class DeferredInterrupts:
         if threading.current_thread() is threading.main_thread():
             for name in self.SIGNALS:
                 sig = getattr(signal, name, None)
-                if sig is not None:
+                if sig is not None and signal.getsignal(sig) is not signal.SIG_IGN:
                     self._old[sig] = signal.signal(sig, self._handler)
         return self
 

@@ -10,10 +10,10 @@
   name is taken by a directory), so a run never computes for an hour and then
   dies on a read-only directory.
 * :class:`DirectoryLock`: a directory written by one ``refdem run``,
-  ``refdem sweep`` or ``refdem figure`` is locked (``.refdem.lock`` holding
-  the owner's pid, host and command); a second writer is refused with a
-  message naming the owner; a lock whose owner process is gone (on this host)
-  is stale and taken over.
+  ``refdem sweep`` or ``refdem figure`` is locked (a kernel lock, flock, on
+  ``.refdem.lock``, which holds the owner's pid, host and command); a second
+  writer is refused with a message naming the owner; the lock of a process
+  that is gone (killed) was released by the kernel and is simply taken.
 
 Failures are :class:`OutputError` (a ValueError: the command's input, the
 output location, is what is wrong) and :class:`DirectoryInUse`.
@@ -102,24 +102,22 @@ def check_output_file(path, option: str = "--out") -> Path:
     return path
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True   # exists, owned by someone else
-    return True
-
-
 class DirectoryLock:
     """Exclusive use of a directory by one refdem process (a context manager).
 
-    ``DirectoryLock(directory, command)`` creates ``directory/.refdem.lock``
-    (atomically, O_EXCL) holding {"pid", "host", "command", "started"}. If it
-    exists: a lock of this host whose process is gone is stale and is taken
-    over (``stale`` then holds the old owner); otherwise :class:`DirectoryInUse`
-    is raised, naming the owner. The lock is removed on exit (only if still ours).
+    ``DirectoryLock(directory, command)`` opens ``directory/.refdem.lock`` and takes
+    an exclusive lock on it (``fcntl.flock``, non-blocking), then writes {"pid",
+    "host", "command", "started"} into it. The kernel holds the lock for the open
+    file: it is released when the process ends in any way (exit, crash, ``kill -9``;
+    workers forked while it is held share it and end with their parent), so a lock
+    is never left stale and taking it over is atomic (no two processes can hold it,
+    whatever the timing). If another process holds it, :class:`DirectoryInUse`
+    names the owner written in the file. ``stale``: the previous owner's record when the file named
+    one that no longer holds the lock (a killed run; for the note "took over the
+    stale lock"). On release the file is emptied and unlocked (not removed: removing
+    it would let a process that opened it a moment before lock a file no one else
+    sees). A lock file that is a directory, or in a directory refdem cannot write, is
+    an :class:`OutputError`.
     """
 
     def __init__(self, directory, command: str):
@@ -128,52 +126,69 @@ class DirectoryLock:
         self.command = command
         self.stale = None
         self.held = False
+        self._fd = None
+
+    @staticmethod
+    def _record(fd) -> dict | None:
+        try:
+            data = json.loads(os.pread(fd, 1 << 16, 0).decode() or "null")
+        except (OSError, ValueError, UnicodeDecodeError):
+            return {"command": "unknown (unreadable lock file)"}
+        return data if isinstance(data, dict) else (None if data is None else
+                                                     {"command": "unknown (unreadable lock file)"})
 
     def owner(self) -> dict | None:
-        """The lock file's content, or None if there is none (or it cannot be read)."""
+        """The record in the lock file (the owner if it is held), or None if it is empty."""
+        if self._fd is not None:
+            return self._record(self._fd)
         try:
-            return json.loads(self.path.read_text())
-        except (OSError, ValueError):
+            fd = os.open(self.path, os.O_RDONLY)
+        except OSError:
             return None
+        try:
+            return self._record(fd)
+        finally:
+            os.close(fd)
 
     def acquire(self) -> "DirectoryLock":
+        import fcntl
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except IsADirectoryError:
+            raise OutputError(f"{self.path} is a directory; refdem keeps its lock file there "
+                              "(remove the directory)") from None
+        except OSError as exc:
+            raise OutputError(f"{self.path}: cannot create the lock file "
+                              f"({exc.strerror or type(exc).__name__})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            owner = self._record(fd) or {}
+            os.close(fd)
+            raise DirectoryInUse(
+                f"{self.directory} is in use by another refdem process ({owner.get('command')}, "
+                f"pid {owner.get('pid')} on {owner.get('host')}, since {owner.get('started')}); "
+                "use another --out, or wait for it to finish") from None
+        self._fd = fd
+        self.stale = self._record(fd)        # a record no process holds any more
         me = {"pid": os.getpid(), "host": socket.gethostname(), "command": self.command,
               "started": time.strftime("%Y-%m-%d %H:%M:%S")}
-        for _ in range(3):
-            try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                owner = self.owner()
-                if owner is None:
-                    # being written this instant, or garbage: look again, then treat as stale
-                    time.sleep(0.1)
-                    owner = self.owner() or {"pid": None, "host": socket.gethostname(),
-                                             "command": "unknown (unreadable lock file)"}
-                pid = owner.get("pid")
-                same_host = owner.get("host") == socket.gethostname()
-                if same_host and (not isinstance(pid, int) or not _alive(pid)):
-                    self.stale = owner
-                    with contextlib.suppress(FileNotFoundError):
-                        os.unlink(self.path)
-                    continue
-                raise DirectoryInUse(
-                    f"{self.directory} is in use by another refdem process ({owner.get('command')}, "
-                    f"pid {pid} on {owner.get('host')}, since {owner.get('started')}); use another "
-                    f"--out, or wait for it to finish (if that process is gone, delete "
-                    f"{self.path})") from None
-            with os.fdopen(fd, "w") as fh:
-                json.dump(me, fh)
-            self.held = True
-            return self
-        raise DirectoryInUse(f"{self.directory}: could not take the lock {self.path}")
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, json.dumps(me).encode(), 0)
+        os.fsync(fd)
+        self.held = True
+        return self
 
     def release(self):
-        if self.held:
-            owner = self.owner()
-            if owner is not None and owner.get("pid") == os.getpid():
-                with contextlib.suppress(FileNotFoundError):
-                    os.unlink(self.path)
-            self.held = False
+        if self.held and self._fd is not None:
+            import fcntl
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, 0)
+                fcntl.flock(self._fd, fcntl.LOCK_UN)
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
+        self._fd = None
+        self.held = False
 
     def __enter__(self):
         return self.acquire()
