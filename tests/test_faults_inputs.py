@@ -53,6 +53,16 @@ CASES = [
     (["conformance", "--output", "{a_dir}"], "is a directory"),
     (["bench", "--output", "{a_dir}"], "is a directory"),
     (["table", "--speeds", "nan"], "v = nan"),
+    (["run", "--dump-config", ""], "--dump-config ''"),
+    (["run", "--out", ""], "argument --out: '' is not a directory name"),
+    (["sweep", "--out", ""], "argument --out: '' is not a directory name"),
+    (["run", "--frequency", "1e6"], "sampled too coarsely"),
+    (["run", "--config", "{duplicate_key}"], "'frequency' is given twice"),
+    (["run", "--config", "{deep_json}"], "nested too deeply"),
+    (["sweep", "--frequencies", "8", "8"], "given twice"),
+    (["sweep", "--vary", "seed=0,0"], "given twice"),
+    (["figure", "fig2", "--out", "{figure_dir}"], "is a directory"),
+    (["conformance", "--regenerate", "--golden", "{under_a_file}"], "Not a directory"),
 ]
 
 
@@ -65,6 +75,14 @@ def files(tmp_path):
              "version_99": tmp_path / "v99.json", "format_99": tmp_path / "f99.json",
              "string_dt": tmp_path / "str.json"}
     paths["a_file"].write_text("x")
+    paths["duplicate_key"] = tmp_path / "dup.json"
+    paths["duplicate_key"].write_text(json.dumps(cfg).replace(
+        '"frequency": 8.3', '"frequency": 8.3, "frequency": 1000000.0'))
+    paths["deep_json"] = tmp_path / "deep.json"
+    paths["deep_json"].write_text("[" * 100_000)
+    paths["figure_dir"] = tmp_path / "figs"
+    (paths["figure_dir"] / "fig2" / "fig2.png").mkdir(parents=True)   # a directory in its place
+    paths["under_a_file"] = paths["a_file"] / "golden"
     paths["a_dir"].mkdir()
     paths["bad_json"].write_text('{"primary": ')
     paths["truncated_npz"].write_bytes(b"PK\x03\x04" + b"\0" * 50)
@@ -90,3 +108,26 @@ def test_a_bad_input_is_one_line_and_exit_2(argv, message, files, tmp_path, caps
     assert len(lines) == 1, err
     assert "error" in lines[0] and message in lines[0], err
     assert "Traceback" not in err
+
+
+def test_a_result_file_whose_series_disagree_is_refused(tmp_path):
+    import numpy as np
+
+    from refdem.run.results import ResultFileError, SimulationResult
+    t = np.linspace(0.0, 1.0, 11)
+    res = SimulationResult(config=saeki2005(), t=t, x=np.zeros(3), u=np.zeros(11),
+                           primary_force=np.zeros(11), energy=np.zeros(11),
+                           energy_residual=np.zeros(11))
+    path = res.save(tmp_path / "r.npz")
+    with pytest.raises(ResultFileError, match=r"x has shape \(3,\), t has \(11,\)"):
+        SimulationResult.load(path)
+
+
+def test_a_cache_entry_that_is_a_directory_warns_and_the_run_goes_on(tmp_path):
+    import numpy as np
+
+    from refdem.run import packing
+    (tmp_path / "entry.npz").mkdir()
+    packing._WARNED_DIRS.discard(str(tmp_path))      # this directory not yet warned about
+    with pytest.warns(RuntimeWarning, match="cannot be written"):
+        packing._save_cached(tmp_path / "entry.npz", np.zeros((2, 3)))

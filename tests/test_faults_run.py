@@ -60,7 +60,7 @@ def test_kill_9_then_the_same_command_continues_to_the_uninterrupted_result(tmp_
     assert 0 < t_saved < 0.1
     done = subprocess.run(cmd, env=_env(cache), capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert "stale lock" in done.stderr and "continues from there" in done.stdout
+    assert "stale lock" in done.stderr and "continues from there" in done.stderr
     _same_result(out / "run.npz", tmp_path / "whole" / "run.npz")
     assert not partial.exists()
     assert_unlocked(out)
@@ -126,7 +126,7 @@ def test_a_partial_run_of_another_configuration_is_never_picked_up(tmp_path, cac
     assert "another configuration" in err and "excitation.frequency = 9.0 (now 8.3)" in err
     assert (out / "run.partial.npz").exists() and not (out / "run.npz").exists()
     assert main(["run", *TINY, "--frequency", "9", "--out", str(out)]) == 0
-    assert "continues from there" in capsys.readouterr().out
+    assert "continues from there" in capsys.readouterr().err
     assert main(["run", *TINY, "--frequency", "9", "--out", str(tmp_path / "w")]) == 0
     _same_result(out / "run.npz", tmp_path / "w" / "run.npz")
     # --restart discards a partial of another configuration
@@ -137,7 +137,7 @@ def test_a_partial_run_of_another_configuration_is_never_picked_up(tmp_path, cac
         sim.simulate = real
     capsys.readouterr()
     assert main(["run", *TINY, "--frequency", "9", "--restart", "--out", str(out)]) == 0
-    assert "--restart: the interrupted run" in capsys.readouterr().out
+    assert "--restart: the interrupted run" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("make", ["file_out", "npz_is_dir", "png_is_dir", "read_only",

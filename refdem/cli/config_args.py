@@ -67,6 +67,15 @@ _FILLING_SIBLING = {"filling.mass_ratio": "filling.per_cavity",
                     "filling.per_cavity": "filling.mass_ratio"}
 
 
+def directory_name(text: str) -> str:
+    """argparse type of --out: a non-empty name (an empty one would silently mean '.')."""
+    if not text.strip():
+        import argparse
+        raise argparse.ArgumentTypeError("'' is not a directory name (give '.' for the "
+                                         "current directory)")
+    return text
+
+
 class ConfigError(ValueError):
     """A bad configuration given on the command line (exit status 2)."""
 
@@ -157,12 +166,32 @@ def parse_set(text: str, config):
         _, _, annotation = resolve_field(config, key)
     except ConfigError as exc:
         raise ConfigError(f"--set {text}: {exc}") from None
-    if annotation == "str":
-        return key, raw
+    if annotation == "str":          # the text as written, or a JSON string ("sin")
+        try:
+            value = json.loads(raw)
+        except ValueError:
+            return key, raw
+        return key, value if isinstance(value, str) else raw
     try:
         return key, json.loads(raw)
     except ValueError:
         return key, raw
+
+
+class _DuplicateKey(ValueError):
+    """A key given twice in one JSON object of a configuration file."""
+
+
+def _no_duplicate_keys(pairs):
+    """json object_pairs_hook: a dict, refusing a key given twice (JSON keeps the last one
+    silently, so ``"frequency": 8.3, "frequency": 1e6`` would run at 1 MHz)."""
+    out = {}
+    for key, value in pairs:
+        if key in out:
+            raise _DuplicateKey(f"key {key!r} is given twice in one object ({out[key]!r} and "
+                                f"{value!r}); give it once")
+        out[key] = value
+    return out
 
 
 def load_config_file(path):
@@ -177,10 +206,15 @@ def load_config_file(path):
         if path.suffix == ".npz":
             from refdem.run.simulate import SimulationResult
             return SimulationResult.load(path).config
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text(), object_pairs_hook=_no_duplicate_keys)
         return DamperConfig.from_dict(data)
     except ResultFileError as exc:   # names the file already
         raise ConfigError(f"--config {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"--config {path}: corrupt JSON (nested too deeply to be a "
+                          "configuration)") from None
+    except _DuplicateKey as exc:
+        raise ConfigError(f"--config {path}: {exc}") from None
     except json.JSONDecodeError as exc:
         raise ConfigError(f"--config {path}: corrupt or truncated JSON ({exc})") from None
     except UnicodeDecodeError:

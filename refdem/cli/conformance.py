@@ -72,6 +72,10 @@ def main(argv=None) -> int:
     except (ValueError, TypeError, ImportError, AttributeError, FileNotFoundError) as exc:
         print(f"refdem conformance: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:       # e.g. --golden under a file, a read-only directory
+        print(f"refdem conformance: error: {exc.filename or args.golden}: "
+              f"{exc.strerror or exc}", file=sys.stderr)
+        return 2
     print(report(rows, backend=backend, precision=precision, verbose=args.verbose))
     if args.output:
         atomic_write_text(args.output, json.dumps(

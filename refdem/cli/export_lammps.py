@@ -10,7 +10,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from refdem.cli.config_args import add_config_args, bed_not_prepared, build_config, cache_warning
+from refdem.cli.config_args import (add_config_args, bed_not_prepared, build_config, cache_warning,
+                                    directory_name)
 from refdem.run.files import check_output_dir, check_output_file
 
 HELP = "write the LAMMPS input of a scene (prescribed motion)"
@@ -66,7 +67,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(p, QUICK_HELP, exclude=NOT_OFFERED)
     out = p.add_argument_group("output")
-    out.add_argument("--out", metavar="DIR", default=DEFAULT_OUT,
+    out.add_argument("--out", metavar="DIR", default=DEFAULT_OUT, type=directory_name,
                      help=f"output directory (default: {DEFAULT_OUT})")
     out.add_argument("--no-progress", action="store_true",
                      help="no settling progress on stderr")

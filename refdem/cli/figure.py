@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from refdem.cli.config_args import ConfigError
+from refdem.cli.config_args import ConfigError, directory_name
 from refdem.cli.backend_args import add_backend_arg, backend_from_args, suggest_fast
 from refdem.cli.parallel import add_parallel_args, check_parallel_args, run_with_pool
 
@@ -40,7 +40,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--list", action="store_true", help="list the figures")
     p.add_argument("--quick", action="store_true",
                    help="fewer points and 0.6 s runs: checks the pipeline, not for quoting")
-    p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
+    p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", type=directory_name,
                    help=f"output directory (default: {DEFAULT_OUT})")
     p.add_argument("--no-progress", action="store_true", help="no progress report on stderr")
     add_parallel_args(p)
@@ -49,7 +49,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def cmd_figure(args) -> int:
-    from refdem.figures.paper import FIGURES, make_figure
+    from refdem.figures.paper import FIGURES, check_figure_outputs, make_figure
     from refdem.run.files import check_output_dir
     if args.list or not args.name:
         for name, fig in FIGURES.items():
@@ -62,6 +62,7 @@ def cmd_figure(args) -> int:
         check_parallel_args(args)
         backend = backend_from_args(args, "refdem figure")
         check_output_dir(args.out, "--out")
+        check_figure_outputs(args.name, args.out, args.quick, backend or None)
     except (ConfigError, ValueError) as exc:
         print(f"refdem figure: error: {exc}", file=sys.stderr)
         return 2

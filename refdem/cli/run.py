@@ -30,7 +30,8 @@ from refdem import __version__
 from refdem.cli.backend_args import add_backend_arg, backend_from_args
 from refdem.run.files import atomic_write_text
 from refdem.cli.config_args import (QUICK, SHORTCUTS, ConfigError, add_config_args, bed_not_prepared,
-                                    build_config, cache_warning, dest, time_step_warning)
+                                    build_config, cache_warning, dest, directory_name,
+                                    time_step_warning)
 
 HELP = "the main job: simulate the damper (the paper's Fig. 6 case)"
 
@@ -118,7 +119,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         help="write the resulting configuration as JSON to FILE ('-': stdout) and exit without "
              "running")
     out = p.add_argument_group("output")
-    out.add_argument("--out", metavar="DIR", default=DEFAULT_OUT,
+    out.add_argument("--out", metavar="DIR", default=DEFAULT_OUT, type=directory_name,
                      help=f"output directory (default: {DEFAULT_OUT})")
     out.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     out.add_argument("--no-cache", action="store_true",
@@ -319,7 +320,11 @@ def cmd_run(args) -> int:
         print(f"refdem run: error: {exc}", file=sys.stderr)
         return 2
     time_step_warning("refdem run", config)
-    if args.dump_config:
+    if args.dump_config is not None:
+        if not args.dump_config.strip():
+            print("refdem run: error: --dump-config '': give a file name, or - for stdout",
+                  file=sys.stderr)
+            return 2
         text = json.dumps(config.to_file_dict(), indent=2) + "\n"
         if args.dump_config == "-":
             sys.stdout.write(text)
@@ -381,10 +386,10 @@ def _run_locked(args, config, backend, lock, npz, png, partial, stopped) -> int:
         print("note: --quick is a smoke test (few grains, a short run): the primary system is still "
               "in its transient, so the rms is not the steady state of the paper")
     if note:
-        print(note)
+        print(note, file=sys.stderr)
     elif note is None:
         print(f"note: {partial} holds an interrupted run of this configuration: it continues "
-              "from there (add --restart to start afresh)")
+              "from there (add --restart to start afresh)", file=sys.stderr)
     print(flush=True)
 
     try:

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from refdem.cli.config_args import (ConfigError, add_config_args, build_config, explain,
-                                    parse_set, time_step_warning)
+from refdem.cli.config_args import (ConfigError, add_config_args, build_config, directory_name,
+                                    explain, parse_set, time_step_warning)
 from refdem.cli.backend_args import add_backend_arg, backend_from_args, suggest_fast
 from refdem.cli.parallel import add_parallel_args, check_parallel_args, run_with_pool
 from refdem.run.files import check_output_dir, check_output_file
@@ -56,7 +56,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(p, QUICK_HELP)
     out = p.add_argument_group("output")
-    out.add_argument("--out", metavar="DIR", default=DEFAULT_OUT,
+    out.add_argument("--out", metavar="DIR", default=DEFAULT_OUT, type=directory_name,
                      help=f"output directory (default: {DEFAULT_OUT})")
     out.add_argument("--no-progress", action="store_true", help="no progress report on stderr")
     g = p.add_argument_group("sweep")
@@ -158,6 +158,25 @@ def _check_outputs(out) -> None:
     check_output_dir(out / "points", "--out")
 
 
+def _point_time_step_warnings(config, freqs, axes, most=3) -> None:
+    """The warning of a dt above the rule's step for the swept points whose time step
+    differs from the base configuration's (e.g. --vary numerics.dt=...), each once."""
+    from refdem.run.sweep import expand
+    base = config.time_step_check().warning()
+    seen = {}
+    for changes, cfg in expand(config, freqs, **axes):
+        text = cfg.time_step_check().warning()
+        if text and text != base and text not in seen:
+            seen[text] = changes
+    for k, (text, changes) in enumerate(seen.items()):
+        if k == most:
+            print(f"refdem sweep: warning: and {len(seen) - most} more points with a dt above "
+                  "the rule's step", file=sys.stderr)
+            break
+        what = ", ".join(f"{key}={v}" for key, v in changes.items())
+        print(f"refdem sweep: warning: point {what}: {text}", file=sys.stderr)
+
+
 def cmd_sweep(args) -> int:
     from refdem.run.sweep import sweep
     try:
@@ -168,6 +187,7 @@ def cmd_sweep(args) -> int:
         print(f"refdem sweep: error: {exc}", file=sys.stderr)
         return 2
     time_step_warning("refdem sweep", config)
+    _point_time_step_warnings(config, freqs, axes)
 
     def work(executor):
         suggest_fast(args, "refdem sweep")

@@ -34,7 +34,7 @@ from refdem.model.contact import cylinder_stiffness_factor, zeta, zeta_flat
 from refdem.model.errors import BedNotPrepared
 from refdem.model.presets import TABLE1_K_PARTICLE_WALL, saeki2005
 from refdem.run.backend import backend_label, resolve_backend
-from refdem.run.files import atomic_write_text
+from refdem.run.files import atomic_write_text, check_output_dir, check_output_file
 from refdem.figures.plotting import save_figure
 from refdem.run.sweep import point_id, sweep, sweep_points, write_table
 
@@ -498,6 +498,20 @@ FIGURES = {
 }
 
 
+def check_figure_outputs(name, out_dir, quick=False, backend=None) -> Path:
+    """The directory a figure is written to (out_dir/NAME[-quick][-BACKEND]), made and
+    checked with the files NAME.png and NAME.json in it (refdem.run.files: an
+    OutputError, a ValueError, if one cannot be written)."""
+    # another backend's figure in its own directory (its points, in the shared store, are
+    # named by the backend too: refdem.run.sweep.point_id)
+    tag = "" if backend is None else "-" + re.sub(r"[^A-Za-z0-9_.-]", "_", backend_label(backend))
+    out = Path(out_dir) / (name + ("-quick" if quick else "") + tag)
+    check_output_dir(out, "--out")
+    for suffix in (".json", ".png"):
+        check_output_file(out / f"{name}{suffix}", "--out")
+    return out
+
+
 def make_figure(name, out_dir, quick=False, executor=None, progress=True, max_batch=None,
                 backend=None):
     """Compute (or resume) and draw one figure; writes NAME.png and NAME.json in out_dir.
@@ -509,11 +523,7 @@ def make_figure(name, out_dir, quick=False, executor=None, progress=True, max_ba
         raise ValueError(f"figure = {name!r} is not allowed: must be one of {sorted(FIGURES)}")
     fig = FIGURES[name]
     backend = resolve_backend(backend)
-    # another backend's figure in its own directory (its points, in the shared store, are
-    # named by the backend too: refdem.run.sweep.point_id)
-    tag = "" if backend is None else "-" + re.sub(r"[^A-Za-z0-9_.-]", "_", backend_label(backend))
-    out = Path(out_dir) / (name + ("-quick" if quick else "") + tag)
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_figure_outputs(name, out_dir, quick, backend)    # before any point runs
     if progress:
         print(f"{name}: {fig.title} ({'quick' if quick else 'paper resolution'}) -> {out}",
               file=sys.stderr, flush=True)

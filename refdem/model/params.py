@@ -568,7 +568,7 @@ class DamperConfig:
             raise ParameterError(
                 f"Numerics.dt = {check.dt!r} is out of range: must be <= {check.dt_limit:.4g} s, "
                 f"{limit_txt}; the rule gives {check.dt_rule:.4g} s (leave dt unset), or force it "
-                "(force=True, refdem run --force-dt)", field="Numerics.dt", value=check.dt,
+                "(force=True, or --force-dt on the command line)", field="Numerics.dt", value=check.dt,
                 allowed=f"<= {check.dt_limit:.4g} (s)",
                 related=("ContactParams.stiffness", "Numerics.impact_speed"))
         need = check.rule_steps * check.dt / check.dt_limit

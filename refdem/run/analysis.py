@@ -174,7 +174,9 @@ def check_window(config, dt=None) -> float:
     Shorter than one excitation period is *not* refused: smoke tests (``--quick``, the
     test suite's 0.02 s runs at 8.3 Hz) legitimately run less than a period; their rms
     is the plain rms of the window's samples with no error estimate, and
-    :func:`window_note` says so. Call before any settling (the CLI's build_config,
+    :func:`window_note` says so. An excitation period shorter than
+    MIN_RECORDS_PER_PERIOD record intervals (aliased records) is refused too, naming
+    excitation.frequency. Call before any settling (the CLI's build_config,
     simulate_batch).
     """
     dt = config.time_step() if dt is None else dt
@@ -192,7 +194,26 @@ def check_window(config, dt=None) -> float:
             "no rms",
             field="Numerics.duration", value=config.numerics.duration, allowed=allowed,
             related=("Numerics.transient", "Numerics.record_every", "Numerics.dt"))
+    period = 1.0 / config.excitation.frequency
+    interval = config.numerics.record_every * dt
+    if period < MIN_RECORDS_PER_PERIOD * interval:
+        from refdem.model._validate import ParameterError
+        f_max = 1.0 / (MIN_RECORDS_PER_PERIOD * interval)
+        allowed = f"<= {f_max:.4g} (Hz)"
+        raise ParameterError(
+            f"Excitation.frequency = {config.excitation.frequency!r} is out of range: must be "
+            f"{allowed}, so that an excitation period ({period:.3g} s) holds at least "
+            f"{MIN_RECORDS_PER_PERIOD} records (numerics.record_every = "
+            f"{config.numerics.record_every} steps of dt = {dt:.4g} s): a faster excitation is "
+            "sampled too coarsely (aliased) for an rms; lower numerics.record_every or dt",
+            field="Excitation.frequency", value=config.excitation.frequency, allowed=allowed,
+            related=("Numerics.record_every", "Numerics.dt"))
     return start
+
+
+#: The fewest records per excitation period check_window accepts (the rms of x over whole
+#: periods from fewer samples is aliased: at 8.3 Hz the paper's case has about 5500).
+MIN_RECORDS_PER_PERIOD = 8
 
 
 def window_note(result) -> str | None:

@@ -77,6 +77,8 @@ def _umask() -> int:
 def check_output_dir(directory, option: str = "--out") -> Path:
     """Make ``directory`` (with its parents) and check that a file can be created in it;
     :class:`OutputError` naming ``option``, the directory and the cause otherwise."""
+    if not str(directory).strip():
+        raise OutputError(f"{option} '': give a directory name ('.' for the current directory)")
     directory = Path(directory)
     if directory.exists() and not directory.is_dir():
         raise OutputError(f"{option} {directory}: is a file, not a directory")

@@ -131,9 +131,12 @@ def _overlap_error(state, scene, forces, step):
             f"{100 * MAX_OVERLAP:g} %) at t = {state.t:.6g} s (step {step})")
     if scene.dt > 1.05 * dt_fix:
         return SimulationError(
-            f"{head}: an impact at about {v_est:.3g} m/s is not resolved by dt = {scene.dt:.4g} s; "
-            f"use dt <= {dt_fix:.3g} s (numerics.impact_speed >= {v_est:.3g} with {spc:g} steps "
-            "per contact)")
+            f"{head}: an impact at about {v_est:.3g} m/s (the speed whose elastic peak overlap "
+            f"this is) is not resolved by dt = {scene.dt:.4g} s; first use dt <= {dt_fix:.3g} s "
+            f"(numerics.impact_speed >= {v_est:.3g} with {spc:g} steps per contact); if the "
+            "overlap then stays above the limit, the impacts are that fast and overlap more than "
+            "the model's small-overlap limit at any dt: use stiffer contacts or a gentler "
+            "excitation")
     return SimulationError(
         f"{head}: dt = {scene.dt:.4g} s already resolves impacts at {v_est:.3g} m/s, so the "
         f"overlap is physical: impacts this fast on K = {K:.3g} N/m^1.5 overlap more than the "

@@ -281,11 +281,11 @@ def _load_cached(path, config):
 
 def _save_cached(path, pos):
     """Write the bed to the cache (atomically); an unwritable cache warns once and is skipped."""
-    from refdem.run.files import atomic_write
+    from refdem.run.files import OutputError, atomic_write
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(path, lambda fh: np.savez(fh, pos=pos))
-    except OSError as exc:
+    except (OSError, OutputError) as exc:     # OutputError: a directory in the entry's place
         _warn_unwritable(path.parent, exc)
 
 

@@ -161,6 +161,7 @@ class SimulationResult:
                     meta[key] = float("nan")
             snaps = [{"t": t, **{name: data[f"snapshot{k}_{name}"] for name in ("pos", "vel", "omega")}}
                      for k, t in enumerate(meta["snapshot_times"])]
+            _check_shapes(path, data)
             return cls(config=DamperConfig.from_dict(meta["config"]), t=data["t"], x=data["x"],
                        u=data["u"], primary_force=data["primary_force"], energy=data["energy"],
                        energy_residual=data["energy_residual"], snapshots=snaps,
@@ -174,6 +175,19 @@ class SimulationResult:
                        max_overlap=meta.get("max_overlap", float("nan")),
                        impact_speed_estimate=meta.get("impact_speed_estimate", float("nan")),
                        backend=meta.get("backend", "refdem-numpy"))
+
+
+#: The time series of a result file: each (T,), the length of ``t``.
+SERIES = ("t", "x", "u", "primary_force", "energy", "energy_residual")
+
+
+def _check_shapes(path, data):
+    """ResultFileError unless every time series of the file is 1-D with the length of t."""
+    n = data["t"].shape
+    for name in SERIES:
+        shape = data[name].shape
+        if len(shape) != 1 or shape != n:
+            raise ResultFileError(f"{path}: corrupt file: {name} has shape {shape}, t has {n}")
 
 
 def strict_json(obj):

@@ -133,6 +133,13 @@ def expand(config: DamperConfig, frequencies=None, **overrides):
     names = [a[0] for a in axes]
     if len(set(names)) != len(names):
         raise ValueError(f"a field is swept twice: {names}")
+    for name, values in axes:
+        seen = []
+        for v in values:
+            if any(v == w and type(v) is type(w) for w in seen):
+                raise ValueError(f"sweep {name}: the value {v!r} is given twice ({values!r}); "
+                                 "give each value once (identical points would run twice)")
+            seen.append(v)
     points = []
     for values in itertools.product(*(a[1] for a in axes)):
         changes = dict(zip(names, values))
