@@ -206,7 +206,8 @@ class NeighborListError(SimulationError):
             if dt is not None and jump > 0:
                 moved += f" (a speed of at least {jump / dt:.3g} m/s)"
         head = (f"{moved}; the time step is probably beyond the stability limit of the stiffest "
-                "contact (about t_c/2; refdem's rule Numerics.dt = None takes t_c/50): reduce it")
+                "contact (about t_c/2; refdem's rule, with numerics.dt unset, takes "
+                "t_c/numerics.steps_per_contact, t_c/50 by default): reduce it")
         if dt is None:
             return head + " (halve it; a larger skin does not help)"
         run_dt = dt if self.run_dt is None else self.run_dt

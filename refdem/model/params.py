@@ -431,6 +431,11 @@ class Numerics:
         object.__setattr__(self, "record_every", check_int("Numerics.record_every", self.record_every, 1))
 
 
+#: The largest support acceleration a (2 pi f)^2 and gravity a configuration may ask for
+#: (m/s^2, 10^5 g): the paper's case shakes at 2.7 m/s^2 and the tests trip the overlap
+#: guard with a 1 m stroke at 8.3 Hz (2.7e3 m/s^2); 1e300 m would overflow the arithmetic.
+MAX_ACCELERATION = 1.0e6
+
 #: Densest packing fraction a random settled bed is assumed to reach when
 #: checking that the grains fit under the lid (random close packing ~0.64;
 #: a bed in a narrow cylinder is looser, so this is the optimistic bound).
@@ -477,6 +482,22 @@ class DamperConfig:
                                  f"particle diameter {2 * r!r} (m)", field="Cavities.height",
                                  value=H, allowed=f"> the particle diameter {2 * r!r} (m)",
                                  related=("Particle.diameter",))
+        ex = self.excitation
+        accel = ex.amplitude * ex.angular_frequency ** 2
+        beyond = (f"is above {MAX_ACCELERATION:g} m/s^2 (10^5 g), beyond any shaker and beyond "
+                  "what the explicit step and the small-overlap contact model resolve")
+        if not accel <= MAX_ACCELERATION:
+            raise ParameterError(
+                f"Excitation: a = {ex.amplitude!r} m at f = {ex.frequency!r} Hz is out of range: "
+                f"the support's peak acceleration a (2 pi f)^2 = {accel:.3g} m/s^2 {beyond}",
+                field="Excitation", value={"amplitude": ex.amplitude, "frequency": ex.frequency},
+                allowed=f"a (2 pi f)^2 <= {MAX_ACCELERATION:g} m/s^2",
+                related=("Excitation.amplitude", "Excitation.frequency"))
+        if not self.numerics.gravity <= MAX_ACCELERATION:
+            raise ParameterError(
+                f"Numerics.gravity = {self.numerics.gravity!r} is out of range: {beyond}",
+                field="Numerics.gravity", value=self.numerics.gravity,
+                allowed=f"<= {MAX_ACCELERATION:g} (m/s^2)")
         n = self.particles_per_cavity
         bed_volume = n * (math.pi / 6.0) * self.particle.diameter ** 3 / MAX_PACKING_FRACTION
         cavity_volume = math.pi * R ** 2 * H
