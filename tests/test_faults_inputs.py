@@ -56,7 +56,7 @@ CASES = [
     (["run", "--dump-config", ""], "--dump-config ''"),
     (["run", "--out", ""], "argument --out: '' is not a directory name"),
     (["sweep", "--out", ""], "argument --out: '' is not a directory name"),
-    (["run", "--frequency", "1e6"], "sampled too coarsely"),
+    (["run", "--frequency", "1e5", "--amplitude", "1e-6"], "sampled too coarsely"),
     (["run", "--amplitude", "1e300"], "peak acceleration"),
     (["run", "--frequency", "1e308"], "peak acceleration"),
     (["run", "--set", "numerics.gravity=1e9"], "Numerics.gravity = 1000000000.0"),
