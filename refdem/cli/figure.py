@@ -62,12 +62,13 @@ def cmd_figure(args) -> int:
         check_parallel_args(args)
         backend = backend_from_args(args, "refdem figure")
         check_output_dir(args.out, "--out")
-        check_figure_outputs(args.name, args.out, args.quick, backend or None)
     except (ConfigError, ValueError) as exc:
         print(f"refdem figure: error: {exc}", file=sys.stderr)
         return 2
 
     def work(executor):
+        # the figure's own files, checked under the lock, before any point and any note
+        check_figure_outputs(args.name, args.out, args.quick, backend or None)
         if not args.no_progress:
             suggest_fast(args, "refdem figure")
         return make_figure(args.name, args.out, quick=args.quick, executor=executor,
