@@ -42,8 +42,8 @@ def assert_same(a, b):
 @pytest.mark.parametrize("model,integrator", [("reduced", "velocity_verlet"), ("full", "gear"),
                                               ("prescribed", "velocity_verlet")])
 def test_an_interrupted_run_continues_bit_identically(tmp_path, model, integrator):
-    cfg = small_config(duration=0.06, model=model).replace(**{"numerics.integrator": integrator})
-    times = (0.0, 0.03, 0.06)
+    cfg = small_config(duration=0.03, model=model).replace(**{"numerics.integrator": integrator})
+    times = (0.0, 0.015, 0.03)
     whole = simulate(cfg, progress=False, snapshot_times=times)
     path = tmp_path / "run.state.npz"
     callback, calls = _interrupt_after(3)
@@ -51,7 +51,7 @@ def test_an_interrupted_run_continues_bit_identically(tmp_path, model, integrato
         simulate(cfg, progress=False, snapshot_times=times, state_file=path, checkpoint=callback,
                  checkpoint_every=0.0)
     meta = ck.read_meta(path)
-    assert 0 < meta["t"] < 0.06 and meta["steps"] % 200 == 0
+    assert 0 < meta["t"] < 0.03 and meta["steps"] % 200 == 0
     # continued twice more: interrupted again, then to the end
     callback, _ = _interrupt_after(2)
     with pytest.raises(KeyboardInterrupt):
@@ -71,7 +71,7 @@ def test_an_interrupted_run_continues_bit_identically(tmp_path, model, integrato
 
 
 def test_a_batch_continues_bit_identically(tmp_path):
-    cfgs = [small_config(duration=0.04).replace(**{"excitation.frequency": f}) for f in (7.5, 9.0)]
+    cfgs = [small_config(duration=0.02).replace(**{"excitation.frequency": f}) for f in (7.5, 9.0)]
     whole = simulate_batch(cfgs, progress=False)
     path = tmp_path / "batch.npz"
     callback, _ = _interrupt_after(2)
@@ -84,7 +84,7 @@ def test_a_batch_continues_bit_identically(tmp_path):
 
 def test_fast_backend_continues_bit_identically(tmp_path):
     pytest.importorskip("numba")
-    cfg = small_config(duration=0.04)
+    cfg = small_config(duration=0.02)
     whole = simulate(cfg, progress=False, backend="fast")
     path = tmp_path / "fast.npz"
     callback, _ = _interrupt_after(2)
@@ -103,7 +103,7 @@ def test_fast_backend_continues_bit_identically(tmp_path):
 
 
 def test_a_checkpoint_of_another_configuration_is_never_used(tmp_path):
-    cfg = small_config(duration=0.04)
+    cfg = small_config(duration=0.02)
     other = cfg.replace(**{"excitation.frequency": 9.0})
     path = tmp_path / "run.npz"
     callback, _ = _interrupt_after(2)

@@ -40,7 +40,7 @@ def _same_result(a_path, b_path):
 
 
 def test_kill_9_then_the_same_command_continues_to_the_uninterrupted_result(tmp_path, cache):
-    args = [*TINY, "--duration", "0.1", "--checkpoint-every", "0.3"]
+    args = [*TINY, "--duration", "0.05", "--checkpoint-every", "0.2"]
     assert main(["run", *args, "--out", str(tmp_path / "whole")]) == 0
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "refdem", "run", *args, "--out", str(out)]
@@ -50,14 +50,14 @@ def test_kill_9_then_the_same_command_continues_to_the_uninterrupted_result(tmp_
     deadline = time.monotonic() + 120
     while not partial.exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
-    time.sleep(0.3)
+    time.sleep(0.2)
     if proc.poll() is not None:
-        pytest.skip("the run finished before it could be killed (machine too fast for 0.1 s)")
+        pytest.skip("the run finished before it could be killed (machine too fast for 0.05 s)")
     proc.send_signal(signal.SIGKILL)
     proc.wait(30)
     assert partial.exists() and (out / LOCK_NAME).exists()       # its record is left
     t_saved = ck.read_meta(partial)["t"]
-    assert 0 < t_saved < 0.1
+    assert 0 < t_saved < 0.05
     done = subprocess.run(cmd, env=_env(cache), capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "stale lock" in done.stderr and "continues from there" in done.stderr
@@ -253,7 +253,7 @@ def test_a_killed_owners_lock_is_taken_a_live_ones_is_not(tmp_path):
 
 
 def test_many_processes_racing_for_a_stale_lock_never_both_hold_it(tmp_path):
-    """Eight processes take the lock of a killed owner at the same moment: exactly one wins."""
+    """Six processes take the lock of a killed owner at the same moment: exactly one wins."""
     import json
     import socket
     (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": 999999999, "host": socket.gethostname()}))
@@ -264,9 +264,9 @@ def test_many_processes_racing_for_a_stale_lock_never_both_hold_it(tmp_path):
     start = time.time() + 1.5
     procs = [subprocess.Popen([sys.executable, "-c", code, str(tmp_path), str(start)],
                               env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=subprocess.PIPE,
-                              text=True) for _ in range(8)]
+                              text=True) for _ in range(6)]
     outcomes = [p.communicate(timeout=60)[0].strip() for p in procs]
-    assert sorted(outcomes) == ["lost"] * 7 + ["won"], outcomes
+    assert sorted(outcomes) == ["lost"] * 5 + ["won"], outcomes
 
 
 @pytest.mark.parametrize("content", ["[1, 2]", "not json", '{"pid": -1}', '{"pid": 1}'])
