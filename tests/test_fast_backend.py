@@ -189,9 +189,10 @@ def test_sweep_points_of_another_backend_are_other_files():
     assert point_id(cfg, FAST) == point_id(cfg, FastBackend())
 
 
-def test_cli_run_with_the_fast_backend(tmp_path, capsys):
-    out = tmp_path / "o"
-    assert main(["run", "--quick", "--duration", "0.02", "--out", str(out), "--no-progress",
+def test_cli_run_with_the_fast_backend(tmp_path, capsys, cache):
+    out = tmp_path / "o"     # a tiny bed (8 grains) in the module's cache: seconds to settle
+    assert main(["run", "--per-cavity", "8", "--cavities", "1", "--duration", "0.02",
+                 "--set", "numerics.steps_per_contact=10", "--out", str(out), "--no-progress",
                  "--backend", "fast"]) == 0
     text = capsys.readouterr()
     assert "backend refdem-numba" in text.out and "kernels" in text.err
