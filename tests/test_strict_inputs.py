@@ -123,7 +123,7 @@ def test_to_dict_is_unchanged_and_the_file_dict_carries_the_format():
     assert "format" not in cfg.to_dict()
     assert list(cfg.to_dict()) == [f.name for f in fields(cfg)]
     data = cfg.to_file_dict()
-    assert data["format"] == CONFIG_FORMAT == "refdem-config-1"
+    assert data["format"] == CONFIG_FORMAT == "refdem-config-2"
     assert DamperConfig.from_dict(json.loads(json.dumps(data))) == cfg
     assert DamperConfig.from_dict(cfg.to_dict()) == cfg
 
@@ -141,7 +141,8 @@ def test_to_dict_is_unchanged_and_the_file_dict_carries_the_format():
     (lambda d: d["excitation"].update(freq=8.0, amp=1.0), "unknown keys 'freq', 'amp'",
      "Excitation.freq"),
     (lambda d: d.__setitem__("format", "refdem-config-99"),
-     "written by a newer refdem (format 'refdem-config-99'); this refdem reads refdem-config-1",
+     "written by a newer refdem (format 'refdem-config-99'); this refdem reads refdem-config-1, "
+     "refdem-config-2",
      "DamperConfig.format"),
     (lambda d: d.__setitem__("format", 1), "not a refdem configuration format",
      "DamperConfig.format"),

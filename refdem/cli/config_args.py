@@ -48,8 +48,17 @@ SHORTCUTS = [
                                             "(Eq. 3, the paper's, default); full: every cavity "
                                             "with its own packing; prescribed: the cavity follows "
                                             "x = u exactly")),
-    ("--duration", "numerics.duration", dict(type=float, metavar="S",
-                                             help="simulated time after settling (s; default 3)")),
+    ("--duration", "numerics.duration", dict(type=lambda text: duration_value(text), metavar="S",
+                                             help="simulated time after settling (s; default 3), "
+                                                  "or 'auto': run until steady (the stationarity "
+                                                  "test passes and the rms's relative error is at "
+                                                  "most --rms-target), at most --max-duration")),
+    ("--max-duration", "numerics.max_duration", dict(type=float, metavar="S",
+                                                     help="the longest a --duration auto run "
+                                                          "shakes (s; default 20)")),
+    ("--rms-target", "numerics.rms_target", dict(type=float, metavar="F",
+                                                 help="the relative standard error of the rms a "
+                                                      "--duration auto run aims at (default 0.01)")),
     ("--dt", "numerics.dt", dict(type=float, metavar="S",
                                  help="time step (s; default: the contact-time rule "
                                       "t_c(numerics.impact_speed)/numerics.steps_per_contact, "
@@ -65,6 +74,18 @@ SHORTCUTS = [
 
 _FILLING_SIBLING = {"filling.mass_ratio": "filling.per_cavity",
                     "filling.per_cavity": "filling.mass_ratio"}
+
+
+def duration_value(text: str):
+    """argparse type of --duration: a number of seconds, or 'auto' (run until steady)."""
+    if text.strip() == "auto":
+        return "auto"
+    try:
+        return float(text)
+    except ValueError:
+        import argparse
+        raise argparse.ArgumentTypeError(f"{text!r} is not a duration: give seconds (e.g. 3) "
+                                         "or 'auto'") from None
 
 
 def directory_name(text: str) -> str:

@@ -48,21 +48,24 @@ test of a minute or two.
 The grains are first settled under gravity (settled packings are cached in
 $REFDEM_CACHE or ~/.cache/refdem), then the support is shaken. A progress bar
 goes to stderr. The run prints the configuration, the steady-state rms of the
-primary displacement x (with its block standard error) and of x - u, the rms
+primary displacement x (with one run's standard error) and of x - u, the rms
 of the primary system alone for comparison (linear steady state without
 grains, and with the grains as a rigid added mass), and the energy balance
 (work of the support, dissipation by the dashpot and by normal damping and
 friction between particles (pp) and at the walls (pw), the change of energy
 and the residual).
 
-Steady window: it starts where the rms of x over each excitation period has
-settled to within 5 % of the mean of the periods after it (the envelope rule
-of refdem.run.analysis.envelope_steady_start; the first two periods are
-always dropped). If the run never settles by that rule, the first half of the
-run is dropped instead (the window starts at the first whole period after
-half the run) and the report says so: run longer. --set numerics.transient=T
-fixes the window to t >= T. The prescribed model (x = u imposed) always drops
-the first half.
+Steady window: chosen by the stationarity test (refdem.run.analysis.stationarity;
+docs/validation.md): the transient is cut at the MSER point (where dropping
+more periods no longer narrows the error of the mean), searched over the first
+half of the run; the window is steady when it holds enough whole periods, its
+per-period mean square has no significant trend and its two halves agree
+(|z| < 2, errors with the period-to-period autocorrelation). A window that
+fails is reported as NOT steady, with the reason: run longer, or use
+--duration auto, which extends the run in chunks until the test passes and the
+rms's relative error is at most --rms-target (or --max-duration is reached).
+--set numerics.transient=T fixes the window to t >= T. The prescribed model
+(x = u imposed) drops the first half.
 
 Files written into --out DIR:
   run.npz          the whole result (time histories x, u, grain force, the
@@ -156,7 +159,7 @@ def format_config(config) -> str:
     model_txt = {"reduced": f"reduced (one cavity simulated, its force times N_U = {cav.count}, Eq. 3)",
                  "full": f"full (all {cav.count} cavities simulated, each with its own packing)",
                  "prescribed": "prescribed (the cavity follows x = u exactly)"}[num.model]
-    steps = int(round(num.duration / dt))
+    steps = int(round(num.max_time / dt))
     pp, pw = con.particle_particle, con.particle_wall
     lines = [
         "configuration:",
@@ -175,8 +178,11 @@ def format_config(config) -> str:
         f"                   no_attraction = {con.no_attraction}, damping mass = {con.damping_mass}, "
         f"cylinder stiffness = {con.cylinder_stiffness}",
         f"  model            {model_txt}",
-        f"  time             dt = {dt:.4g} s ({dt_how}), duration = {num.duration:g} s "
-        f"({steps} steps, {num.duration * ex.frequency:.4g} excitation periods), "
+        f"  time             dt = {dt:.4g} s ({dt_how}), "
+        + (f"duration = auto: until steady (rms error <= {100 * num.rms_target:g} %), at most "
+           f"{num.max_time:g} s " if num.auto else f"duration = {num.duration:g} s ")
+        + f"({'at most ' if num.auto else ''}{steps} steps, {num.max_time * ex.frequency:.4g} "
+        "excitation periods), "
         f"steady window {_window_rule(config)}, seed = {num.seed}",
     ]
     return "\n".join(lines)
@@ -188,8 +194,8 @@ def _window_rule(config) -> str:
         return f"t >= {config.numerics.transient:.4g} s (numerics.transient)"
     if config.numerics.model == "prescribed":
         return f"t >= {default_steady_start(config):.4g} s (prescribed model: x = u is imposed)"
-    return (f"by the envelope rule (refdem.run.analysis.envelope_steady_start; if the run never "
-            f"settles by it, t >= {default_steady_start(config):.4g} s)")
+    return ("chosen by the stationarity test (refdem.run.analysis.stationarity: MSER "
+            "truncation within the first half, no trend, halves agreeing)")
 
 
 def format_result(result) -> str:
@@ -202,11 +208,13 @@ def format_result(result) -> str:
     grains = cfg.mass_ratio * cfg.primary.mass
     alone = linear_response(cfg)
     rigid = linear_response(cfg, grains)
+    stop = {"steady": "; ran until steady", "max_duration":
+            f"; NOT steady by --max-duration {cfg.numerics.max_time:g} s"}.get(result.stop_reason, "")
     if result.settled is True:
-        how = "steady by the envelope rule"
+        how = "steady by the stationarity test" + stop
     elif result.settled is False:
-        how = ("NOT steady by the envelope rule: the transient may not be over, run longer "
-               "(--duration)")
+        how = (f"NOT steady by the stationarity test ({result.steady_reason}): the transient may "
+               "not be over, run longer (--duration, or --duration auto)" + stop)
     elif cfg.numerics.transient is not None:
         how = "numerics.transient"
     else:
@@ -214,7 +222,7 @@ def format_result(result) -> str:
     lines = [
         f"steady-state response (window t >= {result.steady_start:.4g} s to {t_end:.4g} s, "
         f"{n_periods:.3g} periods; {how}):",
-        f"  rms x            {_mm(result.rms_x)} +- {_mm(result.rms_x_stderr)} (block standard error)",
+        f"  rms x            {_mm(result.rms_x)} +- {_mm(result.rms_x_stderr)} (one run's standard error, autocorrelation included; the scatter between packing seeds is not in it: refdem sweep --seeds N)",
         f"  rms x - u        {_mm(result.rms_relative)}",
         f"  mean power dissipated by the grains: {result.mean_power:.4g} W",
     ]

@@ -25,8 +25,8 @@ DIR/points/; started again with the same command, the sweep skips what is
 done (a DIR holding a different sweep is refused). Writes DIR/sweep.json (the
 sweep's definition), DIR/sweep.csv, DIR/sweep.npz (with the configurations as
 JSON) and DIR/sweep.png (rms of x versus frequency, with the primary system
-alone). Each point's steady window is that of `refdem run` (the envelope
-rule; see refdem run --help)."""
+alone). Each point's steady window is that of `refdem run` (the
+stationarity test; see refdem run --help)."""
 
 EPILOG = """\
 examples:

@@ -384,7 +384,14 @@ class Numerics:
         steps_per_contact of the stiffest contact (refdem.model.contact.time_step).
     impact_speed: the impact speed (m/s, > 0) the rule assumes.
     steps_per_contact: steps per elastic contact time in the rule (>= 5).
-    duration: simulated time after settling (s, > 0).
+    duration: simulated time after settling (s, > 0), or "auto": run until steady
+        (refdem.run.simulate): the run extends in chunks of AUTO_CHUNK s, continuing
+        exactly, until the stationarity test (refdem.run.analysis.stationarity) accepts
+        its window and the rms's relative standard error is at most rms_target, or
+        until max_duration, where it stops and says that it is not steady.
+    max_duration: the longest a "auto" run shakes (s, > 0; unused with a number).
+    rms_target: the relative standard error of the rms a "auto" run aims at
+        (in (0, 1); unused with a number).
     transient: time discarded before the steady-state statistics (s, >= 0
         and < duration; None: the envelope rule of
         refdem.run.analysis.envelope_steady_start, see refdem.run.simulate).
@@ -406,7 +413,7 @@ class Numerics:
     dt: float | None = None
     impact_speed: float = 1.0
     steps_per_contact: float = 50.0
-    duration: float = 3.0
+    duration: float | str = 3.0
     transient: float | None = None
     model: str = "reduced"
     integrator: str = "velocity_verlet"
@@ -414,21 +421,42 @@ class Numerics:
     gravity: float = 9.81
     skin: float = 0.1
     record_every: int = 10
+    max_duration: float = 20.0
+    rms_target: float = 0.01
 
     def __post_init__(self):
         if self.dt is not None:
             _field_range(self, "dt", 0.0, lo_open=True, unit="s")
         _field_range(self, "impact_speed", 0.0, lo_open=True, unit="m/s")
         _field_range(self, "steps_per_contact", 5.0)
-        _field_range(self, "duration", 0.0, lo_open=True, unit="s")
+        if isinstance(self.duration, str):
+            if self.duration != "auto":
+                raise ParameterError(f"Numerics.duration = {self.duration!r} is not allowed: "
+                                     "must be a number of seconds (> 0) or 'auto'",
+                                     field="Numerics.duration", value=self.duration,
+                                     allowed="> 0 (s) or 'auto'")
+        else:
+            _field_range(self, "duration", 0.0, lo_open=True, unit="s")
+        _field_range(self, "max_duration", 0.0, lo_open=True, unit="s")
+        _field_range(self, "rms_target", 0.0, 1.0, lo_open=True, hi_open=True)
         if self.transient is not None:
-            _field_range(self, "transient", 0.0, self.duration, hi_open=True, unit="s")
+            _field_range(self, "transient", 0.0, self.max_time, hi_open=True, unit="s")
         check_choice("Numerics.model", self.model, MODELS)
         check_choice("Numerics.integrator", self.integrator, INTEGRATORS)
         object.__setattr__(self, "seed", check_int("Numerics.seed", self.seed, 0))
         _field_range(self, "gravity", 0.0, unit="m/s^2")
         _field_range(self, "skin", 0.0, 2.0, lo_open=True)
         object.__setattr__(self, "record_every", check_int("Numerics.record_every", self.record_every, 1))
+
+    @property
+    def auto(self) -> bool:
+        """True when the run is to go on until steady (duration = "auto")."""
+        return self.duration == "auto"
+
+    @property
+    def max_time(self) -> float:
+        """The longest the run shakes (s): duration, or max_duration when it is "auto"."""
+        return self.max_duration if self.auto else self.duration
 
 
 #: The largest support acceleration a (2 pi f)^2 and gravity a configuration may ask for
@@ -605,7 +633,7 @@ class DamperConfig:
         """Steps of a run, (settle_time + numerics.duration)/dt (settle_time in s: the
         settling time limit, refdem.run.packing.SETTLE_MAX_TIME, for a bed not yet
         cached; settling steps at twice dt, so this bounds the count from above)."""
-        return (float(settle_time) + self.numerics.duration) / self.time_step()
+        return (float(settle_time) + self.numerics.max_time) / self.time_step()
 
     def check_step_count(self, settle_time: float = 0.0, max_steps: float = None) -> float:
         """:meth:`step_count`, refused above ``max_steps`` (default MAX_STEPS = 1e10)
@@ -618,9 +646,9 @@ class DamperConfig:
             return n
         dt = self.time_step()
         txt = (f"{n:.3g} steps of dt = {dt:.3g} s for {settle_time:g} s of settling (at most) and "
-               f"numerics.duration = {self.numerics.duration:g} s: more than the {limit:.3g} "
+               f"numerics.duration = {self.numerics.max_time:g} s: more than the {limit:.3g} "
                "a run can take (days at the fastest step)")
-        if (float(settle_time) + min(self.numerics.duration, 1.0)) / dt <= limit:
+        if (float(settle_time) + min(self.numerics.max_time, 1.0)) / dt <= limit:
             raise ParameterError(f"Numerics.duration = {self.numerics.duration!r} is out of "
                                  f"range: {txt}; use a duration <= {limit * dt - settle_time:.3g} s",
                                  field="Numerics.duration", value=self.numerics.duration,
@@ -699,6 +727,10 @@ class DamperConfig:
         """
         _check_format(data)
         body = {k: v for k, v in data.items() if k != "format"}
+        if data.get("format") != CONFIG_FORMAT:      # an older file: its fields, plus the new
+            for section, added in ADDED_FIELDS.items():
+                if isinstance(body.get(section), dict):
+                    body[section] = {**added, **body[section]}
         _check_keys("configuration", body, cls, extra=("format",))
         sec = {}
         for name, sub in (("primary", PrimarySystem), ("excitation", Excitation),
@@ -760,8 +792,11 @@ class TimeStepCheck(NamedTuple):
 
 #: The format of the configuration files refdem writes (DamperConfig.to_file_dict);
 #: CONFIG_FORMATS: those DamperConfig.from_dict reads.
-CONFIG_FORMAT = "refdem-config-1"
-CONFIG_FORMATS = (CONFIG_FORMAT,)
+CONFIG_FORMAT = "refdem-config-2"
+CONFIG_FORMATS = ("refdem-config-1", CONFIG_FORMAT)
+#: Fields added by a format, with the default an older file (or a result's configuration,
+#: which carries no format) gets: refdem-config-2 added run-until-steady's two settings.
+ADDED_FIELDS = {"numerics": {"max_duration": 20.0, "rms_target": 0.01}}
 
 
 def _check_format(data):

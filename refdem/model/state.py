@@ -225,6 +225,7 @@ BATCH_FIELDS = (
     ("numerics.skin", lambda c: c.numerics.skin),
     ("numerics.record_every", lambda c: c.numerics.record_every),
     ("numerics.duration", lambda c: c.numerics.duration),
+    ("numerics.max_duration", lambda c: c.numerics.max_time),
 )
 SCENE_FIELDS = BATCH_FIELDS[:4]
 

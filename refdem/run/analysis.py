@@ -119,10 +119,10 @@ def default_steady_start(config) -> float:
     state, and in the prescribed model, where x is imposed.
     """
     if config.numerics.transient is not None:
-        if config.numerics.transient >= config.numerics.duration:
+        if config.numerics.transient >= config.numerics.max_time:
             raise ValueError(f"Numerics.transient = {config.numerics.transient!r} is out of range: "
-                             f"must be < duration = {config.numerics.duration!r} (s)")
-    return _default_start(config.numerics.duration, config.numerics.transient,
+                             f"must be < duration = {config.numerics.max_time!r} (s)")
+    return _default_start(config.numerics.max_time, config.numerics.transient,
                           1.0 / config.excitation.frequency)
 
 
@@ -182,7 +182,13 @@ def check_window(config, dt=None) -> float:
     dt = config.time_step() if dt is None else dt
     start = default_steady_start(config)
     need = MIN_WINDOW_RECORDS * config.numerics.record_every * dt
-    if config.numerics.duration - start < need * (1.0 - 1e-9):
+    if config.numerics.auto and config.numerics.model == "prescribed":
+        from refdem.model._validate import ParameterError
+        raise ParameterError("Numerics.duration = 'auto' is not allowed in the prescribed model "
+                             "(x is imposed: there is no response to become steady); give a "
+                             "number of seconds", field="Numerics.duration", value="auto",
+                             allowed="> 0 (s)", related=("Numerics.model",))
+    if config.numerics.max_time - start < need * (1.0 - 1e-9):
         from refdem.model._validate import ParameterError
         lo = min_duration(config, dt)
         allowed = f">= {lo:.3g} (s)"
@@ -254,13 +260,15 @@ def window_note(result) -> str | None:
 class SteadyState(NamedTuple):
     """The analysis of a finished run (:func:`steady_state`); lengths in m, power in W.
 
-    start (s): the start of the steady window; settled: True when the
-    envelope rule found it, False when it did not (the window is then
-    :func:`default_steady_start`), None when numerics.transient fixes the
-    window or the model is prescribed; rms_x, rms_x_stderr, rms_relative,
-    rms_relative_stderr: rms of x and of x - u over whole periods of the
-    window and their block standard errors over n_blocks blocks; mean_power:
-    the mean power dissipated by the grains over the same whole periods.
+    start (s): the start of the steady window; settled: the stationarity test's
+    verdict on it (:func:`stationarity`: True steady, False not), None when the model
+    is prescribed (x is imposed); rms_x, rms_relative: rms of x and of x - u over whole
+    periods of the window; rms_x_stderr, rms_relative_stderr: their standard errors
+    (the per-period fluctuation with its autocorrelation, :func:`window_statistics`;
+    the block error of :func:`steady_rms` for a window of fewer than four periods);
+    n_blocks: blocks of whole periods of the window (N_BLOCKS at most, 0 for a window
+    shorter than a period); mean_power: the mean power dissipated by the grains over
+    the same whole periods; steady_reason: the test's reason ("steady", or why not).
     """
 
     start: float
@@ -271,32 +279,61 @@ class SteadyState(NamedTuple):
     rms_relative_stderr: float
     n_blocks: int
     mean_power: float
+    steady_reason: str = ""
+
+
+def steady_window(config, t, x) -> Stationarity:
+    """The stationarity test (:func:`stationarity`) of one system's records, with the
+    window the configuration asks for: from numerics.transient when it is given, else
+    from the test's own truncation (MSER); in the prescribed model (x imposed) from
+    :func:`default_steady_start` (which needs a fixed duration: the prescribed model
+    cannot run until steady)."""
+    period = 1.0 / config.excitation.frequency
+    if config.numerics.transient is not None:
+        return stationarity(t, x, period, start=config.numerics.transient)
+    if config.numerics.model == "prescribed":
+        return stationarity(t, x, period, start=default_steady_start(config))
+    return stationarity(t, x, period)
+
+
+def auto_verdict(config, t, x) -> tuple[bool, Stationarity]:
+    """(done, test) for a run-until-steady system after a chunk: done when the test
+    (:func:`steady_window`) accepts the window and the rms's relative standard error is
+    at most numerics.rms_target."""
+    st = steady_window(config, t, x)
+    done = bool(st.steady and np.isfinite(st.stderr) and st.rms > 0
+                and st.stderr <= config.numerics.rms_target * st.rms)
+    return done, st
 
 
 def steady_state(config, t, x, u, dissipated, dt, record_every=1,
                  n_blocks=N_BLOCKS) -> SteadyState:
-    """Steady window, rms with block errors and mean power of one system's finished run.
+    """Steady window, rms with its errors and mean power of one system's finished run.
 
     The one analysis of a run (simulate and the sweep's table use it).
     config: the run's DamperConfig; t (T,) record times (s); x, u (T,) the
     primary and support displacement (m); dissipated (T,) the energy the
     grains have dissipated since the start (J); dt: the time step (s),
-    record_every: steps between records. The window starts at the envelope rule's start
-    (:func:`envelope_steady_start`) unless numerics.transient fixes it or
-    the model is prescribed; if the rule finds none, at
-    :func:`default_steady_start`.
+    record_every: steps between records. The window and the verdict are those of
+    :func:`steady_window` (the stationarity test; numerics.transient fixes the start).
     """
     period = 1.0 / config.excitation.frequency
-    start, settled = default_steady_start(config), None
-    if config.numerics.transient is None and config.numerics.model != "prescribed":
-        env = envelope_steady_start(t, x, period)
-        settled = bool(np.isfinite(env))
-        if settled:
-            start = env
+    st = steady_window(config, t, x)
+    if np.isfinite(st.start):
+        start = st.start
+    else:                       # shorter than a period: the plain rms of a window
+        start = default_steady_start(config) if not config.numerics.auto else 0.5 * t[-1]
+        if config.numerics.transient is not None:
+            start = config.numerics.transient
+    settled = None if config.numerics.model == "prescribed" else bool(st.steady)
     nan = float("nan")
     if np.count_nonzero(t >= start - 0.5 * dt) <= 1:
-        return SteadyState(start, settled, nan, nan, nan, nan, 0, nan)
+        return SteadyState(start, settled, nan, nan, nan, nan, 0, nan, st.reason)
     rms = window_rms(t, x, u, period, start, n_blocks)
+    err_x, err_rel = rms.rms_x_stderr, rms.rms_relative_stderr
+    if st.n_periods >= 4 and np.isfinite(st.stderr):
+        err_x = st.stderr
+        err_rel = stationarity(t, x - u, period, start=start).stderr
     # mean power over the same whole periods as the rms (or the whole window)
     mean_power = nan
     n_per = math.floor((t[-1] + record_every * dt - start) / period + 1e-9)
@@ -305,7 +342,8 @@ def steady_state(config, t, x, u, dissipated, dt, record_every=1,
     i1 = int(np.argmin(np.abs(t - end)))
     if i1 > i0:
         mean_power = float((dissipated[i1] - dissipated[i0]) / (t[i1] - t[i0]))
-    return SteadyState(start, settled, *rms, mean_power)
+    return SteadyState(start, settled, rms.rms_x, err_x, rms.rms_relative, err_rel,
+                       rms.n_blocks, mean_power, st.reason)
 
 
 class WindowRms(NamedTuple):
@@ -407,3 +445,179 @@ def bed_activity(result, floor_tolerance=0.05, layer=0.3):
     return {"grains": n, "floor_fraction": float(np.mean(floor)),
             "floor_grains": float(np.mean(floor) * n), "speed": float(np.mean(every)),
             "speed_top": float(np.mean(top)), "speed_bottom": float(np.mean(bottom))}
+
+
+# --- the stationarity test (docs/validation.md, "When is a run steady?") -----------------
+
+#: |z| above which the stationarity test calls a trend, or a difference of the window's
+#: halves, significant (two-sided, about 5 % each for a stationary window).
+STATIONARITY_Z = 2.0
+#: The fewest whole periods a window must hold, and the fewest effectively independent ones
+#: (periods / tau), for the test to judge it: below that the error of the error is too large.
+MIN_WINDOW_PERIODS = 12
+MIN_EFFECTIVE_PERIODS = 6.0
+#: The truncation (transient) search only looks at the first half of the run (MSER's rule,
+#: White 1997): a truncation point there is trusted, one that wants more is a transient
+#: that has not yet ended.
+MSER_MAX_FRACTION = 0.5
+
+
+def autocorrelation_time(y) -> float:
+    """Integrated autocorrelation time tau = 1 + 2 sum_l rho(l) of a series (in samples).
+
+    y (n,). rho(l) is the sample autocorrelation; the sum runs over Geyer's initial
+    positive sequence (pairs rho(2m) + rho(2m + 1) while they are positive, Geyer 1992,
+    Statist. Sci. 7, 473), so noise in the tail of rho does not enter. Clamped to
+    [1, n / 4]: a window must hold several correlation times to be judged at all.
+    The variance of the mean of n correlated samples is var(y) tau / n.
+    """
+    y = np.asarray(y, float)
+    n = len(y)
+    if n < 4:
+        return 1.0
+    d = y - y.mean()
+    c0 = float(d @ d) / n
+    if c0 <= 0.0:
+        return 1.0
+    rho = np.array([float(d[:n - l] @ d[l:]) / (n * c0) for l in range(n // 2)])
+    tau, m = -1.0, 0       # Gamma_0 = rho(0) + rho(1); tau = -1 + 2 sum Gamma_m
+    while 2 * m + 1 < len(rho):
+        pair = rho[2 * m] + rho[2 * m + 1]
+        if pair <= 0.0:
+            break
+        tau += 2.0 * pair
+        m += 1
+    return float(min(max(tau, 1.0), n / 4.0))
+
+
+def mser_truncation(y, max_fraction=MSER_MAX_FRACTION, min_left=MIN_WINDOW_PERIODS) -> int:
+    """MSER truncation point (White 1997, Simulation 69, 323): the d that minimises
+    var(y[d:]) / (n - d)^2, the squared standard error of the mean of what is kept,
+    searched over d <= max_fraction n (and leaving at least ``min_left`` samples).
+    A transient that biases the mean is cut off because keeping it widens the spread
+    more than the extra samples narrow the error."""
+    y = np.asarray(y, float)
+    n = len(y)
+    d_max = min(int(max_fraction * n), n - min_left)
+    if d_max <= 0:
+        return 0
+    # var(y[d:]) for every d from suffix sums
+    s1 = np.cumsum(y[::-1])[::-1]
+    s2 = np.cumsum((y * y)[::-1])[::-1]
+    d = np.arange(d_max + 1)
+    k = n - d
+    var = s2[d] / k - (s1[d] / k) ** 2
+    return int(np.argmin(var / k))
+
+
+class Stationarity(NamedTuple):
+    """The stationarity test's verdict on one window (:func:`stationarity`).
+
+    start, end (s): the window, whole periods; n_periods; rms (m) over it and its
+    standard error stderr (m), from the per-period mean squares with their
+    autocorrelation time tau (periods) taken into account; trend_z: the fitted linear
+    trend of the per-period mean square across the window over its standard error;
+    halves_z: the second half's mean square minus the first's over its standard error;
+    steady: |trend_z| and |halves_z| below STATIONARITY_Z, the window long enough and
+    the transient cut inside the first half of the run; reason: why not (or "steady").
+    """
+
+    start: float
+    end: float
+    n_periods: int
+    rms: float
+    stderr: float
+    tau: float
+    trend_z: float
+    halves_z: float
+    steady: bool
+    reason: str
+
+
+def period_mean_squares(t, x, period):
+    """(starts (K,), mean square of x over each whole period (K,)) from t = 0."""
+    starts, rms = period_rms(t, x, period)
+    return starts, rms * rms
+
+
+def window_statistics(ms) -> tuple:
+    """(mean, its standard error, tau, trend_z, halves_z) of per-period mean squares ms (n,)
+    (see :class:`Stationarity`): variances of the mean, the slope and the halves'
+    difference are the white-noise ones times tau."""
+    ms = np.asarray(ms, float)
+    n = len(ms)
+    mean = float(ms.mean())
+    if n < 4:
+        return mean, float("nan"), 1.0, float("nan"), float("nan")
+    tau = autocorrelation_time(ms)
+    k = np.arange(n) - 0.5 * (n - 1)
+    slope = float(k @ (ms - mean) / (k @ k))
+    resid = ms - mean - slope * k
+    var = float(resid @ resid) / (n - 2)
+    stderr = math.sqrt(var * tau / n)
+    slope_err = math.sqrt(var * tau / float(k @ k))
+    h = n // 2
+    first, second = ms[:h], ms[n - h:]
+    diff_err = math.sqrt(var * tau * 2.0 / h)
+    trend_z = slope / slope_err if slope_err > 0 else 0.0
+    halves_z = (second.mean() - first.mean()) / diff_err if diff_err > 0 else 0.0
+    return mean, stderr, tau, float(trend_z), float(halves_z)
+
+
+def stationarity(t, x, period, start=None, z=STATIONARITY_Z) -> Stationarity:
+    """Is the response x(t) steady, and over which window? The test of the steady state.
+
+    t (T,) record times from the start of shaking (s), x (T,) (m), period (s). The
+    per-period mean squares m_k of x (whole periods from t = 0) are the data. The
+    window starts at ``start`` (s, rounded up to a whole period) or, if None, at the
+    MSER truncation point (:func:`mser_truncation`, searched over the first half of the
+    run) and runs to the last whole period. It is steady when
+
+    * it holds MIN_WINDOW_PERIODS periods and MIN_EFFECTIVE_PERIODS independent ones
+      (periods / tau, :func:`autocorrelation_time`);
+    * the fitted linear trend of m_k across it is within ``z`` of its standard error,
+      and so is the difference of the mean squares of its two halves (both errors
+      from the residual scatter times tau: the bed's fluctuation is correlated from
+      period to period);
+    * (MSER start only) the truncation is not at the end of the search: a transient
+      that wants more than half the run has not ended.
+
+    The rms is sqrt(mean m_k), its error the error of the mean / (2 rms).
+    """
+    starts, ms = period_mean_squares(t, x, period)
+    K = len(ms)
+    nan = float("nan")
+    if K == 0:
+        return Stationarity(nan, nan, 0, nan, nan, nan, nan, nan, False,
+                            "shorter than one excitation period")
+    if start is None:
+        d = mser_truncation(ms)
+        d_max = min(int(MSER_MAX_FRACTION * K), K - MIN_WINDOW_PERIODS)
+        at_limit = d_max > 0 and d >= d_max
+    else:
+        d = int(np.searchsorted(starts, start - 1e-9 * period))
+        at_limit = False
+    w = ms[d:]
+    n = len(w)
+    end = float(starts[-1] + period)
+    if n == 0:
+        return Stationarity(float(start), end, 0, nan, nan, nan, nan, nan, False,
+                            "no whole period in the window")
+    mean, err, tau, trend_z, halves_z = window_statistics(w)
+    rms = math.sqrt(mean)
+    stderr = err / (2.0 * rms) if rms > 0 else nan
+    reasons = []
+    if n < MIN_WINDOW_PERIODS:
+        reasons.append(f"{n} periods in the window (< {MIN_WINDOW_PERIODS})")
+    elif n / tau < MIN_EFFECTIVE_PERIODS:
+        reasons.append(f"{n / tau:.1f} independent periods in the window "
+                       f"(< {MIN_EFFECTIVE_PERIODS:g}; tau = {tau:.1f} periods)")
+    if np.isfinite(trend_z) and abs(trend_z) >= z:
+        reasons.append(f"a trend of {trend_z:+.1f} standard errors")
+    if np.isfinite(halves_z) and abs(halves_z) >= z:
+        reasons.append(f"halves differ by {halves_z:+.1f} standard errors")
+    if at_limit:
+        reasons.append("the transient lasts half the run or more")
+    steady = not reasons
+    return Stationarity(float(starts[d]), end, n, rms, stderr, tau, trend_z, halves_z, steady,
+                        "steady" if steady else "; ".join(reasons))

@@ -66,12 +66,10 @@ def identity(configs, backend_label: str, backend_code: str, snapshot_times) -> 
             "snapshot_times": sorted(float(t) for t in snapshot_times)}
 
 
-def save(path, ident: dict, stepping, ledger_obs, recorder, snapshots, wall: float) -> Path:
-    """Write the whole state of a run (module docstring) to ``path``, atomically.
-
-    ``ident``: :func:`identity`; stepping: the run's refdem.model.integrate.Stepping;
-    ledger_obs, recorder, snapshots: its refdem.run.observers objects; wall: the wall
-    time spent so far (s)."""
+def capture(stepping, ledger_obs, recorder, snapshots) -> tuple[dict, dict]:
+    """Everything a run carries from one step to the next (module docstring), as
+    (meta: a JSON-able dict, arrays: {name: ndarray}): what :func:`save` writes and
+    :func:`put` puts back; :func:`subset` keeps some of its systems."""
     state, forces, nl = stepping.state, stepping.forces, stepping.neighbors
     arrays = {f"state_{k}": getattr(state, k) for k in _STATE_ARRAYS}
     arrays.update({f"forces_{k}": getattr(forces, k) for k in _FORCE_ARRAYS})
@@ -98,13 +96,81 @@ def save(path, ident: dict, stepping, ledger_obs, recorder, snapshots, wall: flo
         for k, snap in enumerate(snaps):
             for name in ("pos", "vel", "omega"):
                 arrays[f"snap{s}_{k}_{name}"] = snap[name]
-    meta = {**ident, "format": FORMAT, "t": state.t, "steps": stepping.steps,
+    meta = {"t": state.t, "steps": stepping.steps,
             "max_overlap": forces.max_overlap, "n_contacts": int(forces.n_contacts),
             "builds": nl.builds, "gear": isinstance(history, GearHistory),
             "peak_overlap": ledger_obs.peak_overlap, "records": n,
-            "snapshots_left": list(snapshots.times), "snapshots_taken": taken, "wall": wall}
+            "snapshots_left": list(snapshots.times), "snapshots_taken": taken}
+    return meta, arrays
+
+
+def save(path, ident: dict, stepping, ledger_obs, recorder, snapshots, wall: float,
+         extra: dict | None = None) -> Path:
+    """Write the whole state of a run (module docstring) to ``path``, atomically.
+
+    ``ident``: :func:`identity`; stepping: the run's refdem.model.integrate.Stepping;
+    ledger_obs, recorder, snapshots: its refdem.run.observers objects; wall: the wall
+    time spent so far (s); extra: more JSON-able header entries (a run-until-steady
+    batch's systems still running)."""
+    meta, arrays = capture(stepping, ledger_obs, recorder, snapshots)
+    meta.update({**ident, "format": FORMAT, "wall": wall, **(extra or {})})
     text = np.array(json.dumps(meta))
     return atomic_write(path, lambda fh: np.savez(fh, meta=text, **arrays))
+
+
+#: Arrays of :func:`capture` with one row per particle, and with one entry per system
+#: (``ledger_last_powers`` is (terms, systems), ``rec_*`` (systems, records)).
+_PER_PARTICLE = tuple(f"state_{k}" for k in ("pos", "vel", "omega", "system", "group")) + (
+    "forces_force", "forces_torque", "nl_ref") + tuple(
+    f"gear_{k}" for k in GearHistory._fields if not k.startswith("primary_"))
+_PER_SYSTEM = ("state_x", "state_v", "forces_primary_force", "forces_power_damping_pp",
+               "forces_power_damping_pw", "forces_power_friction_pp", "forces_power_friction_pw",
+               "forces_contact_energy", "ledger_energy0", "ledger_energy") + tuple(
+    f"ledger_total_{k}" for k in LEDGER_TERMS) + tuple(
+    f"gear_{k}" for k in GearHistory._fields if k.startswith("primary_"))
+
+
+def subset(meta: dict, arrays: dict, keep) -> tuple[dict, dict]:
+    """The (meta, arrays) of :func:`capture` for the systems ``keep`` only (indices, in
+    the order they keep: system keep[j] becomes system j): their particles, groups,
+    neighbour pairs (renumbered, in their order), ledger, records and snapshots. The
+    systems of a batch never interact, so the kept systems continue exactly as they
+    would have in the whole batch (refdem.run.simulate: systems that are steady leave
+    a run-until-steady batch)."""
+    keep = [int(s) for s in keep]
+    system = arrays["state_system"]
+    mask = np.isin(system, keep)
+    new_system = np.full(int(system.max(initial=-1)) + 1 if len(system) else 0, -1, np.int64)
+    for j, s in enumerate(keep):
+        if s < len(new_system):
+            new_system[s] = j
+    groups = np.unique(arrays["state_group"][mask])
+    out = {}
+    for name, a in arrays.items():
+        if name in _PER_PARTICLE:
+            out[name] = a[mask]
+        elif name in _PER_SYSTEM:
+            out[name] = a[keep]
+        elif name == "ledger_last_powers":
+            out[name] = a[:, keep]
+        elif name.startswith("rec_") and name != "rec_t":
+            out[name] = a[keep]
+        elif name == "nl_pairs":
+            index = np.cumsum(mask) - 1
+            both = mask[a[:, 0]] & mask[a[:, 1]] if len(a) else np.zeros(0, bool)
+            out[name] = index[a[both]].astype(a.dtype)
+        elif name.startswith("snap"):
+            continue
+        else:
+            out[name] = a
+    out["state_system"] = new_system[system[mask]]
+    out["state_group"] = np.searchsorted(groups, arrays["state_group"][mask]).astype(np.int64)
+    taken = meta["snapshots_taken"]
+    for j, s in enumerate(keep):
+        for k in range(len(taken[s])):
+            for what in ("pos", "vel", "omega"):
+                out[f"snap{j}_{k}_{what}"] = arrays[f"snap{s}_{k}_{what}"]
+    return {**meta, "snapshots_taken": [taken[s] for s in keep]}, out
 
 
 def read_meta(path) -> dict:
@@ -167,24 +233,26 @@ def _arrays(path) -> dict:
                                   f"{exc}); delete it to start the run afresh") from None
 
 
-def load_state(path, template):
-    """The State of a checkpoint (``template``: any State, whose class is used)."""
-    meta, a = read_meta(path), _arrays(path)
+def _state_from(meta, a, template, where="checkpoint"):
     try:
         history = (GearHistory(**{k: a[f"gear_{k}"] for k in GearHistory._fields})
                    if meta["gear"] else None)
         return template.replace(t=meta["t"], integrator_state=history,
                                 **{k: a[f"state_{k}"] for k in _STATE_ARRAYS})
     except (KeyError, TypeError) as exc:
-        raise CheckpointFileError(f"checkpoint {path} is incomplete ({type(exc).__name__}: "
+        raise CheckpointFileError(f"{where} is incomplete ({type(exc).__name__}: "
                                   f"{exc}); delete it to start the run afresh") from None
 
 
-def restore(path, stepping, ledger_obs, recorder, snapshots) -> float:
-    """Put a checkpoint's state into a freshly started run (the objects :func:`save`
-    takes, built for the same configurations); returns the wall time it had spent."""
-    meta, a = read_meta(path), _arrays(path)
-    state = load_state(path, stepping.state)
+def load_state(path, template):
+    """The State of a checkpoint (``template``: any State, whose class is used)."""
+    return _state_from(read_meta(path), _arrays(path), template, f"checkpoint {path}")
+
+
+def put(meta, a, stepping, ledger_obs, recorder, snapshots, where="checkpoint") -> None:
+    """Put a captured state (:func:`capture`, :func:`subset`) into a freshly started run
+    (the objects :func:`capture` takes, built for the same configurations)."""
+    state = _state_from(meta, a, stepping.state, where)
     try:
         if state.pos.shape != stepping.state.pos.shape:
             raise ValueError(f"{len(state.pos)} particles, the run has {len(stepping.state.pos)}")
@@ -211,8 +279,15 @@ def restore(path, stepping, ledger_obs, recorder, snapshots) -> float:
                             for k, t in enumerate(times)]
                            for s, times in enumerate(meta["snapshots_taken"])]
     except (KeyError, ValueError, TypeError, IndexError) as exc:
-        raise CheckpointFileError(f"checkpoint {path} is incomplete or does not fit this run "
+        raise CheckpointFileError(f"{where} is incomplete or does not fit this run "
                                   f"({type(exc).__name__}: {exc}); delete it to start afresh") from None
+
+
+def restore(path, stepping, ledger_obs, recorder, snapshots) -> float:
+    """Put a checkpoint's state into a freshly started run (the objects :func:`save`
+    takes, built for the same configurations); returns the wall time it had spent."""
+    meta, a = read_meta(path), _arrays(path)
+    put(meta, a, stepping, ledger_obs, recorder, snapshots, f"checkpoint {path}")
     return float(meta["wall"])
 
 

@@ -90,13 +90,13 @@ def _n_particles(config) -> int:
 
 def _records(config, dt) -> int:
     """Records of one system: n_steps // record_every + 1 (refdem.run.observers.Recorder)."""
-    n_steps = int(round(config.numerics.duration / dt))
+    n_steps = int(round(config.numerics.max_time / dt))
     return n_steps // config.numerics.record_every + 1
 
 
 def _snapshots(config, dt, snapshot_times) -> int:
     """Snapshots taken: the requested times within the run (t <= duration + dt/2)."""
-    end = config.numerics.duration + 0.5 * dt
+    end = config.numerics.max_time + 0.5 * dt
     return sum(1 for t in snapshot_times if float(t) <= end)
 
 

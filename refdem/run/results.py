@@ -52,13 +52,14 @@ class SimulationResult:
     residual E - E0 - W_in + D (J); snapshots: list of
     dicts with t, pos (n, 3) relative to the cavity axis, vel, omega;
     ledger: the energy balance (see refdem.model.energy); steady_start (s): the
-    start of the steady window, from the envelope rule of
-    refdem.run.analysis.envelope_steady_start (``settled`` True), or, when the
-    run never settles by that rule, from :func:`refdem.run.analysis.default_steady_start`
-    (``settled`` False; None when numerics.transient fixes the window);
+    start of the steady window, chosen by the stationarity test of
+    refdem.run.analysis.stationarity (or numerics.transient), ``settled`` its verdict
+    (True steady, False not; None in the prescribed model);
     rms_x and rms_relative: rms of x and of x - u over whole periods of the
-    window (m), rms_x_stderr, rms_relative_stderr their block standard errors
-    over n_blocks blocks (m, refdem.run.analysis.steady_rms); all from
+    window (m), rms_x_stderr, rms_relative_stderr their standard errors (m: the
+    per-period fluctuation with its autocorrelation, refdem.run.analysis.window_statistics;
+    one run's error, not the between-seed scatter), n_blocks the blocks of whole
+    periods in the window; all from
     refdem.run.analysis.steady_state, once; mean_power: mean power dissipated by the grains over the steady
     window (W, times N_U in the reduced model); max_overlap: the largest
     overlap of the run over the particle radius (of the whole batch), and
@@ -67,7 +68,14 @@ class SimulationResult:
     (numerics.impact_speed); dt (s), n_steps, wall_time
     (s, for the whole batch); config; backend: the name of the backend that
     integrated the shaking (refdem-numpy for the reference, refdem-numba for
-    the fast one; refdem.run.backend).
+    the fast one; refdem.run.backend); steady_reason: the stationarity test's verdict
+    on the window ("steady", or why not: refdem.run.analysis.stationarity); stop_reason:
+    why the run ended: "duration" (a fixed numerics.duration), "steady" (run until
+    steady: the test passed and the rms target was met) or "max_duration" (run until
+    steady, not steady by numerics.max_duration); the simulated time is t[-1];
+    final_state: the system's refdem.model.state.State at the end of its run (one
+    system, in memory only: not saved), from which another run may start
+    (simulate_batch's ``initial``, e.g. a stepped-sine test's next frequency).
     """
 
     config: DamperConfig
@@ -94,6 +102,9 @@ class SimulationResult:
     wall_time: float = float("nan")
     complete: bool = True
     backend: str = "refdem-numpy"
+    steady_reason: str = ""
+    stop_reason: str = ""
+    final_state: object = field(default=None, compare=False, repr=False)
 
     def save(self, path) -> Path:
         """Write .npz (atomic: a temporary file renamed) with the configuration as JSON."""
@@ -108,7 +119,8 @@ class SimulationResult:
             "n_steps": self.n_steps, "wall_time": self.wall_time, "complete": self.complete,
             "max_overlap": self.max_overlap, "impact_speed_estimate": self.impact_speed_estimate,
             "snapshot_times": [s["t"] for s in self.snapshots], "format": RESULT_FORMAT,
-            "backend": self.backend,
+            "backend": self.backend, "steady_reason": self.steady_reason,
+            "stop_reason": self.stop_reason,
         }
         arrays = {"t": self.t, "x": self.x, "u": self.u, "primary_force": self.primary_force,
                   "energy": self.energy, "energy_residual": self.energy_residual}
@@ -174,7 +186,9 @@ class SimulationResult:
                        wall_time=meta["wall_time"], complete=meta["complete"],
                        max_overlap=meta.get("max_overlap", float("nan")),
                        impact_speed_estimate=meta.get("impact_speed_estimate", float("nan")),
-                       backend=meta.get("backend", "refdem-numpy"))
+                       backend=meta.get("backend", "refdem-numpy"),
+                       steady_reason=meta.get("steady_reason", ""),
+                       stop_reason=meta.get("stop_reason", ""))
 
 
 #: The time series of a result file: each (T,), the length of ``t``.

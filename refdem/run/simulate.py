@@ -36,7 +36,7 @@ from refdem.model.integrate import Observer, advance
 from refdem.model.neighbors import VerletList
 from refdem.model.params import DamperConfig
 from refdem.model.state import State, check_same_batch, scene_from_configs
-from refdem.run.analysis import check_window, default_steady_start, steady_state
+from refdem.run.analysis import auto_verdict, check_window, default_steady_start, steady_state
 from refdem.run import checkpoint as state_checkpoint
 from refdem.run.backend import (backend_code_hash, backend_label, check_integrator, resolve_backend,
                                 stepping_for)
@@ -157,15 +157,23 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
         cfg.check_time_step(force=force_dt)     # than the machine has, is refused
         check_window(cfg, dt)
     check_memory(run_memory(configs, snapshot_times), "the run")
-    prog = Progress(num.duration, label, enabled=progress)
+    prog = Progress(num.max_time, label, enabled=progress)
     ident, resume = None, False
     if state_file is not None:
         state_file = Path(state_file)
         ident = state_checkpoint.identity(configs, backend_label(backend),
                                           backend_code_hash(backend), snapshot_times)
         resume = _resumable(state_file, ident)
+    active, finished = list(range(len(configs))), {}
     if resume:
-        state = state_checkpoint.load_state(state_file, initial_template(configs, scene))
+        meta = state_checkpoint.read_meta(state_file)
+        active = [int(s) for s in meta.get("active", active)]
+        finished = {int(s): SimulationResult.load(_finished_file(state_file, int(s)))
+                    for s in meta.get("finished", ())}
+        if len(active) < len(configs):
+            scene = scene_from_configs([configs[s] for s in active], dt)
+        state = state_checkpoint.load_state(state_file, initial_template(
+            [configs[s] for s in active], scene))
     elif initial is None:
         state = initial_state(configs, scene, cache=cache,
                               progress=(lambda msg: prog.message(msg)) if progress else None)
@@ -182,49 +190,158 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
             raise ValueError(f"initial has {state.n_systems} systems but {len(configs)} configs "
                              "were given")
         _check_initial(state, scene)
-    stepping = stepping_for(backend, state, scene, VerletList.for_scene(scene, num.skin),
-                            num.integrator)
+    n_steps = int(round(num.max_time / dt))
+    run = _Run([configs[s] for s in active], scene, state, backend, snapshot_times, n_steps)
     prog.start = time.perf_counter()  # the bar times the shaking, not the settling
-    n_steps = int(round(num.duration / dt))
-    ledger = LedgerObserver(stepping)
-    recorder = Recorder(stepping, ledger.ledger, n_steps, num.record_every)
-    snapshots = Snapshots(snapshot_times, stepping)
     spent = 0.0
     if resume:
-        spent = state_checkpoint.restore(state_file, stepping, ledger, recorder, snapshots)
-        prog.message(f"continuing from {state_file} at t = {stepping.state.t:.4g} s "
-                     f"(step {stepping.steps} of {n_steps})", force=True)
+        spent = state_checkpoint.restore(state_file, run.stepping, run.ledger, run.recorder,
+                                         run.snapshots)
+        prog.message(f"continuing from {state_file} at t = {run.stepping.state.t:.4g} s "
+                     f"(step {run.stepping.steps} of at most {n_steps})", force=True)
     wall0 = time.perf_counter() - spent
+    label_b = backend_label(backend)
+    #: steps between two looks at a run-until-steady batch (the same for every batch: a
+    #: system leaves at the same step alone as in any batch)
+    chunk = max(1, int(round(AUTO_CHUNK / dt))) if num.auto else n_steps
 
     def results(complete):
-        return _results(configs, stepping, ledger, recorder, snapshots, complete,
-                        time.perf_counter() - wall0, backend_label(backend))
+        """Every system's result so far, in the order of ``configs``."""
+        now = dict(finished)
+        now.update(zip(active, run.results(complete, time.perf_counter() - wall0, label_b)))
+        return [now[s] for s in range(len(configs))]
 
-    guards = Guards(ledger.ledger, prog,
-                    None if checkpoint is None else (lambda: checkpoint(results(False))),
-                    checkpoint_every)
+    def save_state():
+        state_checkpoint.save(state_file, ident, run.stepping, run.ledger, run.recorder,
+                              run.snapshots, time.perf_counter() - wall0,
+                              extra={"active": active, "finished": sorted(finished)})
+
     with state_checkpoint.DeferredInterrupts() as interrupts:
-        saver = _StateSaver(state_file, ident, checkpoint_every, interrupts,
-                            lambda: state_checkpoint.save(state_file, ident, stepping, ledger,
-                                                          recorder, snapshots,
-                                                          time.perf_counter() - wall0))
+        saver = _StateSaver(state_file, checkpoint_every, interrupts, save_state)
+        guards = Guards(run.ledger.ledger, prog,
+                        None if checkpoint is None else (lambda: checkpoint(results(False))),
+                        checkpoint_every)
         try:
-            advance(stepping, n_steps - stepping.steps,
-                    ledger.observers() + recorder.observers() + guards.observers()
-                    + snapshots.observers() + saver.observers())
-            check_state(stepping.state, scene, ledger.ledger, n_steps)
+            while True:
+                target = min(n_steps, (run.stepping.steps // chunk + 1) * chunk)
+                advance(run.stepping, target - run.stepping.steps,
+                        run.observers() + guards.observers() + saver.observers())
+                check_state(run.stepping.state, run.scene, run.ledger.ledger, n_steps)
+                if not num.auto or run.stepping.steps >= n_steps:
+                    break
+                done = [j for j, cfg in enumerate(run.configs)
+                        if auto_verdict(cfg, *_records(run.recorder, j))[0]]
+                if not done:
+                    continue
+                wall = time.perf_counter() - wall0
+                for j, res in zip(done, run.results(True, wall, label_b, select=done,
+                                                    stop_reason="steady")):
+                    finished[active[j]] = res
+                    if state_file is not None:
+                        res.save(_finished_file(state_file, active[j]))
+                keep = [j for j in range(len(active)) if j not in done]
+                active = [active[j] for j in keep]
+                if not keep:
+                    break
+                run = run.leave(keep, backend)       # the others go on, exactly
+                guards.ledger = run.ledger.ledger
+                prog.message(f"{len(done)} system(s) steady at t = {run.stepping.state.t:.3g} s; "
+                             f"{len(active)} go on", force=True)
         except SimulationError as exc:
             if hasattr(exc, "locate"):    # a model-layer guard: when it tripped
-                exc.locate(stepping.state.t, stepping.steps, scene.dt)
+                exc.locate(run.stepping.state.t, run.stepping.steps, run.scene.dt)
             if getattr(exc, "systems", None) is None:
-                exc.systems = culprit_systems(stepping.state, scene)
+                exc.systems = culprit_systems(run.stepping.state, run.scene)
+            if exc.systems is not None:   # indices in this batch, not in the running subset
+                exc.systems = [active[int(s)] for s in exc.systems if 0 <= int(s) < len(active)]
             exc.partial = results(False)   # what was recorded up to the stop
             saver.discard()
+            _discard_finished(state_file, finished)
             raise
-    prog.update(stepping.state.t, force=True)
-    out = results(True)
+    prog.update(run.stepping.state.t, force=True)
+    if active and (num.auto or not finished):
+        wall = time.perf_counter() - wall0
+        reason = "max_duration" if num.auto else "duration"
+        if num.auto:   # a system steady exactly at the end stopped for being steady
+            verdicts = [auto_verdict(cfg, *_records(run.recorder, j))[0]
+                        for j, cfg in enumerate(run.configs)]
+        for j, res in enumerate(run.results(True, wall, label_b, stop_reason=reason)):
+            if num.auto and verdicts[j]:
+                res.stop_reason = "steady"
+            finished[active[j]] = res
+    out = [finished[s] for s in range(len(configs))]
     saver.discard()
+    _discard_finished(state_file, finished)
     return out
+
+
+#: Simulated seconds between two looks of a run-until-steady batch at its systems
+#: (numerics.duration = "auto"): each look runs the stationarity test on every system.
+AUTO_CHUNK = 0.5
+
+
+def _records(recorder, j):
+    """(t, x) of system j of a Recorder."""
+    t, series = recorder.system(j)
+    return t, series["x"]
+
+
+def _finished_file(state_file: Path, system: int) -> Path:
+    """Where a run-until-steady batch keeps a finished system's result while the others
+    run (beside its state file, so that an interrupted batch keeps it)."""
+    return state_file.with_name(f"{state_file.stem}.system{system}.npz")
+
+
+def _discard_finished(state_file, finished):
+    if state_file is not None:
+        for s in finished:
+            _finished_file(state_file, s).unlink(missing_ok=True)
+
+
+class _Run:
+    """The objects that step a batch (or what remains of it): its Stepping and the
+    observers of refdem.run.observers (ledger and overlap guard, recorder, snapshots)."""
+
+    def __init__(self, configs, scene, state, backend, snapshot_times, n_steps):
+        num = configs[0].numerics
+        self.configs, self.scene, self.backend = configs, scene, backend
+        self.snapshot_times, self.n_steps = snapshot_times, n_steps
+        self.stepping = stepping_for(backend, state, scene,
+                                     VerletList.for_scene(scene, num.skin), num.integrator)
+        self.ledger = LedgerObserver(self.stepping)
+        self.recorder = Recorder(self.stepping, self.ledger.ledger, n_steps, num.record_every)
+        self.snapshots = Snapshots(snapshot_times, self.stepping)
+
+    def observers(self):
+        return (self.ledger.observers() + self.recorder.observers()
+                + self.snapshots.observers())
+
+    def results(self, complete, wall, backend_label, select=None, stop_reason=""):
+        out = _results(self.configs, self.stepping, self.ledger, self.recorder, self.snapshots,
+                       complete, wall, backend_label, select, stop_reason)
+        if complete:
+            for j, res in zip(range(len(self.configs)) if select is None else select, out):
+                res.final_state = self.final_state(j)
+        return out
+
+    def final_state(self, j) -> State:
+        """The State of system j alone (system 0 of one), as it is now."""
+        meta, arrays = state_checkpoint.subset(*state_checkpoint.capture(
+            self.stepping, self.ledger, self.recorder, self.snapshots), [j])
+        return state_checkpoint._state_from(meta, arrays, initial_template(self.configs[:1],
+                                                                           self.scene))
+
+    def leave(self, keep, backend) -> "_Run":
+        """A run of the systems ``keep`` (indices in this run) only, continuing exactly
+        where this one is (refdem.run.checkpoint.capture / subset / put)."""
+        meta, arrays = state_checkpoint.subset(*state_checkpoint.capture(
+            self.stepping, self.ledger, self.recorder, self.snapshots), keep)
+        configs = [self.configs[j] for j in keep]
+        scene = scene_from_configs(configs, self.scene.dt)
+        state = state_checkpoint._state_from(meta, arrays, initial_template(configs, scene))
+        run = _Run(configs, scene, state, backend, self.snapshot_times, self.n_steps)
+        state_checkpoint.put(meta, arrays, run.stepping, run.ledger, run.recorder, run.snapshots)
+        return run
 
 
 class _StateSaver:
@@ -233,8 +350,8 @@ class _StateSaver:
     interrupt was requested (refdem.run.checkpoint.DeferredInterrupts) writes it and raises
     KeyboardInterrupt. Without a path it only raises."""
 
-    def __init__(self, path, ident, every, interrupts, write):
-        self.path, self.ident, self.every = path, ident, every
+    def __init__(self, path, every, interrupts, write):
+        self.path, self.every = path, every
         self.interrupts, self.write = interrupts, write
         self.last = time.perf_counter()
 
@@ -282,22 +399,26 @@ def initial_template(configs, scene) -> State:
                  np.zeros(0, np.int64))
 
 
-def _results(configs, stepping, ledger, recorder, snapshots, complete, wall, backend):
-    """One SimulationResult per system from the observers' records; a complete run is
-    analysed (refdem.run.analysis.steady_state), an incomplete one is not."""
+def _results(configs, stepping, ledger, recorder, snapshots, complete, wall, backend,
+             select=None, stop_reason=""):
+    """One SimulationResult per system (or per system of ``select``) from the observers'
+    records; a complete run is analysed (refdem.run.analysis.steady_state), an
+    incomplete one is not. stop_reason: why the run ended (SimulationResult)."""
     scene = stepping.scene
     v_peak, _ = impact_speed_for_overlap(scene, ledger.peak_overlap)
     summary = ledger.ledger.summary()
     out = []
     for s, cfg in enumerate(configs):
+        if select is not None and s not in select:
+            continue
         t, series = recorder.system(s)
         if complete:
             steady = steady_state(cfg, t, series["x"], series["u"], series["dissipated"], scene.dt,
                                   cfg.numerics.record_every)
         else:
             nan = float("nan")
-            steady = (default_steady_start(cfg), None, nan, nan, nan, nan, 0, nan)
-        start, settled, rms_x, rms_x_err, rms_rel, rms_rel_err, n_blocks, power = steady
+            steady = (default_steady_start(cfg), None, nan, nan, nan, nan, 0, nan, "")
+        start, settled, rms_x, rms_x_err, rms_rel, rms_rel_err, n_blocks, power, why = steady
         out.append(SimulationResult(
             config=cfg, t=t, x=series["x"], u=series["u"], primary_force=series["primary_force"],
             energy=series["energy"], energy_residual=series["energy_residual"],
@@ -306,7 +427,8 @@ def _results(configs, stepping, ledger, recorder, snapshots, complete, wall, bac
             rms_relative=rms_rel, rms_relative_stderr=rms_rel_err, n_blocks=n_blocks,
             mean_power=power, dt=scene.dt, max_overlap=ledger.peak_overlap,
             impact_speed_estimate=v_peak, n_steps=stepping.steps, wall_time=wall,
-            complete=complete, backend=backend))
+            complete=complete, backend=backend, steady_reason=why,
+            stop_reason=stop_reason if complete else ""))
     return out
 
 

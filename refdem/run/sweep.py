@@ -219,7 +219,7 @@ def _write_progress(path, partial_results):
     try:
         res = partial_results[0]
         t = float(res.t[-1]) if len(res.t) else 0.0
-        atomic_write_text(path, json.dumps({"t": t, "duration": res.config.numerics.duration}))
+        atomic_write_text(path, json.dumps({"t": t, "duration": res.config.numerics.max_time}))
     except (OSError, IndexError, AttributeError):
         pass  # progress is best effort: never stop a run for it
 

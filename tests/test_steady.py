@@ -1,0 +1,144 @@
+"""The stationarity test and run-until-steady (numerics.duration = "auto").
+
+The test's statistics are checked on synthetic responses whose truth is known
+(a stationary AR(1) fluctuation of the per-period amplitude, a drift, a slow
+transient); run-until-steady on tiny beds: a system that is steady leaves its
+batch and the others go on exactly as they would alone.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from refdem.model._validate import ParameterError
+from refdem.model.params import DamperConfig
+from refdem.model.presets import saeki2005
+from refdem.run.analysis import (STATIONARITY_Z, autocorrelation_time, auto_verdict,
+                                 mser_truncation, stationarity, window_statistics)
+
+PERIOD = 1.0 / 8.0
+
+
+def response(amplitude_of_period, samples=64, period=PERIOD):
+    """t, x of a harmonic response whose amplitude is constant over each period k."""
+    amp = np.asarray(amplitude_of_period, float)
+    k = np.repeat(np.arange(len(amp)), samples)
+    t = (k + np.tile(np.arange(samples) / samples, len(amp))) * period
+    return t, np.repeat(amp, samples) * np.sqrt(2.0) * np.cos(2 * np.pi * t / period)
+
+
+def ar1(n, phi, sigma, rng):
+    e = np.zeros(n)
+    for i in range(1, n):
+        e[i] = phi * e[i - 1] + rng.normal(0.0, sigma)
+    return e
+
+
+def test_autocorrelation_time_of_an_ar1_series_is_its_known_value():
+    # tau = (1 + phi) / (1 - phi) for AR(1): 4 at phi = 0.6, 1 for white noise
+    rng = np.random.default_rng(3)
+    taus = [autocorrelation_time(ar1(4000, 0.6, 1.0, rng)) for _ in range(5)]
+    assert np.mean(taus) == pytest.approx(4.0, rel=0.15)       # measured 3.84-4.56 per series, mean 4.19
+    white = [autocorrelation_time(rng.normal(size=4000)) for _ in range(5)]
+    assert np.mean(white) == pytest.approx(1.0, abs=0.15)       # measured 1.00-1.26
+
+
+def test_error_of_the_mean_matches_the_scatter_of_independent_windows():
+    # the stated error of a window's mean square (white-noise error x sqrt(tau)) against the
+    # actual scatter of 400 independent windows of a correlated series
+    rng = np.random.default_rng(7)
+    means, errs = [], []
+    for _ in range(400):
+        ms = 1.0 + ar1(60, 0.6, 0.05, rng)
+        mean, err, *_ = window_statistics(ms)
+        means.append(mean)
+        errs.append(err)
+    assert np.std(means) == pytest.approx(np.median(errs), rel=0.25)   # measured ratio 1.15
+
+
+def test_a_stationary_response_is_accepted_and_a_drift_is_not():
+    rng = np.random.default_rng(11)
+    accepted = 0
+    for _ in range(60):
+        t, x = response(9.0 * (1 + ar1(48, 0.5, 0.03, rng)))
+        accepted += stationarity(t, x, PERIOD, start=0.0).steady
+    # two tests at |z| < 2 each: about 90 % of stationary windows pass (measured 57/60)
+    assert 45 <= accepted <= 60
+    rejected = 0
+    for _ in range(60):
+        drift = np.linspace(1.0, 0.9, 48)        # a 10 % decline across the window
+        t, x = response(9.0 * drift * (1 + ar1(48, 0.5, 0.03, rng)))
+        st = stationarity(t, x, PERIOD, start=0.0)
+        rejected += not st.steady
+        assert st.trend_z < 0 or not st.steady
+    assert rejected >= 45                        # measured 51/60
+
+
+def test_the_issues_rise_and_overshoot_is_rejected_in_a_3_s_window():
+    # the half-second rms of the issue's 8.0 Hz run (3 cavities, lambda = 0.098):
+    # 4.22, 8.21, 10.12, 10.80, 10.65, 10.05 mm in the first 3 s, 9.25 mm steady after
+    halves = [4.22, 8.21, 10.12, 10.80, 10.65, 10.05]
+    rng = np.random.default_rng(5)
+    amp = np.repeat(halves, 4) * (1 + ar1(24, 0.5, 0.02, rng))
+    t, x = response(amp)
+    st = stationarity(t, x, PERIOD, start=2.0)       # the window Fig. 12 used
+    assert not st.steady
+    assert stationarity(t, x, PERIOD).steady is False  # and the test's own choice
+
+
+def test_mser_cuts_a_transient_and_keeps_a_stationary_series():
+    rng = np.random.default_rng(2)
+    k = np.arange(80)
+    ms = (1 - np.exp(-k / 6.0)) ** 2 + 0.02 * rng.normal(size=80)
+    d = mser_truncation(ms)
+    assert 12 <= d <= 40          # exp(-d/6) below the noise (0.02) from d ~ 24 (measured 30)
+    flat = 1 + 0.02 * rng.normal(size=80)
+    assert mser_truncation(flat) < 20      # measured 0
+
+
+def test_a_window_too_short_to_judge_is_not_steady():
+    t, x = response(np.full(8, 9.0))
+    st = stationarity(t, x, PERIOD, start=0.0)
+    assert not st.steady and "periods in the window" in st.reason
+    assert STATIONARITY_Z == 2.0
+
+
+def test_duration_auto_and_its_settings_are_validated():
+    cfg = saeki2005(duration="auto", max_duration=12.0, rms_target=0.02)
+    assert cfg.numerics.auto and cfg.numerics.max_time == 12.0
+    assert saeki2005(duration=3.0).numerics.max_time == 3.0
+    for bad in ("Auto", "forever", ""):
+        with pytest.raises(ParameterError, match="Numerics.duration"):
+            saeki2005(duration=bad)
+    for name, value in (("max_duration", 0.0), ("rms_target", 0.0), ("rms_target", 1.0)):
+        with pytest.raises(ParameterError, match=f"Numerics.{name}"):
+            saeki2005(duration="auto", **{name: value})
+    with pytest.raises(ParameterError, match="prescribed"):
+        from refdem.run.analysis import check_window
+        check_window(saeki2005(duration="auto", model="prescribed"))
+
+
+def test_a_config_file_of_the_previous_format_loads_with_the_new_defaults():
+    data = saeki2005().to_file_dict()
+    assert data["format"] == "refdem-config-2"
+    old = json.loads(json.dumps(data))
+    old["format"] = "refdem-config-1"
+    for name in ("max_duration", "rms_target"):
+        del old["numerics"][name]
+    assert DamperConfig.from_dict(old) == saeki2005()
+    del data["numerics"]["max_duration"]       # the current format must be complete
+    with pytest.raises(ParameterError, match="max_duration"):
+        DamperConfig.from_dict(data)
+
+
+def test_auto_verdict_needs_the_error_target_too():
+    rng = np.random.default_rng(4)
+    t, x = response(9.0 * (1 + ar1(64, 0.3, 0.05, rng)))
+    cfg = saeki2005(frequency=8.0, duration="auto", rms_target=0.5)
+    done, st = auto_verdict(cfg, t, x)
+    assert st.steady and done
+    tight = cfg.replace(**{"numerics.rms_target": 1e-4})
+    assert auto_verdict(tight, t, x)[0] is False
