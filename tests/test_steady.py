@@ -104,6 +104,23 @@ def test_a_window_too_short_to_judge_is_not_steady():
     st = stationarity(t, x, PERIOD, start=0.0)
     assert not st.steady and "periods in the window" in st.reason
     assert STATIONARITY_Z == 2.0
+    t, x = response(np.full(40, 9.0))                      # 5 s of a constant amplitude
+    assert stationarity(t, x, PERIOD, start=0.0).steady
+    st = stationarity(t, x, PERIOD, start=0.0, min_window=6.0)
+    assert not st.steady and "shorter than 6 s" in st.reason
+
+
+def test_the_least_window_is_the_primary_systems_decay_time():
+    from refdem.run.analysis import decay_time, steady_window
+    cfg = saeki2005(frequency=8.0)
+    assert decay_time(cfg) == pytest.approx(2 * 1.319 / 0.877, rel=1e-12)   # Table 1: 2M/c = 3.0 s
+    rise = np.linspace(2.0, 9.0, 20)                       # a 2.5 s transient, then steady
+    t, x = response(np.concatenate([rise, np.full(20, 9.0)]))     # a 5 s run: 2.5 s window
+    st = steady_window(cfg, t, x)
+    assert st.start == pytest.approx(2.375) and not st.steady and "shorter than 3.01 s" in st.reason
+    t, x = response(np.concatenate([rise, np.full(36, 9.0)]))     # 7 s: 4.5 s
+    st = steady_window(cfg, t, x)
+    assert st.start == pytest.approx(2.375) and st.steady     # (the ramp reaches 9 at 2.375 s)
 
 
 def test_duration_auto_and_its_settings_are_validated():
@@ -142,3 +159,85 @@ def test_auto_verdict_needs_the_error_target_too():
     assert st.steady and done
     tight = cfg.replace(**{"numerics.rms_target": 1e-4})
     assert auto_verdict(tight, t, x)[0] is False
+
+
+# --- run until steady on tiny beds --------------------------------------------------------
+
+from refdem.run.simulate import simulate_batch          # noqa: E402
+from tests.simhelpers import small_config                # noqa: E402
+from tests.test_checkpoint import assert_same            # noqa: E402
+
+
+def _auto_pair():
+    """Two systems of one batch: the first leaves as soon as it is steady (a loose target),
+    the second never meets its target and runs to max_duration."""
+    base = small_config(duration="auto", max_duration=3.0, amplitude=0.0005,   # off resonance:
+                        steps_per_contact=10)                 # (a coarse step: bookkeeping)
+    # the soft contacts (K / 100) overlap too much at the 8.3 Hz resonance with a = 1 mm; a
+    # 10 x stronger dashpot makes the primary's decay time 2M/c 0.3 s (the window's least length)
+    base = base.replace(**{"primary.damping": 30.0})
+    return [base.replace(**{"excitation.frequency": 10.0, "numerics.rms_target": 0.5}),
+            base.replace(**{"excitation.frequency": 9.0, "numerics.rms_target": 1e-6})]
+
+
+@pytest.fixture(scope="module")
+def auto_runs(tmp_path_factory):
+    import os
+    old = os.environ.get("REFDEM_CACHE")
+    os.environ["REFDEM_CACHE"] = str(tmp_path_factory.mktemp("cache"))
+    try:
+        cfgs = _auto_pair()
+        batch = simulate_batch(cfgs, progress=False)
+        alone = [simulate_batch([c], progress=False)[0] for c in cfgs]
+        yield cfgs, batch, alone
+    finally:
+        if old is None:
+            os.environ.pop("REFDEM_CACHE", None)
+        else:
+            os.environ["REFDEM_CACHE"] = old
+
+
+def test_a_steady_system_leaves_its_batch_and_the_others_continue_exactly(auto_runs):
+    cfgs, batch, alone = auto_runs
+    first, second = batch
+    assert first.stop_reason == "steady" and first.settled is True
+    assert second.stop_reason == "max_duration"
+    assert first.t[-1] < second.t[-1]
+    assert second.t[-1] == pytest.approx(3.0, abs=2 * second.dt * cfgs[1].numerics.record_every)
+    # it stopped at a look (every AUTO_CHUNK s) where the test passed and the target was met
+    from refdem.run.simulate import AUTO_CHUNK
+    steps = first.n_steps
+    assert steps % round(AUTO_CHUNK / first.dt) == 0
+    assert auto_verdict(cfgs[0], first.t, first.x)[0]
+    # and not at the look before
+    earlier = first.t <= first.t[-1] - AUTO_CHUNK + 1e-9
+    assert not auto_verdict(cfgs[0], first.t[earlier], first.x[earlier])[0]
+    for a, b in zip(batch, alone):          # leaving changes nothing for anyone
+        assert_same(a, b)
+        assert a.stop_reason == b.stop_reason
+        np.testing.assert_array_equal(a.final_state.pos, b.final_state.pos)
+        assert a.final_state.t == b.final_state.t
+
+
+def test_an_interrupted_run_until_steady_continues_exactly(auto_runs, tmp_path):
+    import signal
+    cfgs, whole, _ = auto_runs
+    path = tmp_path / "auto.state.npz"
+    raised = []
+
+    def interrupt_once_the_first_left(partials):
+        if partials[0].complete and not raised:
+            raised.append(partials[1].t[-1])
+            signal.raise_signal(signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        simulate_batch(cfgs, progress=False, state_file=path,
+                       checkpoint=interrupt_once_the_first_left, checkpoint_every=0.0)
+    from refdem.run import checkpoint as ck
+    meta = ck.read_meta(path)
+    assert meta["active"] == [1] and meta["finished"] == [0]
+    continued = simulate_batch(cfgs, progress=False, state_file=path)
+    for a, b in zip(continued, whole):
+        assert_same(a, b)
+        assert a.stop_reason == b.stop_reason
+    assert not path.exists() and not list(tmp_path.glob("*.system*.npz"))

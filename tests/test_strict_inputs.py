@@ -396,7 +396,7 @@ def test_cli_config_truncated_npz_or_corrupt_json_is_one_line(tmp_path, capsys):
     js.write_text(json.dumps(saeki2005().to_file_dict())[:200])
     assert main(["run", "--config", str(js), "--dump-config", "-"]) == 2
     assert "corrupt or truncated JSON" in _one_line(capsys)
-    js.write_text(json.dumps({**saeki2005().to_file_dict(), "format": "refdem-config-2"}))
+    js.write_text(json.dumps({**saeki2005().to_file_dict(), "format": "refdem-config-3"}))
     assert main(["run", "--config", str(js), "--dump-config", "-"]) == 2
     assert "written by a newer refdem" in _one_line(capsys)
 

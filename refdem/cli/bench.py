@@ -6,7 +6,8 @@ import sys
 
 from refdem import __version__
 
-HELP = ("speed of the simulator (both backends); studies: precision, shortcuts, lammps, agreement "
+HELP = ("speed of the simulator (both backends); studies: precision, shortcuts, lammps, agreement, "
+        "stationarity "
         "(refdem bench --help for its options)")
 
 

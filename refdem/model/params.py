@@ -393,8 +393,8 @@ class Numerics:
     rms_target: the relative standard error of the rms a "auto" run aims at
         (in (0, 1); unused with a number).
     transient: time discarded before the steady-state statistics (s, >= 0
-        and < duration; None: the envelope rule of
-        refdem.run.analysis.envelope_steady_start, see refdem.run.simulate).
+        and < duration; None: the window of the stationarity test,
+        refdem.run.analysis.stationarity, see refdem.run.simulate).
     model: "reduced" (one cavity, force times N_U, Eq. 3), "full" (every
         cavity with its own packing, Eq. 2) or "prescribed" (the cavity
         follows x = a cos(wt) exactly).

@@ -285,15 +285,23 @@ class SteadyState(NamedTuple):
 def steady_window(config, t, x) -> Stationarity:
     """The stationarity test (:func:`stationarity`) of one system's records, with the
     window the configuration asks for: from numerics.transient when it is given, else
-    from the test's own truncation (MSER); in the prescribed model (x imposed) from
+    from the test's own truncation (MSER), at least MIN_WINDOW_DECAY_TIMES decay times
+    2M/c long (:func:`decay_time`); in the prescribed model (x imposed) from
     :func:`default_steady_start` (which needs a fixed duration: the prescribed model
     cannot run until steady)."""
     period = 1.0 / config.excitation.frequency
-    if config.numerics.transient is not None:
-        return stationarity(t, x, period, start=config.numerics.transient)
     if config.numerics.model == "prescribed":
         return stationarity(t, x, period, start=default_steady_start(config))
-    return stationarity(t, x, period)
+    least = MIN_WINDOW_DECAY_TIMES * decay_time(config)
+    if config.numerics.transient is not None:
+        return stationarity(t, x, period, start=config.numerics.transient, min_window=least)
+    return stationarity(t, x, period, min_window=least)
+
+
+def decay_time(config) -> float:
+    """The primary system's free decay time 2M/c (s): its amplitude's e-folding time
+    without grains (3 s for the paper's M = 4.5 kg, c = 3 N s/m)."""
+    return 2.0 * config.primary.mass / config.primary.damping
 
 
 def auto_verdict(config, t, x) -> tuple[bool, Stationarity]:
@@ -456,6 +464,12 @@ STATIONARITY_Z = 2.0
 #: (periods / tau), for the test to judge it: below that the error of the error is too large.
 MIN_WINDOW_PERIODS = 12
 MIN_EFFECTIVE_PERIODS = 6.0
+#: The shortest steady window of a coupled run, in free decay times 2M/c of the primary
+#: system (:func:`steady_window`): a slow change of the bed reaches the amplitude over
+#: that time, and the long runs of refdem bench stationarity show windows shorter than
+#: it accepted with rms 2-3 % above the long run's at several times their error
+#: (docs/validation.md, "When is a run steady?"). 2M/c = 3 s for the paper's system.
+MIN_WINDOW_DECAY_TIMES = 1.0
 #: The truncation (transient) search only looks at the first half of the run (MSER's rule,
 #: White 1997): a truncation point there is trusted, one that wants more is a transient
 #: that has not yet ended.
@@ -564,7 +578,7 @@ def window_statistics(ms) -> tuple:
     return mean, stderr, tau, float(trend_z), float(halves_z)
 
 
-def stationarity(t, x, period, start=None, z=STATIONARITY_Z) -> Stationarity:
+def stationarity(t, x, period, start=None, z=STATIONARITY_Z, min_window=0.0) -> Stationarity:
     """Is the response x(t) steady, and over which window? The test of the steady state.
 
     t (T,) record times from the start of shaking (s), x (T,) (m), period (s). The
@@ -580,7 +594,9 @@ def stationarity(t, x, period, start=None, z=STATIONARITY_Z) -> Stationarity:
       from the residual scatter times tau: the bed's fluctuation is correlated from
       period to period);
     * (MSER start only) the truncation is not at the end of the search: a transient
-      that wants more than half the run has not ended.
+      that wants more than half the run has not ended;
+    * it lasts at least ``min_window`` (s; :func:`steady_window` asks for
+      MIN_WINDOW_DECAY_TIMES free decay times of the primary system).
 
     The rms is sqrt(mean m_k), its error the error of the mean / (2 rms).
     """
@@ -618,6 +634,8 @@ def stationarity(t, x, period, start=None, z=STATIONARITY_Z) -> Stationarity:
         reasons.append(f"halves differ by {halves_z:+.1f} standard errors")
     if at_limit:
         reasons.append("the transient lasts half the run or more")
+    if n * period < min_window * (1.0 - 1e-9):
+        reasons.append(f"a window of {n * period:.3g} s, shorter than {min_window:.3g} s")
     steady = not reasons
     return Stationarity(float(starts[d]), end, n, rms, stderr, tau, trend_z, halves_z, steady,
                         "steady" if steady else "; ".join(reasons))

@@ -1023,6 +1023,8 @@ STUDIES = {
     "lammps": ("lammps", "refdem against LAMMPS (GRANULAR, Hertz + Tsuji) on the same scene"),
     "agreement": ("agreement", "a backend's long-run statistics against the reference's "
                   "(rms over seeds, ledger, decorrelation)"),
+    "stationarity": ("stationarity", "the steady-state test against long runs (false "
+                     "acceptances, the envelope rule, run until steady)"),
 }
 
 

@@ -117,3 +117,157 @@ def run_long(settings, progress=True):
     label = backend_label(resolve_backend(backend))
     for (name, s), result in zip(todo, res.results):
         save_series(series_path(out, name, s), result, label, simulator_code_hash())
+
+
+#: The decision times (s) at which the test is tried on the start of each long run.
+CHECK_TIMES = tuple(np.round(np.arange(2.0, 8.01, 0.5), 2))
+#: The old figures' run length (s), on which the envelope rule is judged.
+OLD_DURATION = 3.0
+
+
+def _z(a, ea, b, eb):
+    e = math.hypot(ea, eb)
+    return (a - b) / e if e > 0 and np.isfinite(e) else float("nan")
+
+
+def analyse_series(meta, t, x, check_times=CHECK_TIMES, old_duration=OLD_DURATION,
+                   rms_target=None):
+    """The decisions on one long run (module docstring); lengths in m, times in s."""
+    from refdem.model.params import DamperConfig
+    from refdem.run.analysis import (MIN_WINDOW_DECAY_TIMES, decay_time,
+                                     envelope_steady_start, stationarity, steady_rms)
+    cfg = DamperConfig.from_dict(meta["config"])
+    period = 1.0 / cfg.excitation.frequency
+    T = float(t[-1])
+    target = cfg.numerics.rms_target if rms_target is None else rms_target
+    ref = stationarity(t, x, period, start=math.ceil(0.5 * T / period) * period)
+    out = {"frequency": cfg.excitation.frequency, "duration": T,
+           "reference": {"start": ref.start, "rms": ref.rms, "stderr": ref.stderr,
+                         "tau": ref.tau, "steady": ref.steady, "reason": ref.reason}}
+    sel = t < old_duration
+    env = envelope_steady_start(t[sel], x[sel], period)
+    start = env if np.isfinite(env) else math.ceil(0.5 * old_duration / period) * period
+    old = steady_rms(t[sel], x[sel], period, start)
+    new_on_old = stationarity(t[sel], x[sel], period, start=start,
+                              min_window=MIN_WINDOW_DECAY_TIMES * decay_time(cfg))
+    out["envelope"] = {"settled": bool(np.isfinite(env)), "start": start, "rms": old.rms,
+                       "stderr": old.stderr, "z": _z(old.rms, old.stderr, ref.rms, ref.stderr),
+                       "test_on_its_window": new_on_old.steady,
+                       "test_reason": new_on_old.reason}
+    checks, auto = [], None
+    for tc in check_times:
+        if tc > 0.5 * T:
+            break
+        s = t <= tc + 1e-9
+        st = stationarity(t[s], x[s], period,
+                          min_window=MIN_WINDOW_DECAY_TIMES * decay_time(cfg))
+        z = _z(st.rms, st.stderr, ref.rms, ref.stderr)
+        done = bool(st.steady and st.stderr <= target * st.rms)
+        checks.append({"t": float(tc), "start": st.start, "rms": st.rms, "stderr": st.stderr,
+                       "steady": st.steady, "done": done, "z": z, "reason": st.reason})
+        if done and auto is None:
+            auto = checks[-1]
+    out["checks"] = checks
+    out["auto"] = auto
+    return out
+
+
+def analyse(settings):
+    """Every series in DIR/series analysed (:func:`analyse_series`) and the counts."""
+    out = Path(settings["out"])
+    runs = []
+    for name in settings["cases"]:
+        for s in settings["seeds"]:
+            path = series_path(out, name, s)
+            if not path.exists():
+                continue
+            meta, t, x, _ = load_series(path)
+            runs.append({"case": name, "seed": int(s), "backend": meta["backend"],
+                         "code": meta["code"], **analyse_series(meta, t, x)})
+    if not runs:
+        raise ValueError(f"no long runs in {out / 'series'}: run without --analyse-only first")
+    acc = [c for r in runs for c in r["checks"] if c["steady"]]
+    rej = [c for r in runs for c in r["checks"] if not c["steady"]]
+    false_acc = [c for c in acc if abs(c["z"]) > 2]
+    env_bad = [r for r in runs if abs(r["envelope"]["z"]) > 2]
+    autos = [r["auto"] for r in runs if r["auto"] is not None]
+    summary = {
+        "runs": len(runs), "decisions": len(acc) + len(rej), "accepted": len(acc),
+        "false_acceptances": len(false_acc),
+        "false_acceptance_rate": len(false_acc) / len(acc) if acc else float("nan"),
+        "envelope_off_by_more_than_2_errors": len(env_bad),
+        "envelope_windows_the_test_rejects": sum(not r["envelope"]["test_on_its_window"]
+                                                 for r in runs),
+        "auto_stopped": len(autos),
+        "auto_off_by_more_than_2_errors": sum(abs(a["z"]) > 2 for a in autos),
+    }
+    return {"runs": runs, "summary": summary}
+
+
+def report(result) -> str:
+    """A markdown table per run, then the counts."""
+    lines = ["| case | seed | long run: rms (mm), window | envelope, 3 s: rms (mm), z; the test "
+             "on its window | run until steady: stopped at (s), rms (mm), z | accepted "
+             "windows: false / all |", "|---|---|---|---|---|---|"]
+    for r in result["runs"]:
+        ref, env, auto = r["reference"], r["envelope"], r["auto"]
+        acc = [c for c in r["checks"] if c["steady"]]
+        bad = sum(abs(c["z"]) > 2 for c in acc)
+        auto_txt = (f"{auto['t']:g}, {1e3 * auto['rms']:.2f} +- {1e3 * auto['stderr']:.2f}, "
+                    f"z = {auto['z']:+.1f}" if auto else "not by 8 s")
+        lines.append(
+            f"| {r['case']} | {r['seed']} | {1e3 * ref['rms']:.2f} +- {1e3 * ref['stderr']:.2f}, "
+            f"{ref['start']:.1f}-{r['duration']:.1f} s | {1e3 * env['rms']:.2f} +- "
+            f"{1e3 * env['stderr']:.2f} from {env['start']:.2f} s, z = {env['z']:+.1f}; "
+            f"{'accepts' if env['test_on_its_window'] else 'rejects'} | {auto_txt} | "
+            f"{bad} / {len(acc)} |")
+    s = result["summary"]
+    lines += ["", f"runs {s['runs']}; decisions {s['decisions']}, accepted {s['accepted']}, "
+              f"false acceptances (|z| > 2 against the long run) {s['false_acceptances']} "
+              f"(rate {s['false_acceptance_rate']:.3f}); the envelope rule's 3 s value off by "
+              f"more than 2 errors in {s['envelope_off_by_more_than_2_errors']} of {s['runs']} "
+              f"runs, its window rejected by the test in "
+              f"{s['envelope_windows_the_test_rejects']}; run until steady stopped by 8 s in "
+              f"{s['auto_stopped']} runs, off by more than 2 errors in "
+              f"{s['auto_off_by_more_than_2_errors']}"]
+    return "\n".join(lines)
+
+
+def parser():
+    p = argparse.ArgumentParser(prog="refdem bench stationarity",
+                                description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", metavar="DIR", help=f"long runs' directory (default {DEFAULTS['out']})")
+    p.add_argument("--duration", type=float, help="length of each long run (s, default 16)")
+    p.add_argument("--seeds", type=int, nargs="+", help="packing seeds (default 0 1)")
+    p.add_argument("--cases", nargs="+", choices=list(CASES), metavar="NAME",
+                   help=f"cases (default all: {', '.join(CASES)})")
+    p.add_argument("--backend", help="backend of the long runs (default fast)")
+    p.add_argument("--workers", type=int, help="worker processes (default: the cores)")
+    p.add_argument("--analyse-only", action="store_true",
+                   help="analyse the runs in DIR/series, run nothing")
+    p.add_argument("--quick", action="store_true", help="a smoke test: a 32-grain bed, 1.2 s")
+    p.add_argument("--output", metavar="FILE.json", help="write the analysis as JSON")
+    return p
+
+
+def run(args):
+    settings = dict(QUICK if args.quick else DEFAULTS)
+    for key in ("out", "duration", "seeds", "cases", "backend", "workers"):
+        if getattr(args, key) is not None:
+            settings[key] = getattr(args, key)
+    if settings["duration"] <= 0:
+        raise ValueError(f"--duration = {settings['duration']!r} is out of range: must be > 0 (s)")
+    if not args.analyse_only:
+        run_long(settings)
+    result = analyse(settings)
+    result.update(settings=settings, machine=machine_info(), source=source_info())
+    return result
+
+
+def main(argv=None) -> int:
+    return study_main(parser(), argv, run, report)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
