@@ -186,15 +186,28 @@ def analyse(settings):
                          "code": meta["code"], **analyse_series(meta, t, x)})
     if not runs:
         raise ValueError(f"no long runs in {out / 'series'}: run without --analyse-only first")
+    floor = seed_scatter(runs)
+    for r in runs:                  # z again with the between-seed part added to both errors
+        ref = r["reference"]
+        for c in r["checks"] + [r["envelope"]]:
+            c["z_with_seeds"] = _z(c["rms"], math.hypot(c["stderr"], floor * c["rms"]),
+                                   ref["rms"], math.hypot(ref["stderr"], floor * ref["rms"]))
     acc = [c for r in runs for c in r["checks"] if c["steady"]]
     rej = [c for r in runs for c in r["checks"] if not c["steady"]]
     false_acc = [c for c in acc if abs(c["z"]) > 2]
+    false_acc_seeds = [c for c in acc if abs(c["z_with_seeds"]) > 2]
     env_bad = [r for r in runs if abs(r["envelope"]["z"]) > 2]
     autos = [r["auto"] for r in runs if r["auto"] is not None]
     summary = {
         "runs": len(runs), "decisions": len(acc) + len(rej), "accepted": len(acc),
         "false_acceptances": len(false_acc),
         "false_acceptance_rate": len(false_acc) / len(acc) if acc else float("nan"),
+        "seed_scatter": floor,
+        "false_acceptances_with_seeds": len(false_acc_seeds),
+        "false_acceptance_rate_with_seeds": (len(false_acc_seeds) / len(acc) if acc
+                                             else float("nan")),
+        "envelope_off_by_more_than_2_errors_with_seeds": sum(
+            abs(r["envelope"]["z_with_seeds"]) > 2 for r in runs),
         "envelope_off_by_more_than_2_errors": len(env_bad),
         "envelope_windows_the_test_rejects": sum(not r["envelope"]["test_on_its_window"]
                                                  for r in runs),
@@ -202,6 +215,18 @@ def analyse(settings):
         "auto_off_by_more_than_2_errors": sum(abs(a["z"]) > 2 for a in autos),
     }
     return {"runs": runs, "summary": summary}
+
+
+def seed_scatter(runs) -> float:
+    """The relative between-seed standard deviation of one run's long-run rms, pooled over
+    the cases with two or more seeds: sqrt(mean over cases of the sample variance of
+    rms / mean rms). It is what a single run's own error leaves out (another packing,
+    and the bed's slow creep, give another steady rms); NaN without two seeds."""
+    by_case = {}
+    for r in runs:
+        by_case.setdefault(r["case"], []).append(r["reference"]["rms"])
+    var = [np.var(v, ddof=1) / np.mean(v) ** 2 for v in by_case.values() if len(v) >= 2]
+    return float(math.sqrt(np.mean(var))) if var else float("nan")
 
 
 def report(result) -> str:
@@ -224,9 +249,13 @@ def report(result) -> str:
     s = result["summary"]
     lines += ["", f"runs {s['runs']}; decisions {s['decisions']}, accepted {s['accepted']}, "
               f"false acceptances (|z| > 2 against the long run) {s['false_acceptances']} "
-              f"(rate {s['false_acceptance_rate']:.3f}); the envelope rule's 3 s value off by "
+              f"(rate {s['false_acceptance_rate']:.3f}); with the between-seed scatter of one run "
+              f"({100 * s['seed_scatter']:.2f} %) added to the errors: "
+              f"{s['false_acceptances_with_seeds']} (rate "
+              f"{s['false_acceptance_rate_with_seeds']:.3f}); the envelope rule's 3 s value off by "
               f"more than 2 errors in {s['envelope_off_by_more_than_2_errors']} of {s['runs']} "
-              f"runs, its window rejected by the test in "
+              f"runs ({s['envelope_off_by_more_than_2_errors_with_seeds']} with the seed scatter), "
+              f"its window rejected by the test in "
               f"{s['envelope_windows_the_test_rejects']}; run until steady stopped by 8 s in "
               f"{s['auto_stopped']} runs, off by more than 2 errors in "
               f"{s['auto_off_by_more_than_2_errors']}"]
