@@ -77,8 +77,10 @@ def _fake_sweep_points(rms, runs=None):
         if runs is not None:
             runs.append((out.name, [p[0] for p in points]))
         configs = [p[1] for p in points]
+        seeds = kw.get("seeds", 1)
         rows = [{"rms_x": rms(c), "rms_x_stderr": 0.01, "settled": True,
-                 "energy_relative_residual": 1e-4} for c in configs]
+                 "energy_relative_residual": 1e-4, "rms_x_seed_sd": 0.02 if seeds > 1 else np.nan,
+                 "n_seeds": seeds} for c in configs]
         return SweepResult(changes=[p[0] for p in points], configs=configs,
                            results=[None] * len(configs), rows=rows)
     return fake

@@ -18,13 +18,27 @@ with --quick); the points of every figure are kept in one store, DIR/points/,
 so a point two figures share is computed once, and an interrupted figure
 resumes when started again. At the paper's resolution a figure of responses
 takes tens of minutes to hours on 2 cores (the times measured are in
-docs/validation.md); --quick takes minutes."""
+docs/validation.md); --quick takes minutes.
+
+Which error a number carries: with one seed (the default) a point is one run
+of one settled bed and its error bar (rms_x_stderr in NAME.json) is that
+run's block standard error, the noise of this bed's response over the steady
+window; another packing seed gives another bed, whose rms differs by about
+three times that. With --seeds N (N >= 2) every point runs at N packing
+seeds: the rms drawn is their mean and its error bar the between-seed
+standard error of the mean (it contains each run's own noise; never less
+than the within-run part), with rms_x_seed_sd and n_seeds beside it in
+NAME.json. --resonance-seeds K (> N) runs the resonance points (each curve's
+largest rms and its two grid neighbours; Figs. 14-15: each radius's peak)
+with K seeds, the first N loaded from DIR/points. Such a figure goes to
+DIR/NAME[-quick][-seedsN][-resonanceK]/."""
 
 EPILOG = """\
 examples:
   refdem figure --list
   refdem figure fig2                      # the zeta(R) curve: no simulation
   refdem figure fig8 --quick --workers 2
+  refdem figure fig8 --quick --seeds 2 --resonance-seeds 4
 
 exit status: 0 done, 1 a simulation stopped, 2 bad input (or DIR in use by another\nrefdem process), 130 interrupted (run the same command again to resume)."""
 
@@ -43,13 +57,19 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", type=directory_name,
                    help=f"output directory (default: {DEFAULT_OUT})")
     p.add_argument("--no-progress", action="store_true", help="no progress report on stderr")
+    p.add_argument("--seeds", type=int, default=1, metavar="N",
+                   help="run every point at N packing seeds (the figure's numerics.seed + 0, "
+                        "..., N-1): error bars between seeds (default 1: one run's block error)")
+    p.add_argument("--resonance-seeds", type=int, default=None, metavar="K",
+                   help="K >= N seeds at the resonance points of the response curves and of "
+                        "the peak search (default: N)")
     add_parallel_args(p)
     add_backend_arg(p)
     return p
 
 
 def cmd_figure(args) -> int:
-    from refdem.figures.paper import FIGURES, check_figure_outputs, make_figure
+    from refdem.figures.paper import FIGURES, check_figure_outputs, figure_seeds, make_figure
     from refdem.run.files import check_output_dir
     if args.list or not args.name:
         for name, fig in FIGURES.items():
@@ -60,6 +80,8 @@ def cmd_figure(args) -> int:
             raise ConfigError(f"figure {args.name!r} is not allowed: must be one of "
                               f"{', '.join(FIGURES)} (refdem figure --list)")
         check_parallel_args(args)
+        seeds, resonance = figure_seeds(args.name, args.seeds, args.resonance_seeds,
+                                        names=("--seeds", "--resonance-seeds"))
         backend = backend_from_args(args, "refdem figure")
         check_output_dir(args.out, "--out")
     except (ConfigError, ValueError) as exc:
@@ -68,12 +90,13 @@ def cmd_figure(args) -> int:
 
     def work(executor):
         # the figure's own files, checked under the lock, before any point and any note
-        check_figure_outputs(args.name, args.out, args.quick, backend or None)
+        check_figure_outputs(args.name, args.out, args.quick, backend or None, seeds, resonance)
         if not args.no_progress:
             suggest_fast(args, "refdem figure")
         return make_figure(args.name, args.out, quick=args.quick, executor=executor,
                            progress=not args.no_progress, max_batch=args.max_batch,
-                           backend=args.backend if backend else None)[0]
+                           backend=args.backend if backend else None, seeds=seeds,
+                           resonance_seeds=resonance)[0]
 
     status, png = run_with_pool("figure", args, work)
     if status:

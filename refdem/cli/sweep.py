@@ -26,13 +26,27 @@ done (a DIR holding a different sweep is refused). Writes DIR/sweep.json (the
 sweep's definition), DIR/sweep.csv, DIR/sweep.npz (with the configurations as
 JSON) and DIR/sweep.png (rms of x versus frequency, with the primary system
 alone). Each point's steady window is that of `refdem run` (the envelope
-rule; see refdem run --help)."""
+rule; see refdem run --help).
+
+Which error a number carries: with one seed (the default) a point is one run
+of one settled bed, and its rms_x_stderr is that run's block standard error:
+the noise of this bed's response over the steady window, not the spread
+between beds. Another packing seed (numerics.seed) settles another bed,
+whose rms differs by about three times that error; such rows have
+error_includes_seeds = False. With --seeds N (N >= 2) every point runs at
+numerics.seed = its seed + 0, ..., N-1 (batched together, each run saved in
+DIR/points): rms_x is the mean of the N runs, rms_x_stderr the between-seed
+standard error of that mean (it contains each run's own noise; never
+reported below the within-run part rms_x_run_stderr), beside
+rms_x_seed_sd, rms_x_seed_stderr and n_seeds (the same for rms_relative);
+each run's own row is in DIR/sweep_seeds.csv."""
 
 EPILOG = """\
 examples:
   refdem sweep --quick --frequencies 7.5 8 8.5 9 --out sw
   refdem sweep --frequency-range 7 9.6 0.2 --vary cavities.radius=0.026,0.034 --workers 2
   refdem sweep --frequencies 8 8.3 --vary seed=0,1,2 --scheduler tcp://10.0.0.5:8786
+  refdem sweep --quick --frequencies 7.8 8 8.2 --seeds 4 --out sw4
 
 A point that stops (a guard, a bed that does not fit) is reported with its
 reason; every other point is computed and saved. SIGINT or SIGTERM stops the
@@ -69,6 +83,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="also sweep a configuration field (repeatable), e.g. "
                         "--vary cavities.radius=0.026,0.034 or --vary seed=0,1 (short names: "
                         "those of refdem.run.sweep.SHORTCUTS)")
+    g.add_argument("--seeds", type=int, default=1, metavar="N",
+                   help="run every point at N packing seeds (numerics.seed + 0, ..., N-1) and "
+                        "report their mean and between-seed standard error (default 1: one "
+                        "run, with its block error); not with a swept seed")
     add_parallel_args(p)
     add_backend_arg(p)
     return p
@@ -119,9 +137,14 @@ def frequency_range(lo, hi, step):
 
 def _sweep_inputs(args):
     """(config, frequencies, axes {field: values}, number of points) from the options,
-    every point validated; ConfigError or ValueError otherwise."""
+    every point validated; ConfigError or ValueError otherwise (--seeds too: an int >= 1,
+    and 1 when numerics.seed is swept)."""
     from refdem.run.sweep import expand
     check_parallel_args(args)
+    seeds = getattr(args, "seeds", 1)
+    if seeds < 1:
+        raise ConfigError(f"--seeds {seeds} is not allowed: must be >= 1 (runs per point, one "
+                          "per packing seed)")
     config = build_config(args)
     if args.frequency_range:
         freqs = frequency_range(*args.frequency_range)
@@ -138,10 +161,16 @@ def _sweep_inputs(args):
             raise ConfigError(f"--vary {text} and {sources[key]} both sweep {key}; give its "
                               "values once")
         axes[key], sources[key] = values, f"--vary {text}"
+    if seeds > 1 and len(axes.get("numerics.seed", ())) > 1:
+        raise ConfigError(f"--seeds {seeds} and {sources['numerics.seed']} both vary "
+                          "numerics.seed; give one (--seeds N runs each point at its seed + 0, "
+                          "..., N-1)")
     n_points = math.prod(len(v) for v in axes.values()) * (len(freqs) if freqs else 1)
-    if n_points > MAX_POINTS:
-        raise ConfigError(f"the sweep would have {n_points} points ({', '.join(sources.values())}), "
-                          f"more than the {MAX_POINTS} allowed; sweep fewer values")
+    if n_points * seeds > MAX_POINTS:
+        runs = f" x {seeds} seeds" if seeds > 1 else ""
+        raise ConfigError(f"the sweep would have {n_points} points{runs} "
+                          f"({', '.join(sources.values())}), more than the {MAX_POINTS} allowed; "
+                          "sweep fewer values")
     try:
         expand(config, freqs, **axes)        # validate every point before anything runs
     except ValueError as exc:
@@ -153,7 +182,7 @@ def _sweep_inputs(args):
 def _check_outputs(out) -> None:
     """Every location refdem sweep writes, checked before anything runs (OutputError)."""
     out = check_output_dir(out, "--out")
-    for name in ("sweep.json", "sweep.csv", "sweep.npz", "sweep.png"):
+    for name in ("sweep.json", "sweep.csv", "sweep.npz", "sweep.png", "sweep_seeds.csv"):
         check_output_file(out / name, "--out")
     check_output_dir(out / "points", "--out")
 
@@ -193,11 +222,11 @@ def cmd_sweep(args) -> int:
         suggest_fast(args, "refdem sweep")
         result = sweep(config, freqs, out=args.out, executor=executor, max_batch=args.max_batch,
                        progress=not args.no_progress, backend=args.backend if backend else None,
-                       force_dt=args.force_dt, **axes)
+                       force_dt=args.force_dt, seeds=args.seeds, **axes)
         from refdem.figures.plotting import plot_sweep
         return result, plot_sweep(result, Path(args.out) / "sweep.png")
 
-    status, done = run_with_pool("sweep", args, work, n_points,
+    status, done = run_with_pool("sweep", args, work, n_points * args.seeds,
                                  kept=" (and the state of the batches that were running)")
     if status:
         return status
@@ -207,5 +236,9 @@ def cmd_sweep(args) -> int:
     for row in result.rows:
         print("  ".join(f"{row[c]:>14.5g}" if isinstance(row[c], float) else f"{str(row[c]):>14}"
                         for c in cols[:6]))
-    print(f"wrote {args.out}/sweep.csv, sweep.npz, {png.name} and points/")
+    if args.seeds > 1:
+        print(f"rms_x_stderr: the between-seed standard error of the mean over {args.seeds} "
+              "seeds (rms_x_seed_sd, rms_x_run_stderr: in sweep.csv)")
+    print(f"wrote {args.out}/sweep.csv, sweep.npz, {png.name}"
+          + (", sweep_seeds.csv" if args.seeds > 1 else "") + " and points/")
     return 0

@@ -15,6 +15,18 @@ peak search, and the rms at the captions' 8.3 Hz is drawn beside it).
 All figures written to one output directory share one store of points
 (DIR/points): Figs. 14 and 15 have two curves in common, and any point is
 computed once.
+
+Seed ensembles: ``make_figure(..., seeds=N)`` runs every point of the
+figure's sweeps at N packing seeds (refdem.run.sweep, "Which error a number
+carries"): the drawn rms is the mean over the seeds and its error bar the
+between-seed standard error, where one seed's is only that run's block
+error. ``resonance_seeds=K`` (> N) spends more seeds where the response is
+largest: after the sweeps with N seeds, the resonance points (each response
+curve's frequency of largest rms and its two grid neighbours; each radius's
+peak frequency of Figs. 14-15, as found with N seeds) run with K seeds, the
+first N loaded from the store. The figure's data (NAME.json) carries
+``rms_x_stderr`` (the reported uncertainty), ``rms_x_seed_sd`` and
+``n_seeds`` for every point.
 """
 
 from __future__ import annotations
@@ -36,7 +48,8 @@ from refdem.model.presets import TABLE1_K_PARTICLE_WALL, saeki2005
 from refdem.run.backend import backend_label, resolve_backend
 from refdem.run.files import atomic_write_text, check_output_dir, check_output_file
 from refdem.figures.plotting import save_figure
-from refdem.run.sweep import point_id, sweep, sweep_points, write_table
+from refdem.model._validate import ParameterError
+from refdem.run.sweep import check_seeds, point_id, sweep, sweep_points, write_table
 
 #: Frequencies of the paper's response curves (Hz): around the primary
 #: system's 8.19 Hz, as in Figs. 7-9 and 12-13.
@@ -76,32 +89,81 @@ class Figure:
     name: str
     title: str
     description: str
-    compute: callable            # (out_dir, quick, sweep keywords, progress) -> data dict
+    compute: callable            # (out_dir, quick, sweep keywords, progress[, resonance_seeds])
+                                 # -> data dict
     plot: callable               # (data, path) -> None
     extra: dict = field(default_factory=dict)
+    #: its data come from sweeps (the sweep keywords' ``seeds`` applies)
+    ensembles: bool = False
+    #: it has resonance points: compute also takes ``resonance_seeds=K``
+    resonance: bool = False
 
 
 def _numerics(quick):
     return {"duration": QUICK_DURATION if quick else DURATION}
 
 
-def _response_curves(out_dir, quick, sweep_kw, progress, curves):
-    """Run one frequency sweep per curve spec (label, saeki2005 kwargs); rms versus f."""
+def resonance_frequencies(rms_by_frequency):
+    """The resonance points of a response curve {f (Hz): rms (m)}: the frequency of the
+    largest rms (:func:`_argmax`: NaN never counts, the lowest on ties) and its
+    neighbours on the curve's frequency grid (one at an end of the grid), ascending."""
+    freqs = sorted(rms_by_frequency)
+    k = freqs.index(_argmax(rms_by_frequency))
+    return freqs[max(k - 1, 0):k + 2]
+
+
+def _response_curves(out_dir, quick, sweep_kw, progress, curves, resonance_seeds=None):
+    """Run one frequency sweep per curve spec (label, saeki2005 kwargs); rms versus f.
+
+    With ``resonance_seeds`` K above the sweeps' ``seeds`` (sweep_kw, default 1), each
+    curve's :func:`resonance_frequencies` then run again with K seeds (one
+    refdem.run.sweep.sweep_points call per curve, in DIR/<curve>-resonance; the runs of
+    the first sweep load from its store) and their rows replace the first ones."""
     freqs = QUICK_FREQUENCIES if quick else PAPER_FREQUENCIES
+    seeds = sweep_kw.get("seeds", 1)
     data = {"curves": []}
     for label, kwargs in curves:
         cfg = saeki2005(**kwargs, **_numerics(quick))
-        res = sweep(cfg, frequencies=freqs, out=Path(out_dir) / _slug(label), progress=progress,
-                    **sweep_kw)
+        out = Path(out_dir) / _slug(label)
+        res = sweep(cfg, frequencies=freqs, out=out, progress=progress, **sweep_kw)
+        rows = list(res.rows)
+        if resonance_seeds is not None and resonance_seeds > seeds:
+            f_all = [row["excitation_frequency"] for row in rows]
+            at = [f_all.index(f) for f in resonance_frequencies(
+                {row["excitation_frequency"]: row["rms_x"] for row in rows})]
+            if progress:
+                print(f"{label}: the resonance points {[f_all[i] for i in at]} Hz with "
+                      f"{resonance_seeds} seeds", file=sys.stderr, flush=True)
+            more = sweep_points([(res.changes[i], res.configs[i]) for i in at],
+                                out=Path(out_dir) / f"{_slug(label)}-resonance", progress=progress,
+                                **{**sweep_kw, "seeds": resonance_seeds,
+                                   "points_dir": sweep_kw.get("points_dir") or out / "points"})
+            for i, row in zip(at, more.rows):
+                rows[i] = row
         f_ref = np.linspace(min(freqs) - 0.3, max(freqs) + 0.3, 400)
         data["curves"].append({
-            "label": label, "frequency": res.column("excitation_frequency").tolist(),
-            "rms_x": res.column("rms_x").tolist(), "rms_x_stderr": res.column("rms_x_stderr").tolist(),
+            "label": label, "frequency": [row["excitation_frequency"] for row in rows],
+            **{name: [row[name] for row in rows] for name in CURVE_COLUMNS},
             "mass_ratio": cfg.mass_ratio, "particles_per_cavity": cfg.particles_per_cavity,
             "reference_f": f_ref.tolist(),
             "primary_alone": np.asarray(sdof_rms(cfg, f_ref)).tolist(),
             "rigid_grains": np.asarray(sdof_rms(cfg, f_ref, rigid_grains=True)).tolist()})
     return data
+
+
+#: Columns of a response curve's data, one value per frequency: the rms of x (m), its
+#: reported uncertainty (m; with seeds >= 2 the between-seed standard error), the sample
+#: sd between the seeds (m; NaN with one seed), the seeds run, whether the error
+#: includes the seeds.
+CURVE_COLUMNS = ("rms_x", "rms_x_stderr", "rms_x_seed_sd", "n_seeds", "error_includes_seeds")
+
+
+def _seeds_label(n_seeds):
+    """', N seeds' (', N seeds, K at resonance') for a legend, '' with one seed everywhere."""
+    lo, hi = min(n_seeds), max(n_seeds)
+    if hi == 1:
+        return ""
+    return f", {lo} seeds" + (f", {hi} at resonance" if hi > lo else "")
 
 
 def _subplots(nrows=1, ncols=1, **kw):
@@ -129,7 +191,8 @@ def _plot_response(data, path, title):
         color = f"C{k}"
         ax.errorbar(c["frequency"], 1e3 * np.asarray(c["rms_x"]),
                     yerr=1e3 * np.nan_to_num(np.asarray(c["rms_x_stderr"], float)),
-                    fmt="o-", color=color, ms=4, capsize=2, label=f"refdem: {c['label']}")
+                    fmt="o-", color=color, ms=4, capsize=2,
+                    label=f"refdem: {c['label']}{_seeds_label(c.get('n_seeds', [1]))}")
     c0 = data["curves"][0]
     ax.plot(c0["reference_f"], 1e3 * np.asarray(c0["primary_alone"]), "k--", lw=1,
             label="primary system alone")
@@ -183,10 +246,12 @@ def _plot_fig3(data, path):
 def _time_history(out_dir, quick, sweep_kw, progress):
     cfg = saeki2005(**_numerics(quick))
     res = sweep(cfg, frequencies=[8.3], out=Path(out_dir) / "run", progress=progress, **sweep_kw)
-    r = res.results[0]
-    return {"t": r.t.tolist(), "x": r.x.tolist(), "u": r.u.tolist(), "rms_x": res.rows[0]["rms_x"],
-            "steady_start": res.rows[0]["steady_start"],
-            "primary_alone_rms": float(sdof_rms(cfg))}
+    r = res.results[0]     # the run at the configuration's own seed (its first with seeds)
+    row = res.rows[0]
+    return {"t": r.t.tolist(), "x": r.x.tolist(), "u": r.u.tolist(), "rms_x": row["rms_x"],
+            "steady_start": row["steady_start"], "primary_alone_rms": float(sdof_rms(cfg)),
+            "rms_x_stderr": row["rms_x_stderr"], "rms_x_seed_sd": row["rms_x_seed_sd"],
+            "n_seeds": row["n_seeds"], "seed": r.config.numerics.seed}
 
 
 def _plot_fig6(data, path):
@@ -195,7 +260,10 @@ def _plot_fig6(data, path):
     u = np.asarray(data["u"])
     sel = t >= t[-1] - 4 / 8.3
     fig, ax = _subplots(figsize=(6.4, 3.6))
-    ax.plot(t[sel], 1e3 * x[sel], label=f"x (rms {1e3 * data['rms_x']:.2f} mm)")
+    n_seeds = data.get("n_seeds", 1)
+    ax.plot(t[sel], 1e3 * x[sel], label=f"x (rms {1e3 * data['rms_x']:.2f} mm)" if n_seeds == 1
+            else f"x, seed {data['seed']} (rms over {n_seeds} seeds {1e3 * data['rms_x']:.2f} "
+                 f"+- {1e3 * data['rms_x_stderr']:.2f} mm)")
     ax.plot(t[sel], 1e3 * u[sel], "k:", lw=1, label="support u")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("displacement (mm)")
@@ -358,8 +426,18 @@ def _peak_vs_radius(curves):
     call, so they are batched and spread over the workers together, and a round with one
     point per curve does not leave a core idle while another curve waits. Every point run
     is listed in ``sampled.csv`` (curve, R, f, rms, its standard error, the round).
+
+    With ``resonance_seeds`` K above the sweeps' ``seeds`` (sweep_kw, default 1), once the
+    search is over, every radius's peak frequency (as found with ``seeds``) runs again with
+    K seeds, all in one sweep_points call (DIR/resonance-...; the runs done load from the
+    store); its row replaces the first one (the peak frequency is not searched again).
     """
-    def compute(out_dir, quick, sweep_kw, progress):
+    def compute(out_dir, quick, sweep_kw, progress, resonance_seeds=None):
+        seeds = sweep_kw.get("seeds", 1)
+        rerun = resonance_seeds is not None and resonance_seeds > seeds
+        if rerun:   # one store for every round: the resonance points reuse their runs
+            sweep_kw = {**sweep_kw,
+                        "points_dir": sweep_kw.get("points_dir") or Path(out_dir) / "points"}
         all_radii = QUICK_RADII if quick else PAPER_RADII
         grid = QUICK_FREQUENCIES if quick else PAPER_FREQUENCIES
         start = QUICK_PEAK_START if quick else PEAK_START
@@ -391,21 +469,41 @@ def _peak_vs_radius(curves):
                     **row, "round": rnd}
             todo = {key: next_frequencies({f: r["rms_x"] for f, r in rows.items() if f in grid},
                                           grid) for key, rows in found.items()}
+        peaks = {key: _argmax({f: r["rms_x"] for f, r in rows.items() if f in grid})
+                 for key, rows in found.items()}
+        if rerun and peaks:
+            points = [({"curve": label, "cavities.radius": R, "excitation.frequency": f},
+                       base[label].replace(**{"cavities.radius": R, "excitation.frequency": f}))
+                      for (label, R), f in peaks.items()]
+            if progress:
+                print(f"peak search: the {len(points)} peaks with {resonance_seeds} seeds",
+                      file=sys.stderr, flush=True)
+            tag = hashlib.sha256(" ".join(point_id(p[1], sweep_kw.get("backend"))
+                                          for p in points).encode()).hexdigest()[:8]
+            res = sweep_points(points, progress=progress,
+                               out=Path(out_dir) / f"resonance-{len(points)}points-{tag}",
+                               **{**sweep_kw, "seeds": resonance_seeds})
+            for (changes, cfg), row in zip(points, res.rows):
+                rows = found[changes["curve"], cfg.cavities.radius]
+                f = cfg.excitation.frequency
+                rows[f] = {**row, "round": rows[f]["round"]}
         _write_sampled(Path(out_dir) / "sampled.csv", found)
         data = {"curves": [], "caption_frequency": CAPTION_FREQUENCY, "grid": list(grid)}
         for label in base:
             curve = {"label": label, "R": list(radii[label]), "peak_rms": [],
-                     "peak_rms_stderr": [], "peak_frequency": [], "caption_rms": [],
-                     "caption_rms_stderr": [], "sampled": [],
+                     "peak_rms_stderr": [], "peak_rms_seed_sd": [], "peak_n_seeds": [],
+                     "peak_frequency": [], "caption_rms": [], "caption_rms_stderr": [],
+                     "caption_rms_seed_sd": [], "caption_n_seeds": [], "sampled": [],
                      "left_out": {f"{R:g}": why for R, why in left_out[label].items()}}
             for R in radii[label]:
                 rows = found[label, R]
-                f_peak = _argmax({f: r["rms_x"] for f, r in rows.items() if f in grid})
+                f_peak = peaks[label, R]
                 curve["peak_frequency"].append(f_peak)
-                curve["peak_rms"].append(rows[f_peak]["rms_x"])
-                curve["peak_rms_stderr"].append(rows[f_peak]["rms_x_stderr"])
-                curve["caption_rms"].append(rows[CAPTION_FREQUENCY]["rms_x"])
-                curve["caption_rms_stderr"].append(rows[CAPTION_FREQUENCY]["rms_x_stderr"])
+                for what, f in (("peak", f_peak), ("caption", CAPTION_FREQUENCY)):
+                    curve[f"{what}_rms"].append(rows[f]["rms_x"])
+                    curve[f"{what}_rms_stderr"].append(rows[f]["rms_x_stderr"])
+                    curve[f"{what}_rms_seed_sd"].append(rows[f]["rms_x_seed_sd"])
+                    curve[f"{what}_n_seeds"].append(rows[f]["n_seeds"])
                 curve["sampled"].append({"frequency": sorted(rows),
                                          "rms_x": [rows[f]["rms_x"] for f in sorted(rows)]})
             data["curves"].append(curve)
@@ -415,7 +513,7 @@ def _peak_vs_radius(curves):
 
 #: Columns of a peak figure's sampled.csv.
 SAMPLED_COLUMNS = ("curve", "R", "frequency", "rms_x", "rms_x_stderr", "settled",
-                   "energy_relative_residual", "round")
+                   "energy_relative_residual", "round", "rms_x_seed_sd", "n_seeds")
 
 
 def _write_sampled(path, found):
@@ -452,8 +550,10 @@ def _plot_peak(title):
 
 def _response_figure(name, title, curves, description):
     return Figure(name, title, description,
-                  compute=lambda out, quick, kw, prog: _response_curves(out, quick, kw, prog, curves),
-                  plot=lambda data, path: _plot_response(data, path, title))
+                  compute=lambda out, quick, kw, prog, resonance_seeds=None: _response_curves(
+                      out, quick, kw, prog, curves, resonance_seeds),
+                  plot=lambda data, path: _plot_response(data, path, title),
+                  ensembles=True, resonance=True)
 
 
 FIGURES = {
@@ -462,7 +562,8 @@ FIGURES = {
     "fig3": Figure("fig3", "stiffness versus R", "Side-wall and flat-wall Hertz constants, "
                    "K_pw = 1.3e7 N/m^1.5 (Table 1) for the flat wall.", _zeta_data, _plot_fig3),
     "fig6": Figure("fig6", "time history", "x(t) in the steady state, a = 1 mm, f = 8.3 Hz, "
-                   "5 cavities, lambda = 0.098 (reduced model).", _time_history, _plot_fig6),
+                   "5 cavities, lambda = 0.098 (reduced model).", _time_history, _plot_fig6,
+                   ensembles=True),
     "fig7": _response_figure("fig7", "Fig. 7: a = 1 mm, 4 cavities, lambda = 0.098",
                              [("4 cavities, lambda 0.098", dict(n_cavities=4, mass_ratio=0.098))],
                              "rms of x versus f."),
@@ -488,23 +589,62 @@ FIGURES = {
                     "search) and rms at 8.3 Hz versus R, 3 and 5 cavities, both mass ratios.",
                     _peak_vs_radius([(f"{n} cavities, lambda {lam}", dict(n_cavities=n, mass_ratio=lam))
                                      for n in (3, 5) for lam in (0.058, 0.098)]),
-                    _plot_peak("Fig. 14: a = 1 mm")),
+                    _plot_peak("Fig. 14: a = 1 mm"), ensembles=True, resonance=True),
     "fig15": Figure("fig15", "peak rms versus R per cavity count", "Largest rms over the frequency "
                     "grid (peak search) and rms at 8.3 Hz versus R for 3, 4 and 5 cavities (the "
                     "paper's unit numbers), lambda = 0.098.",
                     _peak_vs_radius([(f"{n} cavities", dict(n_cavities=n, mass_ratio=0.098))
                                      for n in (3, 4, 5)]),
-                    _plot_peak("Fig. 15: a = 1 mm, lambda = 0.098")),
+                    _plot_peak("Fig. 15: a = 1 mm, lambda = 0.098"), ensembles=True,
+                    resonance=True),
 }
 
 
-def check_figure_outputs(name, out_dir, quick=False, backend=None) -> Path:
-    """The directory a figure is written to (out_dir/NAME[-quick][-BACKEND]), made and
-    checked with the files NAME.png and NAME.json in it (refdem.run.files: an
+def figure_seeds(name, seeds=1, resonance_seeds=None,
+                 names=("make_figure seeds", "make_figure resonance_seeds")) -> tuple:
+    """(seeds, resonance seeds) of figure ``name`` for :func:`make_figure`, checked.
+
+    seeds: an int >= 1 (refdem.run.sweep.check_seeds); resonance_seeds: an int >= seeds
+    (None: seeds). A figure whose data come from no sweep (fig2, fig3: no simulation;
+    fig10, fig11: one bed's snapshots) takes only seeds = 1, and one without
+    resonance points (fig6) only resonance_seeds = seeds: a ParameterError (ValueError)
+    otherwise, naming the argument (as ``names`` says: refdem figure names its
+    options), its value and what is allowed.
+    """
+    seeds_name, resonance_name = names
+    seeds = check_seeds(seeds, seeds_name)
+    resonance = seeds if resonance_seeds is None else check_seeds(resonance_seeds,
+                                                                  resonance_name)
+
+    def refuse(field, value, message, allowed):
+        raise ParameterError(f"{field} = {value} {message}", field=field, value=value,
+                             allowed=allowed)
+    fig = FIGURES.get(name)
+    if resonance < seeds:
+        allowed = f"an integer >= {seeds_name} ({seeds})"
+        refuse(resonance_name, resonance, f"is out of range: must be {allowed}", allowed)
+    if fig is not None and not fig.ensembles and seeds > 1:
+        refuse(seeds_name, seeds, f"is not allowed for {name}: must be 1 (its data come from "
+               "no sweep)", "1")
+    if fig is not None and not fig.resonance and resonance > seeds:
+        refuse(resonance_name, resonance, f"is not allowed for {name}: must be {seeds_name} "
+               f"({seeds}): it has no resonance points", f"{seeds}")
+    return seeds, resonance
+
+
+def check_figure_outputs(name, out_dir, quick=False, backend=None, seeds=1,
+                         resonance_seeds=None) -> Path:
+    """The directory a figure is written to (out_dir/NAME[-quick][-BACKEND][-seedsN]
+    [-resonanceK]: -seedsN with seeds N >= 2, -resonanceK with resonance_seeds K > N),
+    made and checked with the files NAME.png and NAME.json in it (refdem.run.files: an
     OutputError, a ValueError, if one cannot be written)."""
     # another backend's figure in its own directory (its points, in the shared store, are
     # named by the backend too: refdem.run.sweep.point_id)
     tag = "" if backend is None else "-" + re.sub(r"[^A-Za-z0-9_.-]", "_", backend_label(backend))
+    # ... and so is a figure of seed ensembles (whose sweeps list other points)
+    seeds, resonance = figure_seeds(name, seeds, resonance_seeds)
+    tag += (f"-seeds{seeds}" if seeds > 1 else "") + (
+        f"-resonance{resonance}" if resonance > seeds else "")
     out = Path(out_dir) / (name + ("-quick" if quick else "") + tag)
     check_output_dir(out, "--out")
     for suffix in (".json", ".png"):
@@ -513,26 +653,37 @@ def check_figure_outputs(name, out_dir, quick=False, backend=None) -> Path:
 
 
 def make_figure(name, out_dir, quick=False, executor=None, progress=True, max_batch=None,
-                backend=None):
+                backend=None, seeds=1, resonance_seeds=None):
     """Compute (or resume) and draw one figure; writes NAME.png and NAME.json in out_dir.
 
-    executor, max_batch and backend (refdem.run.backend.resolve_backend) are passed to
-    refdem.run.sweep.sweep.
+    executor, max_batch, backend (refdem.run.backend.resolve_backend) and seeds (runs
+    per point at packing seeds + 0, ..., seeds-1: the rms drawn is their mean, its error
+    bar the between-seed standard error; refdem.run.sweep) are passed to every
+    refdem.run.sweep.sweep the figure runs. resonance_seeds (default: seeds): the
+    resonance points of the response curves and of the peak search run with that many
+    seeds in all, once the sweeps with ``seeds`` are done (the module docstring). The
+    checks of :func:`figure_seeds`; the output directory of
+    :func:`check_figure_outputs`.
     """
     if name not in FIGURES:
         raise ValueError(f"figure = {name!r} is not allowed: must be one of {sorted(FIGURES)}")
     fig = FIGURES[name]
+    seeds, resonance = figure_seeds(name, seeds, resonance_seeds)
     backend = resolve_backend(backend)
-    out = check_figure_outputs(name, out_dir, quick, backend)    # before any point runs
+    out = check_figure_outputs(name, out_dir, quick, backend, seeds, resonance)  # before any point
     if progress:
-        print(f"{name}: {fig.title} ({'quick' if quick else 'paper resolution'}) -> {out}",
-              file=sys.stderr, flush=True)
+        ensemble = (f", {seeds} seeds" if seeds > 1 else "") + (
+            f", {resonance} at resonance" if resonance > seeds else "")
+        print(f"{name}: {fig.title} ({'quick' if quick else 'paper resolution'}{ensemble}) -> "
+              f"{out}", file=sys.stderr, flush=True)
     # one store of points for every figure under out_dir: a point (named by the hash of its
     # configuration and of the simulator's code) computed for one figure serves all others
-    sweep_kw = {"executor": executor, "points_dir": Path(out_dir) / "points", "backend": backend}
+    sweep_kw = {"executor": executor, "points_dir": Path(out_dir) / "points", "backend": backend,
+                "seeds": seeds}
     if max_batch is not None:
         sweep_kw["max_batch"] = max_batch
-    data = fig.compute(out, quick, sweep_kw, progress)
+    extra = {"resonance_seeds": resonance} if fig.resonance else {}
+    data = fig.compute(out, quick, sweep_kw, progress, **extra)
     atomic_write_text(out / f"{name}.json", json.dumps(data, default=float))
     fig.plot(data, out / f"{name}.png")
     return out / f"{name}.png", data

@@ -46,6 +46,26 @@ keeps every finished point and re-raises. The pools of :func:`process_pool`
 start every worker with :func:`worker_init`, so that no worker outlives its
 parent. With ``out`` the sweep's directory is locked
 (refdem.run.files.DirectoryLock) while it runs; a shared points store is not.
+
+Which error a number carries. With ``seeds=1`` (the default) a point is one
+run of one settled bed, and its ``rms_x_stderr`` is that run's block
+standard error (refdem.run.analysis.steady_rms: the scatter of the rms of
+consecutive blocks of whole periods): the noise of *this* bed's response
+over the window, not the spread between beds. Another packing seed
+(numerics.seed) gives another settled bed, whose steady rms differs from the
+first by about three times that block error: a one-seed error bar is too
+short for comparing with the paper or with another code. Such rows say so:
+``error_includes_seeds`` is False. With ``seeds=N >= 2`` every point runs
+at numerics.seed = its seed + 0, ..., N-1 (each run an ordinary point of
+the batches and of the store); its row's ``rms_x`` is the mean of the N
+runs' rms and ``rms_x_stderr`` the between-seed standard error of that mean,
+sd(rms over seeds, ddof=1) / sqrt(N), which already contains each run's
+own noise; it is never reported smaller than the within-run part,
+sqrt(mean(run stderr^2)) / sqrt(N) (``rms_x_stderr = max(rms_x_seed_stderr,
+rms_x_run_stderr)``), and ``error_includes_seeds`` is True. The same holds
+for ``rms_relative``. The columns of each part are in the row
+(:func:`ensemble_summary`), and each run's own row in
+``SweepResult.seed_rows`` (and DIR/sweep_seeds.csv).
 """
 
 from __future__ import annotations
@@ -78,7 +98,7 @@ from refdem.run.backend import backend_code_hash, backend_label, resolve_backend
 from refdem.model.params import DamperConfig
 from refdem.model.errors import SimulationError
 from refdem.run.simulate import SimulationResult, simulate_batch
-from refdem.model._validate import check_int, check_range
+from refdem.model._validate import ParameterError, check_int, check_range
 from refdem.model.state import BATCH_FIELDS
 
 #: Short names accepted by sweep() for the fields most often swept.
@@ -102,7 +122,9 @@ class SweepFailed(SimulationError):
     """Points of a sweep stopped; every other point was computed (and saved, with out).
 
     ``failures``: [(point index, its changes dict, the exception that stopped it)], in
-    the order of the points; ``saved``: how many points have a result.
+    the order of the points; ``saved``: how many points have a result. With seeds >= 2
+    (:func:`sweep_points`) an entry per run that stopped: its point's index and the run's
+    changes (with its numerics.seed); ``saved`` counts runs.
     """
 
     def __init__(self, message, failures, saved):
@@ -394,6 +416,77 @@ def summarize(result: SimulationResult, n_blocks=N_BLOCKS) -> dict:
     }
 
 
+#: The quantities whose seed ensemble :func:`ensemble_summary` reports with its error parts.
+ENSEMBLE_QUANTITIES = ("rms_x", "rms_relative")
+
+
+def check_seeds(seeds, name="sweep seeds") -> int:
+    """``seeds`` (runs per point, each at its own packing seed) as an int >= 1; a
+    ParameterError (ValueError) naming it, its value and the allowed range otherwise
+    (a bool, a str or a fractional float is refused, not converted)."""
+    allowed = "an integer >= 1"
+    if isinstance(seeds, (bool, np.bool_)) or not isinstance(seeds, (int, np.integer)):
+        raise ParameterError(f"{name} = {seeds!r} is not allowed: must be {allowed} "
+                             f"(got {type(seeds).__name__})", field=name, value=seeds,
+                             allowed=allowed)
+    return check_int(name, seeds, 1)
+
+
+def ensemble_summary(summaries) -> dict:
+    """One point's row from the :func:`summarize` dicts of its runs, one per seed.
+
+    With one run its numbers unchanged, plus ``n_seeds`` = 1,
+    ``error_includes_seeds`` = False, and for each Q of
+    :data:`ENSEMBLE_QUANTITIES`: ``Q_seed_sd`` = ``Q_seed_stderr`` = NaN and
+    ``Q_run_stderr`` = the run's ``Q_stderr`` (which stays the reported error).
+    With N >= 2 runs, for each Q (the rms of x, of x - u: m):
+    ``Q`` the mean of the runs' Q; ``Q_seed_sd`` their sample standard deviation
+    (ddof=1); ``Q_seed_stderr`` = Q_seed_sd / sqrt(N), the between-seed standard
+    error of the mean, which already contains each run's own noise;
+    ``Q_run_stderr`` = sqrt(mean(run Q_stderr^2)) / sqrt(N), the within-run part
+    alone; and the reported ``Q_stderr`` = max(Q_seed_stderr, Q_run_stderr), never
+    smaller than the within-run part (a run without a block error, NaN, does not
+    hide the seed part; NaN when Q is NaN). The other columns: floats the mean over
+    the seeds (NaN if any seed's is), ``settled`` (a bool) True only if every
+    seed's is, ints (``n_blocks``) the smallest; ``n_seeds`` = N,
+    ``error_includes_seeds`` = True.
+    """
+    summaries = list(summaries)
+    n = len(summaries)
+    if n == 0:
+        raise ValueError("ensemble_summary needs at least one run's summary")
+    if n == 1:
+        row = dict(summaries[0])
+    else:
+        row = {}
+        for name, first in summaries[0].items():
+            values = [s[name] for s in summaries]
+            if isinstance(first, (bool, np.bool_)):
+                row[name] = all(bool(v) for v in values)
+            elif isinstance(first, (int, np.integer)):
+                row[name] = min(int(v) for v in values)
+            else:
+                row[name] = float(np.mean(np.asarray(values, float)))
+    row["n_seeds"] = n
+    row["error_includes_seeds"] = n > 1
+    for q in ENSEMBLE_QUANTITIES:
+        if n == 1:
+            seed_sd = seed_stderr = float("nan")
+            run_stderr = summaries[0][q + "_stderr"]
+        else:
+            values = np.array([s[q] for s in summaries], float)
+            run_errors = np.array([s[q + "_stderr"] for s in summaries], float)
+            seed_sd = float(np.std(values, ddof=1))
+            seed_stderr = seed_sd / math.sqrt(n)
+            run_stderr = float(np.sqrt(np.mean(run_errors ** 2)) / math.sqrt(n))
+            row[q + "_stderr"] = (float("nan") if math.isnan(row[q])
+                                  else float(np.fmax(seed_stderr, run_stderr)))
+        row[q + "_seed_sd"] = seed_sd
+        row[q + "_seed_stderr"] = seed_stderr
+        row[q + "_run_stderr"] = run_stderr
+    return row
+
+
 def write_table(path, rows, names=None) -> Path:
     """Write rows (dicts) as a CSV table, atomically; names: the columns (default: the
     first row's keys)."""
@@ -410,24 +503,48 @@ def write_table(path, rows, names=None) -> Path:
 
 @dataclass
 class SweepResult:
-    """The points of a sweep, their results and a table of steady-state numbers."""
+    """The points of a sweep, their results and a table of steady-state numbers.
+
+    ``changes``, ``configs``, ``rows``: one per point (a row: :func:`ensemble_summary`
+    of the point's runs, with the point's changes as columns). ``results``: each
+    point's run at its own numerics.seed (with ``seeds`` = 1 its only run).
+    ``seeds``: runs per point; ``seed_results`` and ``seed_rows``: every run, point
+    after point (run j is point j // seeds at numerics.seed = the point's seed +
+    j % seeds), a seed row holding "point", "numerics_seed", the point's changes and
+    the run's own :func:`summarize` numbers.
+    """
 
     changes: list
     configs: list
     results: list
     rows: list = field(default_factory=list)
+    seeds: int = 1
+    seed_results: list = field(default_factory=list)
+    seed_rows: list = field(default_factory=list)
 
     def column(self, name):
+        """The column ``name`` of the table, one value per point: shape (points,)."""
         return np.array([row[name] for row in self.rows])
+
+    def seed_column(self, name):
+        """The column ``name`` of the runs' rows, shape (points, seeds): row k holds
+        point k's runs, at numerics.seed = its seed + 0, 1, ..."""
+        return np.array([row[name] for row in self.seed_rows]).reshape(-1, self.seeds)
 
     def write_csv(self, path) -> Path:
         return write_table(path, self.rows)
+
+    def write_seeds_csv(self, path) -> Path:
+        """Every run's row (``seed_rows``) as a CSV table."""
+        return write_table(path, self.seed_rows)
 
     def save(self, path) -> Path:
         """The table as .npz, with the configurations as JSON metadata."""
         path = Path(path)
         meta = {"configs": [c.to_dict() for c in self.configs], "changes": self.changes,
                 "format": "refdem-sweep-1"}
+        if self.seeds > 1:
+            meta["seeds"] = self.seeds
         arrays = {}
         for name in self.rows[0]:
             values = self.column(name)
@@ -437,9 +554,10 @@ class SweepResult:
         return atomic_write(path, lambda fh: np.savez(fh, meta=text, **arrays))
 
 
-def _check_points(configs, changes, todo, force_dt=False):
+def _check_points(configs, changes, todo, force_dt=False, name_of=lambda i: i):
     """The checks simulate_batch makes before settling, for every point to run, so that a
-    bad point is refused before any runs: a ValueError naming the point and its changes."""
+    bad point is refused before any runs: a ValueError naming the point (``name_of(i)``)
+    and its changes."""
     from refdem.run.analysis import check_window
     from refdem.run.packing import SETTLE_MAX_TIME
     for i in todo:
@@ -450,7 +568,7 @@ def _check_points(configs, changes, todo, force_dt=False):
             check_window(cfg)
         except ValueError as exc:
             what = ", ".join(f"{k}={v}" for k, v in changes[i].items())
-            raise type(exc)(f"sweep point {i} ({what}): {exc}") from None
+            raise type(exc)(f"sweep point {name_of(i)} ({what}): {exc}") from None
 
 
 def _field_value(config: DamperConfig, name: str):
@@ -478,7 +596,7 @@ def _load_point(path: Path, config: DamperConfig) -> SimulationResult:
 
 def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executor | None = None,
           max_batch=MAX_BATCH, progress=True, n_blocks=5, progress_every=PROGRESS_EVERY,
-          points_dir=None, backend=None, force_dt=False, **overrides) -> SweepResult:
+          points_dir=None, backend=None, force_dt=False, seeds=1, **overrides) -> SweepResult:
     """Run a sweep (see the module docstring); returns a :class:`SweepResult`.
 
     The points are the cartesian product of ``frequencies`` and the
@@ -492,8 +610,12 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
     may be shared by several sweeps (requires out). backend: who integrates
     the points (refdem.run.backend.resolve_backend: None or "reference", "fast",
     "module:attribute"); a point's file name includes the backend, so points of
-    different backends are never mixed.
+    different backends are never mixed. seeds: runs per point, at numerics.seed =
+    the point's seed + 0, ..., seeds-1 (an int >= 1; refused with a swept
+    numerics.seed): each row is then the seed ensemble's (:func:`ensemble_summary`;
+    "Which error a number carries" in the module docstring).
     """
+    seeds = check_seeds(seeds)
     points = expand(config, frequencies, **overrides)
     definition = {"base": config.to_dict(), "frequencies": None if frequencies is None else
                   [float(f) for f in _as_list(frequencies)],
@@ -501,12 +623,12 @@ def sweep(config: DamperConfig, frequencies=None, *, out=None, executor: Executo
     return sweep_points(points, out=out, executor=executor, max_batch=max_batch,
                         progress=progress, n_blocks=n_blocks, progress_every=progress_every,
                         points_dir=points_dir, definition=definition, backend=backend,
-                        force_dt=force_dt)
+                        force_dt=force_dt, seeds=seeds)
 
 
 def sweep_points(points, *, out=None, executor: Executor | None = None, max_batch=MAX_BATCH,
                  progress=True, n_blocks=5, progress_every=PROGRESS_EVERY, points_dir=None,
-                 definition=None, backend=None, force_dt=False) -> SweepResult:
+                 definition=None, backend=None, force_dt=False, seeds=1) -> SweepResult:
     """Run a given list of points: ``[(changes, DamperConfig), ...]``.
 
     The points need not share a base configuration nor form a cartesian
@@ -520,7 +642,17 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
     every point's time step (step count, stability limit unless ``force_dt``) and
     steady window are checked, and the memory of the whole sweep
     (refdem.run.resources.sweep_memory); a ValueError names the first bad point.
+
+    seeds (int >= 1): each point runs at numerics.seed = its own seed + 0, ...,
+    seeds-1 (:func:`seed_points`); the runs are ordinary points (batched together,
+    each saved in the store under its own name, so that the run at offset 0 is the
+    point's one-seed run and a later sweep with more seeds loads the runs it has);
+    the table keeps one row per point (:func:`ensemble_summary`) and
+    ``SweepResult.seed_rows`` one per run, written to DIR/sweep_seeds.csv too when
+    seeds >= 2. seeds >= 2 is refused when some points differ in nothing but
+    numerics.seed (the seed itself swept: their runs would overlap).
     """
+    seeds = check_seeds(seeds)
     check_int("sweep max_batch", max_batch, 1)
     check_int("sweep n_blocks", n_blocks, 2)
     check_range("sweep progress_every", progress_every, 0.0, lo_open=True, unit="s")
@@ -532,6 +664,17 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
                 or not isinstance(point[1], DamperConfig)):
             raise ValueError(f"sweep point {k} = {point!r:.80} is not allowed: must be a "
                              "(changes dict, DamperConfig) pair")
+    if seeds > 1:
+        swept = _swept_seeds(points)
+        if swept:
+            raise ParameterError(
+                f"sweep seeds = {seeds} is not allowed with numerics.seed swept (points that "
+                f"differ only in numerics.seed = {swept}): must be 1, or sweep one seed per "
+                "point (each point then runs at its seed + 0, ..., seeds-1)",
+                field="sweep seeds", value=seeds, allowed="1 when numerics.seed is swept")
+        definition = {**(definition if definition is not None
+                         else {"changes": [p[0] for p in points]}), "seeds": seeds}
+    runs, point_of = seed_points(points, seeds)
     out_dir = Path(out) if out is not None else None
     if points_dir is not None and out_dir is None:
         raise ValueError(f"sweep points_dir = {str(points_dir)!r} needs out (the sweep's directory); "
@@ -543,20 +686,91 @@ def sweep_points(points, *, out=None, executor: Executor | None = None, max_batc
             store_dir = Path(points_dir) if points_dir is not None else out_dir / "points"
             check_output_dir(out_dir, "sweep out")
             check_output_dir(store_dir, "sweep points_dir")
-            for name in ("sweep.json", "sweep.csv", "sweep.npz"):
+            for name in ("sweep.json", "sweep.csv", "sweep.npz", "sweep_seeds.csv"):
                 check_output_file(out_dir / name, "sweep out")
             lock = stack.enter_context(_lock_out(out_dir))
             if getattr(lock, "stale", None) and progress:
                 print(f"sweep: note: took over the stale lock of {out_dir} (pid "
                       f"{lock.stale.get('pid')}, {lock.stale.get('command')}: gone)",
                       file=sys.stderr, flush=True)
-        return _run_points(points, out_dir, store_dir, executor, max_batch, progress, n_blocks,
-                           progress_every, definition, backend, backend_obj, force_dt)
+        results = _run_points(runs, out_dir, store_dir, executor, max_batch, progress,
+                              progress_every, definition, backend, backend_obj, force_dt,
+                              point_of if seeds > 1 else None)
+        out_result = _tabulate(points, runs, results, seeds, n_blocks)
+        if out_dir is not None:
+            out_result.write_csv(out_dir / "sweep.csv")
+            out_result.save(out_dir / "sweep.npz")
+            if seeds > 1:
+                out_result.write_seeds_csv(out_dir / "sweep_seeds.csv")
+        return out_result
 
 
-def _run_points(points, out_dir, store_dir, executor, max_batch, progress, n_blocks,
-                progress_every, definition, backend, backend_obj, force_dt=False) -> SweepResult:
-    """:func:`sweep_points` once its arguments are checked and its directory locked."""
+def seed_points(points, seeds):
+    """The runs of ``points`` [(changes, DamperConfig)] with ``seeds`` seeds each: (runs,
+    point_of). Point after point, run j is point point_of[j] at numerics.seed = its seed
+    + j % seeds, with "numerics.seed" in its changes; with seeds = 1 the points
+    themselves (their changes untouched)."""
+    if seeds == 1:
+        return list(points), list(range(len(points)))
+    runs, point_of = [], []
+    for k, (changes, config) in enumerate(points):
+        for offset in range(seeds):
+            seed = config.numerics.seed + offset
+            runs.append(({**changes, "numerics.seed": seed},
+                         config.replace(**{"numerics.seed": seed})))
+            point_of.append(k)
+    return runs, point_of
+
+
+def _swept_seeds(points):
+    """The numerics.seed values of the first group of points that differ in nothing else
+    (sorted), or None when no two points do."""
+    groups: dict[str, set] = {}
+    for _, config in points:
+        rest = json.dumps(config.replace(**{"numerics.seed": 0}).to_dict(), sort_keys=True,
+                          default=str)
+        groups.setdefault(rest, set()).add(config.numerics.seed)
+    for values in groups.values():
+        if len(values) > 1:
+            return sorted(values)
+    return None
+
+
+def _tabulate(points, runs, results, seeds, n_blocks) -> SweepResult:
+    """The :class:`SweepResult` of finished runs: a row per run (point, numerics_seed, the
+    point's changes, :func:`summarize`) and a row per point (its changes,
+    :func:`ensemble_summary` of its runs)."""
+    changes = [p[0] for p in points]
+    configs = [p[1] for p in points]
+    columns = list(dict.fromkeys(name for ch in changes for name in ch))   # union, in order
+
+    def labels(k, config):
+        # a column a point's changes lack: the point's own value of that field, else NaN
+        row = {name.replace(".", "_"): changes[k][name] if name in changes[k]
+               else _field_value(config, name) for name in columns}
+        row.setdefault("excitation_frequency", config.excitation.frequency)
+        return row
+
+    summaries = [summarize(res, n_blocks=n_blocks) for res in results]
+    seed_rows = []
+    for j, (_, run_config) in enumerate(runs):
+        row = {"point": j // seeds, "numerics_seed": None, **labels(j // seeds, run_config)}
+        row["numerics_seed"] = run_config.numerics.seed    # the run's, not the point's
+        seed_rows.append({**row, **summaries[j]})
+    rows = [{"point": k, **labels(k, cfg),
+             **ensemble_summary(summaries[k * seeds:(k + 1) * seeds])}
+            for k, cfg in enumerate(configs)]
+    return SweepResult(changes=changes, configs=configs, results=results[::seeds], rows=rows,
+                       seeds=seeds, seed_results=results, seed_rows=seed_rows)
+
+
+def _run_points(points, out_dir, store_dir, executor, max_batch, progress, progress_every,
+                definition, backend, backend_obj, force_dt=False, point_of=None) -> list:
+    """:func:`sweep_points` once its arguments are checked and its directory locked: the
+    result of every point (here: a run of :func:`seed_points`), in order. ``point_of``:
+    the index of the sweep's point each run belongs to, named in the messages (None: the
+    runs are the points)."""
+    name_of = (lambda i: i) if point_of is None else point_of.__getitem__
     changes = [p[0] for p in points]
     configs = [p[1] for p in points]
     ids = [point_id(c, backend_obj) for c in configs]
@@ -587,7 +801,7 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, n_blo
     batches = resumed + [[rest[k] for k in b] for b in
                          plan_batches([configs[i] for i in rest], max_batch,
                                       workers if executor else 1)]
-    _check_points(configs, changes, todo, force_dt)
+    _check_points(configs, changes, todo, force_dt, name_of)
     local = executor is None or getattr(executor, "_max_workers", None) is not None
     check_memory(sweep_memory([[configs[i] for i in b] for b in batches],
                               concurrent=workers if local else 1),
@@ -646,7 +860,8 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, n_blo
         if len(batch) == 1:
             failed[batch[0]] = exc
             if progress:
-                print(f"sweep: point {batch[0]} stopped: {exc}", file=sys.stderr, flush=True)
+                print(f"sweep: point {name_of(batch[0])} stopped: {exc}", file=sys.stderr,
+                      flush=True)
             return []
         systems = getattr(exc, "systems", None)
         culprits = None
@@ -660,7 +875,8 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, n_blo
             for i in bad:
                 failed[i] = exc
             again = [[i for i in batch if i not in bad]]
-            what = (f"point(s) {bad} stopped their batch of {len(batch)}: {exc}"
+            what = (f"point(s) {[name_of(i) for i in bad]} stopped their batch of "
+                    f"{len(batch)}: {exc}"
                     + (f"; running the other {len(again[0])} again" if again[0] else ""))
         else:
             h = len(batch) // 2
@@ -736,25 +952,14 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, n_blo
             raise
     if failed:
         order = sorted(failed)
-        names = "; ".join(f"point {i} ({_describe(changes[i])}): {failed[i]}" for i in order)
+        names = "; ".join(f"point {name_of(i)} ({_describe(changes[i])}): {failed[i]}"
+                          for i in order)
         where = (f"saved in {store_dir}" if store_dir is not None else "computed (not saved: no out)")
-        raise SweepFailed(f"{len(order)} of {len(configs)} points stopped; the other "
+        runs = "" if point_of is None else f" (runs of {len(set(point_of))} points, one per seed)"
+        raise SweepFailed(f"{len(order)} of {len(configs)} points{runs} stopped; the other "
                           f"{done_points} points are {where}: {names}",
-                          [(i, changes[i], failed[i]) for i in order], done_points)
-    rows = []
-    columns = list(dict.fromkeys(name for ch in changes for name in ch))   # union, in order
-    for k, (ch, cfg, res) in enumerate(zip(changes, configs, results)):
-        # a column a point's changes lack: the point's own value of that field, else NaN
-        row = {"point": k, **{name.replace(".", "_"): ch[name] if name in ch
-                              else _field_value(cfg, name) for name in columns}}
-        row.setdefault("excitation_frequency", cfg.excitation.frequency)
-        row.update(summarize(res, n_blocks=n_blocks))
-        rows.append(row)
-    out_result = SweepResult(changes=changes, configs=configs, results=results, rows=rows)
-    if out_dir is not None:
-        out_result.write_csv(out_dir / "sweep.csv")
-        out_result.save(out_dir / "sweep.npz")
-    return out_result
+                          [(name_of(i), changes[i], failed[i]) for i in order], done_points)
+    return results
 
 
 def _describe(changes: dict) -> str:
