@@ -457,6 +457,13 @@ def bed_activity(result, floor_tolerance=0.05, layer=0.3):
 
 # --- the stationarity test (docs/validation.md, "When is a run steady?") -----------------
 
+#: The relative between-seed standard deviation of one run's steady rms: pooled over the
+#: eight cases x two seeds of 16 s runs of ``refdem bench stationarity`` (the long runs'
+#: 8-16 s windows; 0.60 % measured at commit 7d475ea on the fast backend). A single run's
+#: own error cannot show it (another packing, the bed's slow creep); refdem.run.sweep adds
+#: it to a one-seed point's reported error (docs/validation.md).
+SEED_SCATTER = 0.006
+
 #: |z| above which the stationarity test calls a trend, or a difference of the window's
 #: halves, significant (two-sided, about 5 % each for a stationary window).
 STATIONARITY_Z = 2.0
