@@ -20,11 +20,16 @@ resumes when started again. At the paper's resolution a figure of responses
 takes tens of minutes to hours on 2 cores (the times measured are in
 docs/validation.md); --quick takes minutes.
 
+At the paper's resolution every point runs until steady (--duration auto of
+refdem run: the stationarity test, at most 20 s; Figs. 10-11 run 6 s); quick
+figures run 0.6 s.
+
 Which error a number carries: with one seed (the default) a point is one run
 of one settled bed and its error bar (rms_x_stderr in NAME.json) is that
-run's block standard error, the noise of this bed's response over the steady
-window; another packing seed gives another bed, whose rms differs by about
-three times that. With --seeds N (N >= 2) every point runs at N packing
+run's standard error (its block standard error is the older, cruder
+estimate of the same: the noise of this bed's response over the steady
+window) combined with the measured between-seed scatter of one run (0.6 %
+of the rms; refdem bench stationarity). With --seeds N (N >= 2) every point runs at N packing
 seeds: the rms drawn is their mean and its error bar the between-seed
 standard error of the mean (it contains each run's own noise; never less
 than the within-run part), with rms_x_seed_sd and n_seeds beside it in

@@ -33,7 +33,8 @@ until it is steady (or --max-duration), and the table says how long each ran
 Which error a number carries: with one seed (the default) a point is one run
 of one settled bed, and its rms_x_stderr is that run's standard error (the
 noise of this bed's response over the steady window, with its
-autocorrelation) combined with the measured between-seed scatter of one run,
+autocorrelation; the block standard error is the older, cruder estimate)
+combined with the measured between-seed scatter of one run,
 SEED_SCATTER of the rms (refdem.run.analysis; refdem bench stationarity):
 another packing seed settles another bed, whose steady rms differs by about
 that much; such rows have error_includes_seeds = False (the seed part is an
