@@ -85,7 +85,10 @@ def test_run_help_states_no_stale_numbers(capsys):
     assert "20-25" not in out
     assert not re.search(r"\d\s*minutes", out), "a run time in minutes that was not measured"
     assert "window: the second half of the run" not in out
-    assert "envelope rule" in out and "5 %" in out and "numerics.transient" in out
+    text = " ".join(out.split())
+    assert "envelope rule" not in out          # the old window rule (before run-until-steady)
+    assert "stationarity test" in text and "--duration auto" in text and "numerics.transient" in out
+    assert "MSER" in text and "|z| < 2" in text
     assert "README.md" in out
 
 

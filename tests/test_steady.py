@@ -241,3 +241,16 @@ def test_an_interrupted_run_until_steady_continues_exactly(auto_runs, tmp_path):
         assert_same(a, b)
         assert a.stop_reason == b.stop_reason
     assert not path.exists() and not list(tmp_path.glob("*.system*.npz"))
+
+
+def test_the_command_line_takes_duration_auto_and_its_settings(tmp_path, capsys):
+    from refdem.cli.main import main
+    path = tmp_path / "auto.json"
+    assert main(["run", "--duration", "auto", "--max-duration", "12", "--rms-target", "0.02",
+                 "--dump-config", str(path)]) == 0
+    num = json.loads(path.read_text())["numerics"]
+    assert (num["duration"], num["max_duration"], num["rms_target"]) == ("auto", 12.0, 0.02)
+    for bad in ("forever", "-1"):
+        assert main(["run", "--duration", bad, "--dump-config", str(tmp_path / "x.json")]) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and "duration" in err
