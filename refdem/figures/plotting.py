@@ -144,7 +144,7 @@ def plot_time_history(result, path, periods: float = 5.0, dpi: int = 120) -> Pat
 def plot_sweep(result, path, dpi: int = 120) -> Path:
     """rms of x (mm) versus frequency (Hz) for a SweepResult, one line per other swept value.
 
-    Error bars are the block standard errors; the dashed line is the primary
+    Error bars are the reported errors (rms_x_stderr: one run's error with the between-seed scatter, or a seed ensemble's; refdem.run.sweep); the dashed line is the primary
     system alone (linear steady state) for the first configuration.
     """
     from refdem.run.analysis import sdof_rms
