@@ -6,8 +6,8 @@ import sys
 
 from refdem import __version__
 
-HELP = ("speed of the simulator (both backends); studies: precision, shortcuts, lammps, agreement "
-        "(refdem bench --help for its options)")
+HELP = ("speed of the simulator (both backends); studies: precision, shortcuts, lammps, agreement, "
+        "stepped (refdem bench --help for its options)")
 
 
 def cmd_bench(argv) -> int:

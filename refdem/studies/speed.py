@@ -1023,6 +1023,8 @@ STUDIES = {
     "lammps": ("lammps", "refdem against LAMMPS (GRANULAR, Hertz + Tsuji) on the same scene"),
     "agreement": ("agreement", "a backend's long-run statistics against the reference's "
                   "(rms over seeds, ledger, decorrelation)"),
+    "stepped": ("stepped", "stepped-sine starts (from the neighbouring frequency's steady "
+                "state) against starts from rest: transient saved, rms agreement, hysteresis"),
 }
 
 
