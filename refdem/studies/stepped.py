@@ -255,6 +255,7 @@ def study(settings, log, progress=True) -> dict:
     missing = [f for f in freqs if f not in runs["rest"]]
     if missing:
         log(f"rest: {len(missing)} run(s) from rest in one batch ({', '.join(map(str, missing))} Hz)")
+        (store.out / "rest").mkdir(parents=True, exist_ok=True)   # the batch's checkpoint
         t_wall = time.perf_counter()
         batch = simulate_batch([configs[f] for f in missing], backend=backend, progress=progress,
                                label="rest: ", state_file=store.out / "rest" / "batch.ckpt.npz")
