@@ -1025,6 +1025,8 @@ STUDIES = {
                   "(rms over seeds, ledger, decorrelation)"),
     "stationarity": ("stationarity", "the steady-state test against long runs (false "
                      "acceptances, the envelope rule, run until steady)"),
+    "stepped": ("stepped", "stepped-sine starts (from the neighbouring frequency's steady "
+                "state) against starts from rest: transient saved, rms agreement, hysteresis"),
 }
 
 
