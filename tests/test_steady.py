@@ -254,3 +254,9 @@ def test_the_command_line_takes_duration_auto_and_its_settings(tmp_path, capsys)
         assert main(["run", "--duration", bad, "--dump-config", str(tmp_path / "x.json")]) == 2
         err = capsys.readouterr().err
         assert len(err.strip().splitlines()) == 1 and "duration" in err
+
+
+def test_a_run_too_short_for_the_search_is_judged_on_its_second_half():
+    t, x = response(np.linspace(2.0, 9.0, 10))             # 10 periods: no MSER search
+    st = stationarity(t, x, PERIOD)
+    assert st.start == pytest.approx(5 * PERIOD) and st.n_periods == 5 and not st.steady

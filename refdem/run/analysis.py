@@ -592,7 +592,8 @@ def stationarity(t, x, period, start=None, z=STATIONARITY_Z, min_window=0.0) -> 
     per-period mean squares m_k of x (whole periods from t = 0) are the data. The
     window starts at ``start`` (s, rounded up to a whole period) or, if None, at the
     MSER truncation point (:func:`mser_truncation`, searched over the first half of the
-    run) and runs to the last whole period. It is steady when
+    run; a run too short for the search, fewer than 2 MIN_WINDOW_PERIODS periods, is
+    judged on its second half) and runs to the last whole period. It is steady when
 
     * it holds MIN_WINDOW_PERIODS periods and MIN_EFFECTIVE_PERIODS independent ones
       (periods / tau, :func:`autocorrelation_time`);
@@ -614,9 +615,12 @@ def stationarity(t, x, period, start=None, z=STATIONARITY_Z, min_window=0.0) -> 
         return Stationarity(nan, nan, 0, nan, nan, nan, nan, nan, False,
                             "shorter than one excitation period")
     if start is None:
-        d = mser_truncation(ms)
         d_max = min(int(MSER_MAX_FRACTION * K), K - MIN_WINDOW_PERIODS)
-        at_limit = d_max > 0 and d >= d_max
+        if d_max > 0:
+            d = mser_truncation(ms)
+            at_limit = d >= d_max
+        else:           # too short to search: the second half, as a fixed rule would take
+            d, at_limit = int(MSER_MAX_FRACTION * K), False
     else:
         d = int(np.searchsorted(starts, start - 1e-9 * period))
         at_limit = False
