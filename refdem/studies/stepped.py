@@ -11,7 +11,8 @@ changes the answer. For one case (default: saeki2005 with 3 cavities, lambda =
 (run until the stationarity test of refdem.run.analysis accepts the window and the
 rms's relative error is at most rms_target, or until max_duration), it runs
 
-* **rest**: every frequency from rest (independent: one simulate_batch call);
+* **rest**: every frequency from rest (independent; each its own simulate_batch call,
+  saved at once with its final state, so that an interrupt loses one run at most);
 * **up**: the lowest frequency from rest (the rest run itself: a batch gives each
   system what it gives alone), each next one from the final state of the one
   below it (:func:`continue_from`);
@@ -247,46 +248,42 @@ def study(settings, log, progress=True) -> dict:
     origin = {s: {} for s in STARTS}
     walls = {s: 0.0 for s in STARTS}
     ran = {s: 0 for s in STARTS}
-    # (a) every frequency from rest, in one batch
-    for f in freqs:
-        res = store.load("rest", f, configs[f])
-        if res is not None:
-            runs["rest"][f] = res
-    missing = [f for f in freqs if f not in runs["rest"]]
-    if missing:
-        log(f"rest: {len(missing)} run(s) from rest in one batch ({', '.join(map(str, missing))} Hz)")
-        (store.out / "rest").mkdir(parents=True, exist_ok=True)   # the batch's checkpoint
-        t_wall = time.perf_counter()
-        batch = simulate_batch([configs[f] for f in missing], backend=backend, progress=progress,
-                               label="rest: ", state_file=store.out / "rest" / "batch.ckpt.npz")
-        walls["rest"] += time.perf_counter() - t_wall
-        ran["rest"] += len(missing)
-        for f, res in zip(missing, batch):
-            store.save("rest", f, res)
-            runs["rest"][f] = res
-    else:
-        log("rest: all runs loaded from " + str(store.out / "rest"))
-    for f in freqs:
-        origin["rest"][f] = "rest"
-    # (b), (c) the stepped chains
-    for start, order in (("up", freqs), ("down", freqs[::-1])):
-        prev = order[0]
-        runs[start][prev] = runs["rest"][prev]          # the chain's first point: from rest
-        origin[start][prev] = "rest"
-        for f in order[1:]:
-            res = store.load(start, f, configs[f])
-            if res is None:
+    def run(start, f, prev=None):
+        """The run of ``start`` at f (from rest, or from the final state of the chain's
+        run at ``prev``), loaded if saved, else made and saved at once."""
+        res = store.load(start, f, configs[f])
+        if res is None:
+            if prev is None:
+                log(f"{start}: {f:g} Hz from rest")
+                kw = {}
+            else:
                 log(f"{start}: {f:g} Hz from the final state at {prev:g} Hz")
-                initial = continue_from(runs[start][prev], configs[f])
-                t_wall = time.perf_counter()
-                res = simulate_batch([configs[f]], initial=initial, backend=backend,
-                                     progress=progress, label=f"{start} {f:g} Hz: ")[0]
-                walls[start] += time.perf_counter() - t_wall
-                ran[start] += 1
-                store.save(start, f, res)
-            runs[start][f] = res
-            origin[start][f] = f"{prev:g} Hz"
-            prev = f
+                kw = {"initial": continue_from(runs[start][prev], configs[f])}
+            t_wall = time.perf_counter()
+            res = simulate_batch([configs[f]], backend=backend, progress=progress,
+                                 label=f"{start} {f:g} Hz: ", **kw)[0]
+            walls[start] += time.perf_counter() - t_wall
+            ran[start] += 1
+            store.save(start, f, res)
+        runs[start][f] = res
+        origin[start][f] = "rest" if prev is None else f"{prev:g} Hz"
+
+    # (a) every frequency from rest and (b) the up chain, interleaved so that each stepped
+    # run can be compared as soon as it is made; then (c) the down chain. One run per
+    # simulate_batch call, saved at once with its final state: an interrupted study loses
+    # at most the run in progress (a batch of the runs from rest, resumed from its
+    # checkpoint, would give the systems that finished before the interrupt without
+    # their final state: refdem.run.simulate keeps them as result files only).
+    for k, f in enumerate(freqs):
+        run("rest", f)
+        if k == 0:
+            runs["up"][f], origin["up"][f] = runs["rest"][f], "rest"   # the chain's first point
+        else:
+            run("up", f, freqs[k - 1])
+    down = freqs[::-1]
+    runs["down"][down[0]], origin["down"][down[0]] = runs["rest"][down[0]], "rest"
+    for prev, f in zip(down, down[1:]):
+        run("down", f, prev)
     rows = []
     for f in freqs:
         row = {"frequency_hz": f}
