@@ -320,14 +320,19 @@ class _Run:
         out = _results(self.configs, self.stepping, self.ledger, self.recorder, self.snapshots,
                        complete, wall, backend_label, select, stop_reason)
         if complete:
+            captured = state_checkpoint.capture(self.stepping, self.ledger, self.recorder,
+                                                self.snapshots)    # once for every system
             for j, res in zip(range(len(self.configs)) if select is None else select, out):
-                res.final_state = self.final_state(j)
+                res.final_state = self.final_state(j, captured)
         return out
 
-    def final_state(self, j) -> State:
-        """The State of system j alone (system 0 of one), as it is now."""
-        meta, arrays = state_checkpoint.subset(*state_checkpoint.capture(
-            self.stepping, self.ledger, self.recorder, self.snapshots), [j])
+    def final_state(self, j, captured=None) -> State:
+        """The State of system j alone (system 0 of one), as it is now (``captured``: a
+        refdem.run.checkpoint.capture of this run now, to share among systems)."""
+        if captured is None:
+            captured = state_checkpoint.capture(self.stepping, self.ledger, self.recorder,
+                                                self.snapshots)
+        meta, arrays = state_checkpoint.subset(*captured, [j])
         return state_checkpoint._state_from(meta, arrays, initial_template(self.configs[:1],
                                                                            self.scene))
 
