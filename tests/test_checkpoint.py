@@ -147,3 +147,47 @@ def test_interrupts_are_taken_at_the_end_of_a_step_and_handlers_restored():
     assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
     with pytest.raises(ValueError, match="checkpoint_every"):
         simulate(cfg, progress=False, checkpoint_every=float("nan"))
+
+
+def test_a_signal_the_block_did_not_act_on_is_raised_again_not_dropped():
+    """DeferredInterrupts defers a signal and never drops it: one that came after the run's
+    last look goes, when the block ends, to the handler restored then; one the block acted
+    on (it ended by KeyboardInterrupt) is not raised twice."""
+    hits = []
+    old = signal.signal(signal.SIGINT, lambda signum, frame: hits.append(signum))
+    try:
+        with ck.DeferredInterrupts() as interrupts:
+            signal.raise_signal(signal.SIGINT)
+            assert interrupts.requested == signal.SIGINT and hits == []   # deferred
+        assert hits == [signal.SIGINT]               # raised again at the end
+        hits.clear()
+        with pytest.raises(KeyboardInterrupt):
+            with ck.DeferredInterrupts():
+                signal.raise_signal(signal.SIGINT)
+                raise KeyboardInterrupt              # acted on
+        assert hits == []
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def test_a_signal_after_the_last_look_saves_the_final_state(tmp_path, monkeypatch):
+    """A Ctrl-C in the last steps of a run, after its last look (every 200 steps), is
+    acted on at the end: the final state is written, and continuing it gives the whole
+    run's result."""
+    import refdem.run.simulate as sim
+    cfg = small_config(duration=0.03)
+    whole = simulate(cfg, progress=False)
+    real = sim.advance
+
+    def advance_then_ctrl_c(stepping, n, observers):
+        real(stepping, n, observers)
+        if stepping.steps == whole.n_steps:          # after the last step's look
+            signal.raise_signal(signal.SIGINT)
+    monkeypatch.setattr(sim, "advance", advance_then_ctrl_c)
+    path = tmp_path / "run.state.npz"
+    with pytest.raises(KeyboardInterrupt):
+        simulate(cfg, progress=False, state_file=path)
+    monkeypatch.setattr(sim, "advance", real)
+    assert ck.read_meta(path)["steps"] == whole.n_steps
+    assert_same(simulate(cfg, progress=False, state_file=path), whole)
+    assert not path.exists()

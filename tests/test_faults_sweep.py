@@ -223,15 +223,37 @@ def _alive(pid):
 
 
 N_SLOW = 24
+#: Simulated seconds of _start_sweep's short and long points: a short one takes a fraction of
+#: a second, a long one 3-8 s of wall time on a 2-core machine.
+SHORT, LONG = 0.05, 1.2
 
 
 def _start_sweep(out):
-    """A sweep of N_SLOW points, one per batch, on 2 workers (a second or so per point)."""
-    freqs = [f"{7 + 0.125 * k:g}" for k in range(N_SLOW)]
-    cmd = [sys.executable, "-m", "refdem", "sweep", *TINY_ARGS, "--duration", "0.1",
-           "--frequencies", *freqs, "--max-batch", "1", "--workers", "2", "--out", str(out)]
+    """A sweep of N_SLOW points, one per batch, on 2 workers: the N_SLOW / 2 short points
+    first (the sweep's order: the --vary field outside the frequencies), then the long
+    ones. The gentle 0.3 mm shaking keeps the soft contacts' overlaps below the guard's
+    limit."""
+    freqs = [f"{7 + 0.125 * k:g}" for k in range(N_SLOW // 2)]
+    i = TINY_ARGS.index("--duration")
+    tiny = TINY_ARGS[:i] + TINY_ARGS[i + 2:]          # the durations are the --vary's
+    cmd = [sys.executable, "-m", "refdem", "sweep", *tiny, "--amplitude", "0.0003",
+           "--vary", f"numerics.duration={SHORT},{LONG}", "--frequencies", *freqs,
+           "--max-batch", "1", "--workers", "2", "--out", str(out)]
     return subprocess.Popen(cmd, env=_env(), stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
+
+
+def _long_batches_shaking(out):
+    """How many long batches are shaking now: a worker writes its batch's progress file
+    DIR/.running-<k>.json (its "duration") when the batch starts shaking, and the sweep
+    removes it when the batch ends; a long batch has seconds of shaking left after that."""
+    n = 0
+    for path in Path(out).glob(".running-*.json"):
+        try:
+            n += json.loads(path.read_text())["duration"] == pytest.approx(LONG)
+        except (OSError, ValueError, KeyError):     # the batch ended meanwhile
+            pass
+    return n
 
 
 def _wait_for(condition, timeout):
@@ -258,7 +280,9 @@ def test_an_interrupted_sweep_with_workers_stops_within_seconds_and_keeps_its_po
     proc = _start_sweep(out)
     try:
         assert _wait_for(lambda: len(_points(out)) >= 1, 120), "no point finished"
-        time.sleep(1.0)                  # both workers are inside a batch again
+        # both workers shaking a long batch (inside its stepping loop, where an interrupt
+        # saves the state), seconds from its end
+        assert _wait_for(lambda: _long_batches_shaking(out) >= 2, 120), "no two long batches"
         workers = _children(proc.pid)
         assert len(workers) >= 2
         before = set(_points(out))

@@ -197,6 +197,20 @@ def test_process_pool_shows_the_progress_of_running_batches(base, serial, tmp_pa
     assert not list(tmp_path.glob(".running-*"))   # removed when a batch ends
 
 
+def test_a_batch_writes_its_progress_file_when_it_starts_shaking(base, tmp_path):
+    """Not only after progress_every: the sweep shows a batch as running from its first
+    steps (and tests that need both workers inside a batch wait for these files)."""
+    from refdem.run.sweep import _run_batch
+    from refdem.run.observers import GUARD_EVERY
+    pfile = tmp_path / ".running-0.json"
+    res, = _run_batch([base], pfile, progress_every=3600.0)
+    data = json.loads(pfile.read_text())
+    assert data["duration"] == pytest.approx(res.config.numerics.max_time)
+    # written once, at the first guard check: GUARD_EVERY steps into the shaking
+    assert GUARD_EVERY * res.dt < res.t[-1] / 2
+    assert data["t"] == pytest.approx(GUARD_EVERY * res.dt, rel=1e-9)
+
+
 def test_progress_files_are_best_effort(tmp_path):
     from refdem.run.sweep import _read_progress, _write_progress
     assert _read_progress(tmp_path / "missing.json") == 0.0

@@ -319,7 +319,13 @@ class DeferredInterrupts:
     SIGTERM to its workers, a pool terminating its other workers) must not cut the save
     short. A signal the process ignores (SIG_IGN: a background job's SIGINT, a pool
     worker's) stays ignored. Outside the main thread (where Python cannot catch signals)
-    it does nothing."""
+    it does nothing.
+
+    A signal is deferred, never dropped: one that arrived after the run's last look at
+    :attr:`requested` (the block ended without acting on it) is raised again when the block
+    ends, to the handler restored then (unless the block ends by KeyboardInterrupt: it
+    was acted on). Dropped, it would leave a sweep's worker, told to stop just as its
+    batch ended, waiting for more work instead of exiting."""
 
     SIGNALS = ("SIGINT", "SIGTERM")
     ESCALATE_AFTER = 2.0
@@ -348,9 +354,15 @@ class DeferredInterrupts:
                     self._old[sig] = signal.signal(sig, self._handler)
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, exc_type, exc, tb):
         import signal
+        caught = bool(self._old)
         for sig, old in self._old.items():
             signal.signal(sig, old if old is not None else signal.SIG_DFL)
         self._old = {}
+        if (caught and self.requested is not None and exc_type is not None
+                and issubclass(exc_type, KeyboardInterrupt)):
+            return False               # acted on
+        if caught and self.requested is not None:
+            signal.raise_signal(self.requested)   # not acted on: to the restored handler
         return False

@@ -305,18 +305,21 @@ class Snapshots:
 
 class Guards:
     """Every GUARD_EVERY steps: :func:`check_state`, the progress bar, and
-    ``checkpoint()`` when ``checkpoint_every`` seconds of wall time have passed."""
+    ``checkpoint()`` at the first of them (the shaking has started: a sweep's worker
+    says so in its progress file at once, not ``checkpoint_every`` seconds later) and
+    then whenever ``checkpoint_every`` seconds of wall time have passed."""
 
     def __init__(self, ledger, progress: ProgressBar, checkpoint=None, checkpoint_every=60.0):
         self.ledger, self.progress = ledger, progress
         self.checkpoint, self.checkpoint_every = checkpoint, checkpoint_every
-        self.last_checkpoint = time.perf_counter()
+        self.last_checkpoint = None            # none yet: the first guard check calls it
 
     def observe(self, stepping):
         check_state(stepping.state, stepping.scene, self.ledger, stepping.steps)
         self.progress.update(stepping.state.t)
-        if (self.checkpoint is not None
-                and time.perf_counter() - self.last_checkpoint > self.checkpoint_every):
+        if self.checkpoint is not None and (
+                self.last_checkpoint is None
+                or time.perf_counter() - self.last_checkpoint > self.checkpoint_every):
             self.checkpoint()
             self.last_checkpoint = time.perf_counter()
 

@@ -144,8 +144,10 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     show progress bars on stderr (the settling of each bed, then the shaking:
     refdem.run.progress.ProgressBar, tqdm's when installed) and log its notes
     (logger ``refdem.run.simulate``, INFO); cache: reuse settled packings;
-    checkpoint: optional callable(list of partial results) called every
-    ``checkpoint_every`` seconds of wall time (used to save partial runs);
+    checkpoint: optional callable(list of partial results) called once the
+    shaking has started (after its first GUARD_EVERY steps) and then every
+    ``checkpoint_every`` seconds of wall time (a sweep's worker writes its
+    progress file with it);
     initial: optional :class:`State` to start from instead of
     :func:`initial_state` (the same particles, systems and groups, e.g. one
     packing settled once and shaken at several time steps or integrators),
@@ -296,6 +298,8 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
                 if progress:
                     log.info(f"{len(done)} system(s) steady at t = {run.stepping.state.t:.3g} s; "
                              f"{len(active)} go on")
+            if active:   # a signal since the last look (at most GUARD_EVERY steps ago) is
+                saver.observe(run.stepping)   # acted on here, where the state is whole
             prog.update(run.stepping.state.t, force=True)
         except SimulationError as exc:
             if hasattr(exc, "locate"):    # a model-layer guard: when it tripped

@@ -26,7 +26,8 @@ concurrent.futures.Executor (a ProcessPoolExecutor for the local cores, or
 ``dask.distributed.Client(address).get_executor()`` for a cluster);
 batches are submitted to it and written as they complete. While they run,
 each worker writes the simulated time it has reached to
-DIR/.running-<k>.json every ``progress_every`` seconds (best effort:
+DIR/.running-<k>.json when its batch starts shaking and then every
+``progress_every`` seconds (best effort:
 on a cluster without a shared file system only finished batches show), and
 the sweep prints the progress of every running batch with an estimate of
 the time left.
@@ -285,7 +286,7 @@ PARENT_WATCH_EVERY = 0.5
 STOP_TIMEOUT = 10.0
 
 _POOL_WORKER = False      # this process is a worker of process_pool (worker_init ran)
-_BATCH_RUNNING = False    # ... and is integrating a batch (_run_batch)
+_BATCH_RUNNING = False    # ... and is running a batch (_run_batch: integrating, saving)
 
 
 def _worker_sigterm(signum, frame):
@@ -395,8 +396,8 @@ def _run_batch(configs, progress_file=None, progress_every=PROGRESS_EVERY, backe
         results = simulate_batch(configs, progress=False, checkpoint=checkpoint,
                                  checkpoint_every=progress_every, backend=backend,
                                  force_dt=force_dt, **_state_kw(state_file))
-        _BATCH_RUNNING = False
-        _save_points(results, point_files)
+        with _sigterm_held():     # a stop while the points are written waits for them
+            _save_points(results, point_files)
         return results
     except KeyboardInterrupt:
         if _POOL_WORKER:     # the state is saved: leave now, never wait on a dead pipe
@@ -404,6 +405,21 @@ def _run_batch(configs, progress_file=None, progress_every=PROGRESS_EVERY, backe
         raise
     finally:
         _BATCH_RUNNING = False
+
+
+@contextlib.contextmanager
+def _sigterm_held():
+    """SIGTERM held back (pending, delivered when the block ends) in this thread, where
+    pthread_sigmask exists; elsewhere nothing."""
+    mask = getattr(signal, "pthread_sigmask", None)
+    if mask is None:
+        yield
+        return
+    mask(signal.SIG_BLOCK, {signal.SIGTERM})
+    try:
+        yield
+    finally:
+        mask(signal.SIG_UNBLOCK, {signal.SIGTERM})
 
 
 def _batch_tag(batch_ids) -> str:
@@ -1008,7 +1024,7 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, progr
                         pending |= {submit(b) for b in retry(batch, exc)}
                         continue
                     store(batch, batch_results)
-                if not done and out_dir is not None:   # a batch counts as running once it writes
+                if not done and out_dir is not None:   # a batch counts as running once it shakes
                     report([(len(futures[f][0]), _read_progress(futures[f][1])) for f in pending
                             if futures[f][1].exists()])
         except BaseException:
