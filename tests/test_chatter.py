@@ -249,3 +249,25 @@ def test_the_coupling_number_predicts_the_chatter_threshold(resting_bed):
     above = measure(cfg, state, 1.1 * c["X_max"], 400)
     assert below["friction_booked"] > 3.0 * below["friction_discrete"] > 0.0
     assert above["friction_booked"] == pytest.approx(above["friction_discrete"], rel=3e-3)
+
+
+@pytest.mark.parametrize("integrator", ["gear", "symplectic_euler"])
+def test_the_critical_rate_predicts_the_chatter_threshold_of_other_integrators(resting_bed,
+                                                                              integrator):
+    """The same bed stepped by Gear and by symplectic Euler: their friction chatters below
+    b = X_max / h_c (h_c = 0.3 and 2, refdem.model.sticking.critical_rate), i.e. at 7.9
+    and 1.18 (10 % below), and not at 9.6 and 1.45 (10 % above). Measured over 400 steps:
+    7 of 16 grains chatter below for both, none above; Gear's ledger residual is 6.0e-3 of
+    the energy exchanged below, -4.1e-6 above (symplectic Euler's, first order in dt,
+    is 5e-4 either side). At the default b = 4 Gear chatters on this bed (12 of 16 grains,
+    residual 1.7e-2): `refdem bench chatter --quick --integrator gear`."""
+    from refdem.model.sticking import critical_rate
+    cfg, state = resting_bed
+    b_c = chatter.friction_coupling(cfg, state)["X_max"] / critical_rate(integrator)
+    below = measure(cfg, state, 0.9 * b_c, 400, integrator)
+    above = measure(cfg, state, 1.1 * b_c, 400, integrator)
+    assert below["chattering_grains"] >= 3 and above["chattering_grains"] == 0
+    assert below["integrator"] == integrator and np.isnan(below["friction_discrete"])
+    if integrator == "gear":
+        assert below["residual"] / below["exchange"] > 1e-3
+        assert abs(above["residual"] / above["exchange"]) < 1e-4

@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 from refdem.model.neighbors import VerletList, brute_force_pairs
 from refdem.model.presets import saeki2005
 from refdem.model.state import State, scene_from_configs
-from refdem.model.sticking import contacts_per_grain, coupling_matrix, coupling_number
+from refdem.model.sticking import (contacts_per_grain, coupling_matrix, coupling_number,
+                                   critical_rate, spectral_radius, sticking_recurrence)
 from refdem.run.simulate import initial_state, simulate
 from refdem.studies import chatter
 from refdem.studies.chatter import QUICK, case_config
@@ -132,14 +133,83 @@ def _quick(factor):
 def test_a_run_warns_when_its_beds_friction_can_chatter(tmp_path, monkeypatch):
     """The quick bed (X_max = 2.66 settled at factor 2) at ramp factor 2 would chatter:
     simulate warns once, naming X_max, the factor and what to set, at the caller's line;
-    at the default 4 it does not warn, nor at 2 under symplectic Euler (another
-    recurrence, not analysed: no claim is made)."""
+    at the default 4 it does not warn, nor at 2 under symplectic Euler (critical rate 2:
+    X_max < 2 x 2). Under Gear (critical rate 0.3) the default 4 warns (X_max >= 1.2)
+    and says to set more than X_max / 0.3."""
     monkeypatch.setenv("REFDEM_CACHE", str(tmp_path))
     with pytest.warns(RuntimeWarning, match=r"system 0: .*X_max = 2\.[0-9]+ >= "
-                                            r"contacts\.slip_ramp_factor = 2: ") as record:
+                                            r"contacts\.slip_ramp_factor = 2 ") as record:
         simulate(_quick(2.0), progress=False)
     assert len(record) == 1 and record[0].filename == __file__
+    gear = _quick(4.0).replace(**{"numerics.integrator": "gear"})
+    with pytest.warns(RuntimeWarning, match=r"X_max = 2\.[0-9]+ >= 0\.3 x contacts\."
+                                            r"slip_ramp_factor = 1\.2 .*under gear.* above "
+                                            r"X_max / 0\.3, e\.g\. 11") as record:
+        simulate(gear, progress=False)
+    assert len(record) == 1
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         simulate(_quick(4.0), progress=False)
         simulate(_quick(2.0).replace(**{"numerics.integrator": "symplectic_euler"}), progress=False)
+        simulate(gear.replace(contacts=gear.contacts.with_(slip_ramp_factor=11.0)), progress=False)
+
+
+INTEGRATOR_NAMES = ("velocity_verlet", "symplectic_euler", "gear", "rk4")
+
+
+def test_the_critical_rates_are_those_of_the_recurrences_closed_forms():
+    """Independent values: velocity Verlet's alternating root is -1 at h = 1 (the
+    one-contact analysis of stable_slip_speed); symplectic Euler's 1 - h at h = 2; Gear's
+    det(M + 1) = 2 - (20/3) h (a root at -1) vanishes at h = 3/10; RK4's R(h) = 1 again
+    where h^3 - 4 h^2 + 12 h - 24 = 0 (h = 2.7853), a root of +1: it grows, it does not
+    alternate."""
+    assert critical_rate("velocity_verlet") == pytest.approx(1.0, abs=1e-9)
+    assert np.min(np.linalg.eigvals(sticking_recurrence("velocity_verlet", 1.0))) == pytest.approx(-1.0)
+    assert critical_rate("symplectic_euler") == pytest.approx(2.0, abs=1e-9)
+    assert critical_rate("gear") == pytest.approx(0.3, abs=1e-9)
+    for h in (0.0, 0.1, 0.3, 0.7):
+        assert np.linalg.det(sticking_recurrence("gear", h) + np.eye(4)) == pytest.approx(
+            2.0 - 20.0 * h / 3.0, abs=1e-12)
+    real = [z.real for z in np.roots([1.0, -4.0, 12.0, -24.0]) if abs(z.imag) < 1e-12]
+    assert critical_rate("rk4") == pytest.approx(real[0], abs=1e-9)
+    assert sticking_recurrence("rk4", real[0])[0, 0] == pytest.approx(1.0)
+    for name in INTEGRATOR_NAMES:          # stable below, unstable above
+        h_c = critical_rate(name)
+        assert spectral_radius(sticking_recurrence(name, 0.99 * h_c)) < 1.0
+        assert spectral_radius(sticking_recurrence(name, 1.01 * h_c)) > 1.0
+    with pytest.raises(ValueError, match="integrator = 'leapfrog'"):
+        sticking_recurrence("leapfrog", 0.5)
+
+
+@pytest.mark.parametrize("integrator", INTEGRATOR_NAMES)
+def test_each_integrator_steps_a_sticking_contact_by_its_recurrence(integrator):
+    """One grain resting on the floor (one contact: X = 1, so h = 1/b) slips at 1e-6 m/s,
+    far inside its ramp (8e-5 m/s): stepped by the reference's own integrator at the
+    default b = 4, its friction (the only force along x) changes per step by the dominant
+    eigenvalue of sticking_recurrence(integrator, 1/4): 0.7844, 0.75, -0.8879 (Gear's
+    friction alternates, decaying), 0.7790. Measured to 1e-6 after 40 steps; Gear's
+    start-up (zero higher derivatives) and its second root 0.779 make it converge slowly:
+    -0.8890 after 80 steps, within 1e-5 after 120, and its friction reaches round-off
+    after 250."""
+    from refdem.model.integrate import INTEGRATORS
+    from refdem.model.forces import compute_forces
+    from refdem.model.neighbors import VerletList
+    cfg = saeki2005(n_cavities=1, per_cavity=1, model="prescribed", amplitude=0.0,
+                    integrator=integrator)
+    assert cfg.contacts.slip_ramp_factor == 4.0
+    p, K = cfg.particle, cfg.contacts.particle_wall.stiffness
+    delta = (p.mass * cfg.numerics.gravity / K) ** (2.0 / 3.0)       # the static overlap
+    state = State(0.0, np.array([[0.0, p.radius - delta, 0.0]]), np.array([[1e-6, 0.0, 0.0]]),
+                  np.zeros((1, 3)), np.zeros(1), np.zeros(1), np.zeros(1, np.int64),
+                  np.zeros(1, np.int64))
+    scene = scene_from_configs([cfg], cfg.time_step())
+    neighbors = VerletList.for_scene(scene, cfg.numerics.skin)
+    method = INTEGRATORS[integrator]
+    forces = method.init(state, scene, neighbors, compute_forces)
+    f_x = []
+    for _ in range(150 if integrator == "gear" else 40):
+        state, forces = method.step(state, forces, scene, neighbors, compute_forces)
+        f_x.append(forces.force[0, 0])
+    eig = np.linalg.eigvals(sticking_recurrence(integrator, 0.25))
+    dominant = eig[np.argmax(np.abs(eig))].real
+    assert f_x[-1] / f_x[-2] == pytest.approx(dominant, rel=1e-5 if integrator == "gear" else 1e-6)

@@ -15,37 +15,46 @@ J_c (3 x 6N) the tangential part of contact c's relative contact-point velocity:
 P [I, -r_i [n]x] on grain i and P [-I, -r_j [n]x] on grain j of a pair (P = 1 -
 n n^T, [n]x the matrix of n x ., n from i towards the contact point), P [I, -r
 [n]x] on a grain at a wall (the wall held still). Stepped explicitly, each mode of
-M^-1/2 Gamma M^-1/2 (M the grains' masses and moments of inertia) obeys, under
-velocity Verlet with the forces at the predicted velocities (refdem's default
-integrator; the other integrators have other limits and are not analysed here),
-the one-contact recurrence of stable_slip_speed with the per-step rate h = X / b,
-where X is an eigenvalue of the dimensionless, symmetric, positive semi-definite
+M^-1/2 Gamma M^-1/2 (M the grains' masses and moments of inertia) is a scalar
+slip obeying dv/dt = -(h / dt) v with the per-step rate h = X / b, where X is an
+eigenvalue of the dimensionless, symmetric, positive semi-definite
 
-    A = M^-1/2 (sum_c m_t,c J_c^T J_c) M^-1/2.
+    A = M^-1/2 (sum_c m_t,c J_c^T J_c) M^-1/2,
 
-The recurrence's alternating root reaches -1 at h = 1, so a mode whose **coupling
-number** X is at least the ramp factor b chatters: its friction flips sign every
-step (docs/theory.md, "Friction chatter"). X depends on the contact network only,
-not on b, dt, mu or the normal forces. One contact (a pair, m_t = (2/7) m/2, or a
+and each integrator steps that equation by a linear recurrence of its own
+(:func:`sticking_recurrence`). The mode is stable while the recurrence's spectral
+radius is below 1, i.e. while h is below the integrator's :func:`critical_rate`
+h_c: 1 for velocity Verlet with the forces at the predicted velocities (refdem's
+default; its alternating root reaches -1 there: the one-contact recurrence of
+stable_slip_speed), 2 for symplectic Euler (1 - h = -1), 0.300 for Gear's 5-value
+predictor-corrector (an alternating root, -1 at h = 0.3003) and 2.785 for RK4 (its
+root, the Taylor polynomial of exp(-h), is positive: it grows, it does not
+alternate). So a mode whose **coupling number** X is at least h_c b chatters (its
+friction flips sign every step, or for RK4 its slip runs away to the ramp's edge;
+docs/theory.md, "Friction chatter"). X depends on the contact network only, not on
+b, dt, mu or the normal forces. One contact (a pair, m_t = (2/7) m/2, or a
 grain on a wall, m_t = (2/7) m) has X = 1, the one-contact analysis's h = 1/b.
 Contacts add: for every u, u^T A u <= sum_i z_i |u_i|^2 (a pair's term is at most
 |u_i|^2 + |u_j|^2, a wall's |u_i|^2), so X_max <= the largest number of contacts
 of one grain, z_max; the paper's deepest bed (3 cavities, lambda 0.098, R = H =
 0.03 m) has X_max 3.2-3.3 with z_max = 8 (``refdem bench chatter``).
 
-Used by refdem.run.simulate, which warns when a settled bed's X_max reaches the
-configuration's ramp factor, and checked against the model's own forces by
+Used by refdem.run.simulate, which warns when a settled bed's X_max reaches h_c
+times the configuration's ramp factor for its integrator, and checked against the model's own forces by
 refdem.studies.chatter.friction_coupling (the same matrix measured through
 compute_forces).
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from refdem.model.contact.laws import pair_overlap
 from refdem.model.forces import wall_contacts
 from refdem.model.state import ContactKind
+
 
 def tangential_jacobian(normal, lever_arm, sign=1.0):
     """The 3 x 6 blocks of a contact end's slip: v_t = P (sign v + lever_arm w x n), i.e.
@@ -139,3 +148,65 @@ def coupling_number(state, scene, pairs) -> np.ndarray:
 
 
 __all__ = ["tangential_jacobian", "contacts_per_grain", "coupling_matrix", "coupling_number"]
+
+
+def sticking_recurrence(integrator: str, h: float) -> np.ndarray:
+    """The matrix that advances one sticking mode, dv/dt = -(h / dt) v (v its slip, m/s;
+    h = X / b the per-step rate, dimensionless), by one step of ``integrator``
+    (refdem.model.integrate.INTEGRATORS), each written from its step's equations:
+
+    - "velocity_verlet", the force at the predicted velocity v_n + dt a_n: on (v_n,
+      dt a_n), dt a_n+1 = -h (v_n + dt a_n), v_n+1 = v_n + (dt a_n + dt a_n+1) / 2;
+    - "symplectic_euler", the force at v_n: v_n+1 = (1 - h) v_n;
+    - "gear" (GEAR_COEFFICIENTS 19/90, 3/4, 1, 1/2, 1/12), the force at the predicted
+      velocity: on the scaled (v, dt a, dt^2 b, dt^3 c) the Pascal-triangle predictor,
+      then D = -h v_P - (dt a)_P and v += (3/8) D, dt a = -h v_P, dt^2 b += (3/2) D,
+      dt^3 c += D;
+    - "rk4", the force at each stage's velocity: v_n+1 = R(h) v_n, R(h) = 1 - h + h^2/2
+      - h^3/6 + h^4/24.
+
+    Returns a (k, k) array (k = 2, 1, 4, 1). A ValueError for another integrator."""
+    from refdem.model.integrate import GEAR_COEFFICIENTS
+    h = float(h)
+    if integrator == "velocity_verlet":
+        return np.array([[1.0 - h / 2.0, (1.0 - h) / 2.0], [-h, -h]])
+    if integrator == "symplectic_euler":
+        return np.array([[1.0 - h]])
+    if integrator == "rk4":
+        return np.array([[1.0 - h + h * h / 2.0 - h ** 3 / 6.0 + h ** 4 / 24.0]])
+    if integrator == "gear":
+        _, g1, _, g3, g4 = GEAR_COEFFICIENTS
+        predict = np.array([[1.0, 1.0, 0.5, 1.0 / 6.0], [0.0, 1.0, 1.0, 0.5],
+                            [0.0, 0.0, 1.0, 1.0], [0.0, 0.0, 0.0, 1.0]])
+        a_eval = -h * predict[0]
+        D = a_eval - predict[1]
+        return np.vstack([predict[0] + (g1 / 2.0) * D, a_eval, predict[2] + 3.0 * g3 * D,
+                          predict[3] + 12.0 * g4 * D])
+    raise ValueError(f"sticking_recurrence integrator = {integrator!r}: the sticking "
+                     "recurrence is known for 'velocity_verlet', 'symplectic_euler', 'gear' "
+                     "and 'rk4'")
+
+
+def spectral_radius(matrix) -> float:
+    """The largest modulus of the eigenvalues of a square ``matrix`` (dimensionless)."""
+    return float(np.max(np.abs(np.linalg.eigvals(np.atleast_2d(matrix)))))
+
+
+@lru_cache(maxsize=None)
+def critical_rate(integrator: str) -> float:
+    """h_c of ``integrator``: the smallest per-step rate h > 0 at which a sticking mode's
+    recurrence (:func:`sticking_recurrence`) has spectral radius 1, found by a scan of
+    (0, 4] in steps of 1e-3 and bisection to 1e-12. Measured: 1 (velocity Verlet), 2
+    (symplectic Euler), 0.3003 (Gear), 2.7853 (RK4). A mode of coupling number X
+    chatters when X >= h_c * contacts.slip_ramp_factor."""
+    def unstable(h):
+        return spectral_radius(sticking_recurrence(integrator, h)) >= 1.0
+    grid = np.arange(1, 4001) * 1e-3
+    hi = next((float(h) for h in grid if unstable(h)), None)
+    if hi is None:
+        return float("inf")
+    lo = hi - 1e-3
+    while hi - lo > 1e-12:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if unstable(mid) else (mid, hi)
+    return hi

@@ -38,7 +38,7 @@ from refdem.model.integrate import Observer, advance
 from refdem.model.neighbors import VerletList
 from refdem.model.params import DamperConfig
 from refdem.model.state import State, check_same_batch, scene_from_configs
-from refdem.model.sticking import coupling_number
+from refdem.model.sticking import coupling_number, critical_rate
 from refdem.run.analysis import auto_verdict, check_window, default_steady_start, steady_state
 from refdem.run import checkpoint as state_checkpoint
 from refdem.run.backend import (backend_code_hash, backend_label, check_integrator, resolve_backend,
@@ -106,19 +106,19 @@ def _check_initial(state, scene):
 
 def _check_friction_coupling(state, scene, configs):
     """Warn (one RuntimeWarning) when systems' starting beds have sticking contacts whose
-    coupling number reaches the friction ramp's factor (refdem.model.sticking): there the
-    implicit Coulomb law chatters under velocity Verlet and the energy ledger books
-    friction the scheme did not dissipate. Only for the implicit ramp
-    (contacts.slip_speed = None) with friction, stepped by velocity Verlet (the analysed
-    integrator; a batch has one)."""
-    if (scene.slip_speed is not None or (scene.mu_pp == 0.0 and scene.mu_pw == 0.0)
-            or configs[0].numerics.integrator != "velocity_verlet"):
+    coupling number reaches h_c times the friction ramp's factor, h_c the critical rate
+    of the batch's integrator (refdem.model.sticking: 1 for velocity Verlet, 0.3 for
+    Gear): there the implicit Coulomb law chatters and the energy ledger books friction
+    the scheme did not dissipate. Only for the implicit ramp (contacts.slip_speed =
+    None) with friction."""
+    if scene.slip_speed is not None or (scene.mu_pp == 0.0 and scene.mu_pw == 0.0):
         return
+    integrator = configs[0].numerics.integrator
     pairs = VerletList.for_scene(scene, configs[0].numerics.skin).update(
         state.relative_positions(), state.group)
-    b = scene.slip_ramp_factor
+    b, h_c = scene.slip_ramp_factor, critical_rate(integrator)
     X = coupling_number(state, scene, pairs)
-    over = np.flatnonzero(X >= b)
+    over = np.flatnonzero(X >= h_c * b)
     if not len(over):
         return
     which = (f"system {over[0]}" if len(over) == 1 else
@@ -127,12 +127,14 @@ def _check_friction_coupling(state, scene, configs):
     level, frame = 1, sys._getframe(0)       # point at the caller outside refdem
     while frame is not None and frame.f_globals.get("__name__", "").split(".")[0] == "refdem":
         frame, level = frame.f_back, level + 1
+    limit = "contacts.slip_ramp_factor" if h_c == 1.0 else f"{h_c:.3g} x contacts.slip_ramp_factor"
     warnings.warn(f"{which}: the starting bed's sticking contacts have the coupling number "
-                  f"X_max = {X[over].max():.3g} >= contacts.slip_ramp_factor = {b:g}: their "
-                  "friction can chatter (flip sign every step) and the energy ledger then "
-                  "books dissipation the scheme did not do (docs/theory.md, \"Friction "
-                  f"chatter\"); set contacts.slip_ramp_factor above X_max, e.g. "
-                  f"{1.25 * X[over].max():.2g}", RuntimeWarning, stacklevel=level)
+                  f"X_max = {X[over].max():.3g} >= {limit} = {h_c * b:.3g} (the friction "
+                  f"ramp's stability limit under {integrator}): their friction can chatter "
+                  "(flip sign every step) and the energy ledger then books dissipation the "
+                  "scheme did not do (docs/theory.md, \"Friction chatter\"); set "
+                  f"contacts.slip_ramp_factor above X_max / {h_c:.3g}, e.g. "
+                  f"{1.25 * X[over].max() / h_c:.2g}", RuntimeWarning, stacklevel=level)
 
 
 def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, checkpoint=None,

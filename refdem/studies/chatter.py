@@ -57,10 +57,15 @@ import numpy as np
 
 from refdem.studies.speed import machine_info, source_info, study_main
 
+#: The integrators the study steps with (refdem.model.integrate.INTEGRATORS).
+INTEGRATOR_NAMES = ("velocity_verlet", "symplectic_euler", "gear", "rk4")
+
 DEFAULTS = dict(factors=[2.0, 3.0, 4.0, 8.0], steps=2000, shake_time=8.0, frequency=7.8,
-                radius=0.03, backend="fast", seed=0, out="refdem-chatter", case="default")
+                radius=0.03, backend="fast", seed=0, out="refdem-chatter", case="default",
+                integrator="velocity_verlet")
 QUICK = dict(factors=[2.0, 4.0], steps=400, shake_time=0.3, frequency=8.0, radius=0.012,
-             backend="fast", seed=0, out="refdem-chatter-quick", case="quick")
+             backend="fast", seed=0, out="refdem-chatter-quick", case="quick",
+             integrator="velocity_verlet")
 #: The chatter test: the last CHATTER_WINDOW steps, alternation ratio below CHATTER_RATIO.
 CHATTER_WINDOW = 40
 CHATTER_RATIO = 0.2
@@ -198,41 +203,50 @@ def friction_coupling(config, state):
             "asymmetry": float(np.linalg.norm(A - A.T) / max(np.linalg.norm(A), 1e-300))}
 
 
-def coupling_summary(coupling, factors) -> dict:
+def coupling_summary(coupling, factors, integrator="velocity_verlet") -> dict:
     """The JSON-able part of :func:`friction_coupling`: X_max, the top mode's grains, the
-    bound, the asymmetry, and for each ramp factor b the number of modes with X >= b
-    (those the linear analysis says chatter)."""
-    X = coupling["X"]
+    bound, the asymmetry, and for each ramp factor b the number of modes with X >= h_c b,
+    h_c the critical rate of ``integrator`` (refdem.model.sticking.critical_rate; 1 for
+    velocity Verlet): those the linear analysis says chatter."""
+    from refdem.model.sticking import critical_rate
+    X, h_c = coupling["X"], critical_rate(integrator)
     return {"X_max": coupling["X_max"], "top_mode_grains": coupling["top_mode_grains"],
             "max_contacts": coupling["max_contacts"], "n_touching": coupling["n_touching"],
-            "asymmetry": coupling["asymmetry"],
-            "modes_at_or_above": {f"{b:g}": int(np.sum(X >= b)) for b in factors}}
+            "asymmetry": coupling["asymmetry"], "critical_rate": h_c,
+            "modes_at_or_above": {f"{b:g}": int(np.sum(X >= h_c * b)) for b in factors}}
 
 
-def measure(config, state, factor, n_steps):
-    """Step ``state`` (one system of ``config``) ``n_steps`` velocity-Verlet steps of the
-    reference with ramp factor ``factor``; returns the row of the report (module
-    docstring): booked and discrete friction and damping (J), the ledger's residual and
-    the residual with the discrete work booked (J), the energy exchanged (J,
-    refdem.model.energy.residual_scale), the chattering grains."""
+def measure(config, state, factor, n_steps, integrator="velocity_verlet"):
+    """Step ``state`` (one system of ``config``) ``n_steps`` steps of the reference's
+    ``integrator`` (refdem.model.integrate.INTEGRATORS; default velocity Verlet) with
+    ramp factor ``factor``; returns the row of the report (module docstring): booked and
+    discrete friction and damping (J), the ledger's residual and the residual with the
+    discrete work booked (J), the energy exchanged (J,
+    refdem.model.energy.residual_scale), the chattering grains. The discrete work is
+    velocity Verlet's identity: under another integrator its three entries are NaN."""
     from refdem.model.energy import EnergyLedger, residual_scale
-    from refdem.model.integrate import forces_init, velocity_verlet_step
+    from refdem.model.integrate import INTEGRATORS
     from refdem.model.neighbors import VerletList
     cfg = with_ramp(config, factor)
     dt = config.time_step()
     compute, last, scene = force_classes(cfg, dt)
     neighbors = VerletList.for_scene(scene, cfg.numerics.skin)
-    forces = forces_init(state, scene, neighbors, compute)
+    method = INTEGRATORS[integrator]
+    forces = method.init(state, scene, neighbors, compute)
     ledger = EnergyLedger()
     ledger.start(state, scene, forces)
     prev = dict(last)
     work = {"friction": 0.0, "damping": 0.0}
+    if integrator != "velocity_verlet":
+        work = {"friction": float("nan"), "damping": float("nan")}
     history = []
     for k in range(n_steps):
-        new, forces = velocity_verlet_step(state, forces, scene, neighbors, compute)
+        new, forces = method.step(state, forces, scene, neighbors, compute)
         ledger.advance(new, scene, forces, dt)
-        for name in work:
-            work[name] += discrete_work(prev[name], last[name], state, new, scene.multiplier, dt)
+        if integrator == "velocity_verlet":
+            for name in work:
+                work[name] += discrete_work(prev[name], last[name], state, new,
+                                            scene.multiplier, dt)
         prev = dict(last)
         if k >= n_steps - CHATTER_WINDOW - 1:
             history.append(last["friction"][0].copy())
@@ -242,7 +256,7 @@ def measure(config, state, factor, n_steps):
     booked_d = float(T["damping_pp"][0] + T["damping_pw"][0])
     residual = float(ledger.residual[0])
     n_chatter, n_active = chattering(np.array(history))
-    return dict(factor=float(factor), steps=int(n_steps), dt=dt,
+    return dict(factor=float(factor), steps=int(n_steps), dt=dt, integrator=integrator,
                 friction_booked=booked_f, friction_discrete=-work["friction"],
                 damping_booked=booked_d, damping_discrete=-work["damping"],
                 residual=residual,
@@ -289,12 +303,14 @@ def study(settings, log) -> dict:
     cfg, start = states(settings, log)
     rows, coupling = [], {}
     for name, state in start.items():
-        coupling[name] = coupling_summary(friction_coupling(cfg, state), settings["factors"])
+        coupling[name] = coupling_summary(friction_coupling(cfg, state), settings["factors"],
+                                          settings["integrator"])
         log(f"{name}: coupling number X_max = {coupling[name]['X_max']:.3f} (a grain's most "
             f"contacts {coupling[name]['max_contacts']})")
         for b in settings["factors"]:
             log(f"{name}: ramp factor {b:g}, {settings['steps']} steps")
-            rows.append({"state": name, **measure(cfg, state, b, settings["steps"])})
+            rows.append({"state": name, **measure(cfg, state, b, settings["steps"],
+                                                  settings["integrator"])})
     return {"format": "refdem-bench-chatter-1", "command": "refdem bench chatter",
             "settings": settings, "machine": machine_info(), "git": source_info(),
             "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -304,7 +320,7 @@ def study(settings, log) -> dict:
 def report(result) -> str:
     s = result["settings"]
     lines = [f"refdem bench chatter: {s['case']} case, R = {s['radius']:g} m, seed {s['seed']}, "
-             f"{s['steps']} steps from each state "
+             f"{s['steps']} steps of {s.get('integrator', 'velocity_verlet')} from each state "
              f"(shaken: {s['shake_time']:g} s at {s['frequency']:g} Hz)",
              "state   b   friction booked / discrete (J)  ratio  damping booked / discrete (J)  "
              "residual (J)  with discrete (J)  residual/exchange  chattering grains"]
@@ -317,10 +333,11 @@ def report(result) -> str:
                      f"{r['grains_with_friction']}")
     for name, c in result.get("coupling", {}).items():
         above = ", ".join(f"b = {b}: {k}" for b, k in c["modes_at_or_above"].items())
+        h_c = c.get("critical_rate", 1.0)
         lines.append(f"{name}: coupling number X_max = {c['X_max']:.3f} (top mode on "
                      f"{c['top_mode_grains']:.1f} grains; bound: a grain's most contacts "
-                     f"{c['max_contacts']}); modes with X >= b (chatter by the linear analysis): "
-                     f"{above}")
+                     f"{c['max_contacts']}); modes with X >= {h_c:.3g} b (chatter by the linear "
+                     f"analysis): {above}")
     return "\n".join(lines)
 
 
@@ -343,6 +360,10 @@ def build_parser():
     p.add_argument("--seed", type=int, metavar="N", help="packing seed (default 0)")
     p.add_argument("--out", metavar="DIR", help=f"where the shaken state is kept (default {DEFAULTS['out']})")
     p.add_argument("--output", metavar="FILE.json", help="write the results as JSON")
+    p.add_argument("--integrator", choices=sorted(INTEGRATOR_NAMES),
+                   help="who steps the states (numerics.integrator; default velocity_verlet); "
+                        "the discrete friction work is velocity Verlet's identity (NaN under "
+                        "another), the residual and the chattering grains are every one's")
     p.add_argument("--quick", action="store_true", help="a small soft bed, seconds")
     return p
 
