@@ -303,6 +303,7 @@ def test_an_interrupted_sweep_with_workers_stops_within_seconds_and_keeps_its_po
     assert before <= set(_points(out)) and len(_points(out)) < N_SLOW
     assert _wait_for(lambda: not any(_alive(w) for w in workers), 5)
     assert len(list((out / "points").glob("batch-*.partial.npz"))) == 2, err
+    assert "with the saved state of 2 unfinished batches" in err
     assert_unlocked(out)
 
 
@@ -455,3 +456,15 @@ def test_a_worker_whose_parent_died_before_its_initializer_leaves_at_once():
     proc = subprocess.run([sys.executable, "-c", code], env=_env(), timeout=20)
     assert proc.returncode == 0                          # idle: left by os._exit(0)
     assert time.monotonic() - t0 < 10                    # within a look or two, not 30 s
+
+
+def test_the_interrupt_message_counts_the_saved_batch_states(tmp_path):
+    """Only batches that were shaking have a saved state (one still settling its beds has
+    none and starts again): the message says how many, and nothing when there are none."""
+    from refdem.cli.parallel import _saved_batches
+    assert _saved_batches(tmp_path) == ""                      # no points/ yet
+    (tmp_path / "points").mkdir()
+    (tmp_path / "points" / "batch-0123.partial.json").write_text("{}")   # a sidecar only
+    assert _saved_batches(tmp_path) == ""
+    (tmp_path / "points" / "batch-0123.partial.npz").write_bytes(b"")
+    assert _saved_batches(tmp_path) == " with the saved state of 1 unfinished batch"

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import sys
+from pathlib import Path
 
 from refdem.cli.config_args import ConfigError
 from refdem.run.sweep import MAX_BATCH, available_cores, process_pool
@@ -118,7 +119,14 @@ def lock_directory(name: str, out):
     return lock
 
 
-def run_with_pool(name: str, args, work, n_points=None, kept=""):
+def _saved_batches(out) -> str:
+    """What the interrupt message adds about DIR/points' saved batch states (whole-state
+    checkpoints of unfinished batches, which the same command continues)."""
+    n = len(list((Path(out) / "points").glob("batch-*.partial.npz")))
+    return f" with the saved state of {n} unfinished batch{'es' if n != 1 else ''}" if n else ""
+
+
+def run_with_pool(name: str, args, work, n_points=None):
     """``refdem NAME``'s work on the executor of --workers / --scheduler, under the lock of
     --out: ``work(executor) -> result``; returns (exit status, result or None).
 
@@ -126,8 +134,8 @@ def run_with_pool(name: str, args, work, n_points=None, kept=""):
     2; a checkpoint that cannot be trusted, a simulation that stopped, a worker process
     that died 1; Ctrl-C or SIGTERM 130, after the executor is stopped (queued batches
     cancelled, running workers asked to save their state and leave:
-    refdem.run.sweep.stop_executor). ``kept``: what the interrupt message says is kept
-    besides the finished points.
+    refdem.run.sweep.stop_executor); the interrupt message counts the unfinished batches
+    whose state was saved (a batch still settling its beds has none: it starts again).
     """
     import sys
     from concurrent.futures import BrokenExecutor
@@ -161,8 +169,8 @@ def run_with_pool(name: str, args, work, n_points=None, kept=""):
         except KeyboardInterrupt:
             stop_executor(executor)
             executor = None
-            print(f"\n{cmd}: interrupted; finished points are in {args.out}/points{kept}, {resume}",
-                  file=sys.stderr)
+            print(f"\n{cmd}: interrupted; finished points are in {args.out}/points"
+                  f"{_saved_batches(args.out)}, {resume}", file=sys.stderr)
             return 130, None
         finally:
             if executor is not None and hasattr(executor, "shutdown"):

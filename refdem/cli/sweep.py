@@ -243,8 +243,7 @@ def cmd_sweep(args) -> int:
         from refdem.figures.plotting import plot_sweep
         return result, plot_sweep(result, Path(args.out) / "sweep.png")
 
-    status, done = run_with_pool("sweep", args, work, n_points * args.seeds,
-                                 kept=" (and the state of the batches that were running)")
+    status, done = run_with_pool("sweep", args, work, n_points * args.seeds)
     if status:
         return status
     result, png = done
