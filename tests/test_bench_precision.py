@@ -14,7 +14,11 @@ def test_quick_study_structure_convergence_and_resume(tmp_path, capsys, monkeypa
     cache = tmp_path / "cache"
     monkeypatch.setenv("REFDEM_CACHE", str(cache))     # settled beds: not in ~/.cache/refdem
     out = tmp_path / "precision.json"
-    assert bp.main(["--quick", "--output", str(out), "--plots", str(tmp_path)]) == 0
+    # at the default ramp factor Gear's friction chatters in the study's beds, and simulate
+    # says so for each Gear run (docs/theory.md, "The other integrators"); no other warns
+    with pytest.warns(RuntimeWarning) as record:
+        assert bp.main(["--quick", "--output", str(out), "--plots", str(tmp_path)]) == 0
+    assert record and all("under gear" in str(w.message) for w in record)
     data = json.loads(out.read_text())
     s = data["settings"]
     assert data["format"] == "refdem-bench-precision-1" and s == json.loads(json.dumps(bp.QUICK))
@@ -69,3 +73,17 @@ def test_impact_restitution_refuses_bad_phases(phases):
     cfg = bp.damper_config(bp.QUICK, bp.QUICK["scales"][0])
     with pytest.raises(ValueError, match=rf"^phases = {phases!r} is "):
         bp.impact_restitution(cfg, phases)
+
+
+def test_the_slip_ramp_factor_option_reaches_every_cell_and_is_checked():
+    """--slip-ramp-factor B (the factor Gear needs: docs/performance.md) sets the contacts
+    of every configuration of the study; the model's default without it; B <= 1 refused."""
+    parser = bp.build_parser()
+    s = bp.settings_from(parser.parse_args(["--quick", "--slip-ramp-factor", "12"]))
+    for integrator in INTEGRATORS:
+        assert bp.damper_config(s, 0.01, integrator, 10).contacts.slip_ramp_factor == 12.0
+    plain = bp.settings_from(parser.parse_args(["--quick"]))
+    assert "slip_ramp_factor" not in plain and plain == bp.QUICK
+    assert bp.damper_config(plain, 0.01).contacts.slip_ramp_factor == 4.0
+    with pytest.raises(ValueError, match="--slip-ramp-factor = 0.5 is out of range"):
+        bp.settings_from(parser.parse_args(["--slip-ramp-factor", "0.5"]))

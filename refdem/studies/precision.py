@@ -127,12 +127,16 @@ def scaled_contacts(scale: float):
 
 def damper_config(s: dict, scale: float, integrator="velocity_verlet", spc=50, seed=0,
                   duration=None, transient=None):
-    """The study's small damper at one stiffness, integrator and steps per contact."""
+    """The study's small damper at one stiffness, integrator and steps per contact (with
+    ``s["slip_ramp_factor"]``, when the settings have one, as contacts.slip_ramp_factor)."""
     from refdem.model.presets import saeki2005
     duration = s["duration"] if duration is None else duration
     transient = s["transient"] if transient is None else transient
+    contacts = scaled_contacts(scale)
+    if s.get("slip_ramp_factor") is not None:
+        contacts = contacts.with_(slip_ramp_factor=float(s["slip_ramp_factor"]))
     return saeki2005(n_cavities=s["n_cavities"], per_cavity=s["per_cavity"], radius=s["radius"],
-                     height=s["height"], frequency=s["frequency"], contacts=scaled_contacts(scale),
+                     height=s["height"], frequency=s["frequency"], contacts=contacts,
                      integrator=integrator, steps_per_contact=float(spc), seed=seed,
                      duration=duration, transient=transient)
 
@@ -710,7 +714,22 @@ def build_parser():
     p.add_argument("--output", metavar="F.json", help="results JSON (written after every cell; "
                    "a rerun with the same settings resumes it)")
     p.add_argument("--plots", metavar="DIR", help="write precision_work.png and precision_dt.png here")
+    p.add_argument("--slip-ramp-factor", type=float, metavar="B",
+                   help="contacts.slip_ramp_factor of every cell (default: the model's, 4); "
+                        "Gear's friction ramp chatters in packed beds unless B > X_max / 0.3 "
+                        "(docs/theory.md, \"The other integrators\")")
     return p
+
+
+def settings_from(args) -> dict:
+    """The study's settings (a copy of QUICK or FULL) with --slip-ramp-factor, checked."""
+    s = json.loads(json.dumps(QUICK if args.quick else FULL))
+    if args.slip_ramp_factor is not None:
+        if not args.slip_ramp_factor > 1.0:
+            raise ValueError(f"--slip-ramp-factor = {args.slip_ramp_factor:g} is out of range: "
+                             "a ramp factor must be > 1")
+        s["slip_ramp_factor"] = float(args.slip_ramp_factor)
+    return s
 
 
 def main(argv=None) -> int:
@@ -722,8 +741,7 @@ def main(argv=None) -> int:
             for path in plot(data, args.plots):
                 _log(f"wrote {path}")
     return study_main(build_parser(), argv,
-                      lambda args: run_study(json.loads(json.dumps(QUICK if args.quick else FULL)),
-                                             args.output),
+                      lambda args: run_study(settings_from(args), args.output),
                       report, write_output=False, after=plots)
 
 
