@@ -126,7 +126,8 @@ def coupling_number(state, scene, pairs) -> np.ndarray:
     """The largest coupling number X_max of each system's sticking contacts, (S,): the
     largest eigenvalue of :func:`coupling_matrix` over the grains of that system (0 for a
     system without contacts with friction). A mode of X >= contacts.slip_ramp_factor
-    chatters under velocity Verlet (module docstring). Dense eigenvalues for small
+    chatters under velocity Verlet, of X >= critical_rate(integrator) times it under
+    another (module docstring). Dense eigenvalues for small
     systems, ARPACK (scipy.sparse.linalg.eigsh, to 1e-6: a threshold needs no more) for
     large ones, and the dense ones when ARPACK does not converge."""
     from scipy.sparse.linalg import ArpackNoConvergence, eigsh
