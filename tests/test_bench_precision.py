@@ -18,7 +18,8 @@ def test_quick_study_structure_convergence_and_resume(tmp_path, capsys, monkeypa
     # says so for each Gear run (docs/theory.md, "The other integrators"); no other warns
     with pytest.warns(RuntimeWarning) as record:
         assert bp.main(["--quick", "--output", str(out), "--plots", str(tmp_path)]) == 0
-    assert record and all("under gear" in str(w.message) for w in record)
+    ours = [w for w in record if issubclass(w.category, RuntimeWarning)]
+    assert ours and all("under gear" in str(w.message) for w in ours)
     data = json.loads(out.read_text())
     s = data["settings"]
     assert data["format"] == "refdem-bench-precision-1" and s == json.loads(json.dumps(bp.QUICK))

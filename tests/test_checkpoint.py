@@ -151,8 +151,9 @@ def test_interrupts_are_taken_at_the_end_of_a_step_and_handlers_restored():
 
 def test_a_signal_the_block_did_not_act_on_is_raised_again_not_dropped():
     """DeferredInterrupts defers a signal and never drops it: one that came after the run's
-    last look goes, when the block ends, to the handler restored then; one the block acted
-    on (it ended by KeyboardInterrupt) is not raised twice."""
+    last look goes, when the block ends normally, to the handler restored then; one the
+    block acted on (it ended by KeyboardInterrupt) is not raised twice, and a block ending
+    by another error keeps its error."""
     hits = []
     old = signal.signal(signal.SIGINT, lambda signum, frame: hits.append(signum))
     try:
@@ -166,8 +167,22 @@ def test_a_signal_the_block_did_not_act_on_is_raised_again_not_dropped():
                 signal.raise_signal(signal.SIGINT)
                 raise KeyboardInterrupt              # acted on
         assert hits == []
+        with pytest.raises(ValueError, match="a guard"):   # another error is what is seen
+            with ck.DeferredInterrupts():
+                signal.raise_signal(signal.SIGINT)
+                raise ValueError("a guard")
+        assert hits == []
     finally:
         signal.signal(signal.SIGINT, old)
+    # restored to the default action (a library's SIGTERM): KeyboardInterrupt, as inside
+    # the block, not a kill that runs no cleanup
+    old_term = signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with ck.DeferredInterrupts():
+                signal.raise_signal(signal.SIGTERM)
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
 
 
 def test_a_signal_after_the_last_look_saves_the_final_state(tmp_path, monkeypatch):

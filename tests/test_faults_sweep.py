@@ -468,3 +468,30 @@ def test_the_interrupt_message_counts_the_saved_batch_states(tmp_path):
     assert _saved_batches(tmp_path) == ""
     (tmp_path / "points" / "batch-0123.partial.npz").write_bytes(b"")
     assert _saved_batches(tmp_path) == " with the saved state of 1 unfinished batch"
+
+
+def _stop_while_saving(marker):
+    """A pool worker's task: a stop sent to the whole process (as stop_executor sends it)
+    while the worker writes its points, with the watch thread running beside it."""
+    sw._BATCH_RUNNING = True
+    try:
+        with sw._sigterm_held():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.3)                           # the handler must not run in here
+            Path(marker).write_text("saved")
+        return "not stopped"
+    except KeyboardInterrupt:
+        return "stopped after " + Path(marker).read_text()
+    finally:
+        sw._BATCH_RUNNING = False
+
+
+@needs_proc
+def test_a_stop_sent_to_a_worker_while_it_saves_waits_for_the_save(tmp_path):
+    """SIGTERM to a pool worker's process while it writes a batch's points is held until
+    they are written (the watch thread, which would otherwise take the signal, has it
+    blocked), then acted on."""
+    from concurrent.futures import ProcessPoolExecutor
+    with ProcessPoolExecutor(1, initializer=sw.worker_init, initargs=(os.getpid(),)) as ex:
+        assert ex.submit(_stop_while_saving, str(tmp_path / "m")).result(timeout=60) == \
+            "stopped after saved"

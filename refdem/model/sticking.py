@@ -27,7 +27,7 @@ radius is below 1, i.e. while h is below the integrator's :func:`critical_rate`
 h_c: 1 for velocity Verlet with the forces at the predicted velocities (refdem's
 default; its alternating root reaches -1 there: the one-contact recurrence of
 stable_slip_speed), 2 for symplectic Euler (1 - h = -1), 0.300 for Gear's 5-value
-predictor-corrector (an alternating root, -1 at h = 0.3003) and 2.785 for RK4 (its
+predictor-corrector (an alternating root, -1 at h = 3/10) and 2.785 for RK4 (its
 root, the Taylor polynomial of exp(-h), is positive: it grows, it does not
 alternate). So a mode whose **coupling number** X is at least h_c b chatters (its
 friction flips sign every step, or for RK4 its slip runs away to the ramp's edge;
@@ -148,7 +148,8 @@ def coupling_number(state, scene, pairs) -> np.ndarray:
     return out
 
 
-__all__ = ["tangential_jacobian", "contacts_per_grain", "coupling_matrix", "coupling_number"]
+__all__ = ["tangential_jacobian", "contacts_per_grain", "coupling_matrix", "coupling_number",
+           "sticking_recurrence", "spectral_radius", "critical_rate"]
 
 
 def sticking_recurrence(integrator: str, h: float) -> np.ndarray:
@@ -198,7 +199,7 @@ def critical_rate(integrator: str) -> float:
     """h_c of ``integrator``: the smallest per-step rate h > 0 at which a sticking mode's
     recurrence (:func:`sticking_recurrence`) has spectral radius 1, found by a scan of
     (0, 4] in steps of 1e-3 and bisection to 1e-12. Measured: 1 (velocity Verlet), 2
-    (symplectic Euler), 0.3003 (Gear), 2.7853 (RK4). A mode of coupling number X
+    (symplectic Euler), 0.3 (Gear: 3/10), 2.7853 (RK4). A mode of coupling number X
     chatters when X >= h_c * contacts.slip_ramp_factor."""
     def unstable(h):
         return spectral_radius(sticking_recurrence(integrator, h)) >= 1.0

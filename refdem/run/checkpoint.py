@@ -321,11 +321,14 @@ class DeferredInterrupts:
     worker's) stays ignored. Outside the main thread (where Python cannot catch signals)
     it does nothing.
 
-    A signal is deferred, never dropped: one that arrived after the run's last look at
-    :attr:`requested` (the block ended without acting on it) is raised again when the block
-    ends, to the handler restored then (unless the block ends by KeyboardInterrupt: it
-    was acted on). Dropped, it would leave a sweep's worker, told to stop just as its
-    batch ended, waiting for more work instead of exiting."""
+    A signal is deferred, never dropped: one that arrived after the block's last look at
+    :attr:`requested` (the block ended normally without acting on it) is raised again
+    when the block ends, to the handler restored then. A block that ends by an exception
+    keeps it (KeyboardInterrupt: the request was acted on; another error, e.g. a guard's
+    SimulationError, is what the caller must see). Dropped, the signal would leave a
+    sweep's worker, told to stop just as its batch ended, waiting for more work instead of
+    exiting (refdem.run.simulate looks once more at the end of a run, so that this is
+    left to the last few instructions)."""
 
     SIGNALS = ("SIGINT", "SIGTERM")
     ESCALATE_AFTER = 2.0
@@ -360,9 +363,8 @@ class DeferredInterrupts:
         for sig, old in self._old.items():
             signal.signal(sig, old if old is not None else signal.SIG_DFL)
         self._old = {}
-        if (caught and self.requested is not None and exc_type is not None
-                and issubclass(exc_type, KeyboardInterrupt)):
-            return False               # acted on
-        if caught and self.requested is not None:
+        if caught and self.requested is not None and exc_type is None:
+            if signal.getsignal(self.requested) in (signal.SIG_DFL, None):
+                raise KeyboardInterrupt    # as inside the block: not a kill without cleanup
             signal.raise_signal(self.requested)   # not acted on: to the restored handler
         return False

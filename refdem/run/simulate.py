@@ -127,12 +127,15 @@ def _check_friction_coupling(state, scene, configs):
     level, frame = 1, sys._getframe(0)       # point at the caller outside refdem
     while frame is not None and frame.f_globals.get("__name__", "").split(".")[0] == "refdem":
         frame, level = frame.f_back, level + 1
-    limit = "contacts.slip_ramp_factor" if h_c == 1.0 else f"{h_c:.3g} x contacts.slip_ramp_factor"
+    limit = ("contacts.slip_ramp_factor" if integrator == "velocity_verlet"
+             else f"{h_c:.3g} x contacts.slip_ramp_factor")
+    how = ("let the slip run away to the ramp's edge" if integrator == "rk4"
+           else "chatter (flip sign every step)")
     warnings.warn(f"{which}: the starting bed's sticking contacts have the coupling number "
                   f"X_max = {X[over].max():.3g} >= {limit} = {h_c * b:.3g} (the friction "
-                  f"ramp's stability limit under {integrator}): their friction can chatter "
-                  "(flip sign every step) and the energy ledger then books dissipation the "
-                  "scheme did not do (docs/theory.md, \"Friction chatter\"); set "
+                  f"ramp's stability limit under {integrator}): their friction can {how} "
+                  "and the energy ledger then books dissipation the scheme did not do "
+                  "(docs/theory.md, \"Friction chatter\"); set "
                   f"contacts.slip_ramp_factor above X_max / {h_c:.3g}, e.g. "
                   f"{1.25 * X[over].max() / h_c:.2g}", RuntimeWarning, stacklevel=level)
 
@@ -300,8 +303,6 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
                 if progress:
                     log.info(f"{len(done)} system(s) steady at t = {run.stepping.state.t:.3g} s; "
                              f"{len(active)} go on")
-            if active:   # a signal since the last look (at most GUARD_EVERY steps ago) is
-                saver.observe(run.stepping)   # acted on here, where the state is whole
             prog.update(run.stepping.state.t, force=True)
         except SimulationError as exc:
             if hasattr(exc, "locate"):    # a model-layer guard: when it tripped
@@ -314,17 +315,27 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
             saver.discard()
             _discard_finished(state_file, finished)
             raise
-    if active and (num.auto or not finished):
-        wall = time.perf_counter() - wall0
-        reason = "max_duration" if num.auto else "duration"
-        if num.auto:   # a system steady exactly at the end stopped for being steady
-            verdicts = [auto_verdict(cfg, *_records(run.recorder, j))[0]
-                        for j, cfg in enumerate(run.configs)]
-        for j, res in enumerate(run.results(True, wall, label_b, stop_reason=reason)):
-            if num.auto and verdicts[j]:
-                res.stop_reason = "steady"
-            finished[active[j]] = res
-    out = [finished[s] for s in range(len(configs))]
+        at_end = {}      # the results of the systems still running at the end
+        if active and (num.auto or not finished):
+            wall = time.perf_counter() - wall0
+            reason = "max_duration" if num.auto else "duration"
+            if num.auto:   # a system steady exactly at the end stopped for being steady
+                verdicts = [auto_verdict(cfg, *_records(run.recorder, j))[0]
+                            for j, cfg in enumerate(run.configs)]
+            for j, res in enumerate(run.results(True, wall, label_b, stop_reason=reason)):
+                if num.auto and verdicts[j]:
+                    res.stop_reason = "steady"
+                at_end[active[j]] = res
+        # a signal since the last look (at most GUARD_EVERY steps ago, or while the results
+        # were made) is acted on here, as at a look: the state is whole, so it is written
+        # (the systems that left earlier are in their own files) and the run ends
+        # interrupted; continued, it gives these results at once
+        if interrupts.requested is not None:
+            if active:
+                saver.observe(run.stepping)       # writes the state, raises KeyboardInterrupt
+            raise KeyboardInterrupt
+        finished.update(at_end)
+        out = [finished[s] for s in range(len(configs))]
     saver.discard()
     _discard_finished(state_file, finished)
     return out

@@ -320,10 +320,23 @@ def worker_init(parent: int):
             time.sleep(PARENT_WATCH_EVERY)
         if not _BATCH_RUNNING:
             os._exit(0)
-        signal.pthread_kill(main, signal.SIGTERM)   # the main thread saves and leaves
-        time.sleep(6 * STOP_TIMEOUT)                 # ... or, stuck, is ended here
-        os._exit(1)
-    threading.Thread(target=watch, name="refdem-watch-parent", daemon=True).start()
+        signal.pthread_kill(main, signal.SIGTERM)   # the main thread saves and leaves ...
+        deadline = time.monotonic() + 6 * STOP_TIMEOUT
+        while time.monotonic() < deadline:
+            time.sleep(PARENT_WATCH_EVERY)
+            if not _BATCH_RUNNING:                   # ... or its batch ended (points saved)
+                os._exit(0)
+        os._exit(1)                                  # ... or, stuck, is ended here
+    # the watch thread never takes SIGTERM (it inherits the mask): the main thread alone
+    # does, so that _sigterm_held holds a stop sent to the process
+    mask = getattr(signal, "pthread_sigmask", None)
+    if mask is not None:
+        mask(signal.SIG_BLOCK, {signal.SIGTERM})
+    try:
+        threading.Thread(target=watch, name="refdem-watch-parent", daemon=True).start()
+    finally:
+        if mask is not None:
+            mask(signal.SIG_UNBLOCK, {signal.SIGTERM})
 
 
 def process_pool(workers: int) -> ProcessPoolExecutor:
@@ -410,7 +423,9 @@ def _run_batch(configs, progress_file=None, progress_every=PROGRESS_EVERY, backe
 @contextlib.contextmanager
 def _sigterm_held():
     """SIGTERM held back (pending, delivered when the block ends) in this thread, where
-    pthread_sigmask exists; elsewhere nothing."""
+    pthread_sigmask exists; elsewhere nothing. In a worker of :func:`process_pool` no
+    other thread takes SIGTERM (:func:`worker_init`), so a stop sent to the process waits
+    too."""
     mask = getattr(signal, "pthread_sigmask", None)
     if mask is None:
         yield
