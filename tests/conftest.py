@@ -2,7 +2,7 @@ import os
 import signal
 
 import pytest
-from hypothesis import settings
+from hypothesis import HealthCheck, settings
 
 # The interrupt tests send SIGINT to this process or to refdem commands it starts. A shell
 # starts a background job (cmd &, nohup) with SIGINT ignored, which the children inherit and
@@ -17,11 +17,16 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 # - ci: 300 examples, derandomized (the same examples on every run, so a CI failure is seen
 #   again when the job is re-run), with the reproduction blob printed;
 # - thorough: 2000 fresh random examples per property, for a search before a release.
-# No deadline: the machine is shared and a slow example is not a failure. The strategies
+# No deadline, and no health check on the speed of drawing examples: the machine is shared
+# and a slow example or a slow draw is not a failure. (test_build_equals_brute_force failed
+# once in the unmutated baseline of a mutation run on a loaded machine, its reason not
+# recorded, now kept by refdem bench mutants; 6000 examples of it pass on a quiet one. A
+# slow draw of the beds strategy is one cause that load alone can give.) The strategies
 # (tests/strategies.py) draw physical contact states, so failures shrink to readable ones.
-settings.register_profile("default", max_examples=60, deadline=None)
-settings.register_profile("ci", max_examples=300, deadline=None, derandomize=True, print_blob=True)
-settings.register_profile("thorough", max_examples=2000, deadline=None, print_blob=True)
+SHARED = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("default", max_examples=60, **SHARED)
+settings.register_profile("ci", max_examples=300, derandomize=True, print_blob=True, **SHARED)
+settings.register_profile("thorough", max_examples=2000, print_blob=True, **SHARED)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 

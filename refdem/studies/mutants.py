@@ -571,9 +571,14 @@ def study(settings, log) -> dict:
             copy_tree(ROOT, Path(tmp))
             rec = run_tests(Path(tmp), ids, timeout)
         baseline = {"failed": rec["failed"] + rec["errors"], "passed": rec["passed"],
-                    "status": rec["status"], "cpu_s": rec["cpu_s"], "wall_s": rec["wall_s"]}
+                    "status": rec["status"], "cpu_s": rec["cpu_s"], "wall_s": rec["wall_s"],
+                    # why each failed, so that a flaky test on unmutated code can be found
+                    "exceptions": {t: rec.get("exceptions", {}).get(t)
+                                   for t in rec["failed"] + rec["errors"]},
+                    "tail": rec.get("tail", [])}
         log(f"baseline: {rec['passed']} passed, {len(baseline['failed'])} failed "
-            f"({rec['cpu_s']:.0f} CPU-s)")
+            f"({rec['cpu_s']:.0f} CPU-s)"
+            + "".join(f"\n    {t}: {baseline['exceptions'][t]}" for t in baseline["failed"]))
     rows = []
     for k, m in enumerate(mutants, 1):
         log(f"[{k}/{len(mutants)}] {m.id}: {m.breaks}")
