@@ -57,9 +57,6 @@ import numpy as np
 
 from refdem.studies.speed import machine_info, source_info, study_main
 
-#: The integrators the study steps with (refdem.model.integrate.INTEGRATORS).
-INTEGRATOR_NAMES = ("velocity_verlet", "symplectic_euler", "gear", "rk4")
-
 DEFAULTS = dict(factors=[2.0, 3.0, 4.0, 8.0], steps=2000, shake_time=8.0, frequency=7.8,
                 radius=0.03, backend="fast", seed=0, out="refdem-chatter", case="default",
                 integrator="velocity_verlet")
@@ -360,7 +357,8 @@ def build_parser():
     p.add_argument("--seed", type=int, metavar="N", help="packing seed (default 0)")
     p.add_argument("--out", metavar="DIR", help=f"where the shaken state is kept (default {DEFAULTS['out']})")
     p.add_argument("--output", metavar="FILE.json", help="write the results as JSON")
-    p.add_argument("--integrator", choices=sorted(INTEGRATOR_NAMES),
+    from refdem.model.integrate import INTEGRATORS
+    p.add_argument("--integrator", choices=sorted(INTEGRATORS),
                    help="who steps the states (numerics.integrator; default velocity_verlet); "
                         "the discrete friction work is velocity Verlet's identity (NaN under "
                         "another), the residual and the chattering grains are every one's")
