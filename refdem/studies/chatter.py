@@ -233,14 +233,13 @@ def measure(config, state, factor, n_steps, integrator="velocity_verlet"):
     ledger = EnergyLedger()
     ledger.start(state, scene, forces)
     prev = dict(last)
-    work = {"friction": 0.0, "damping": 0.0}
-    if integrator != "velocity_verlet":
-        work = {"friction": float("nan"), "damping": float("nan")}
+    exact = integrator == "velocity_verlet"      # discrete_work is its identity
+    work = {name: 0.0 if exact else float("nan") for name in ("friction", "damping")}
     history = []
     for k in range(n_steps):
         new, forces = method.step(state, forces, scene, neighbors, compute)
         ledger.advance(new, scene, forces, dt)
-        if integrator == "velocity_verlet":
+        if exact:
             for name in work:
                 work[name] += discrete_work(prev[name], last[name], state, new,
                                             scene.multiplier, dt)
