@@ -327,16 +327,10 @@ def worker_init(parent: int):
             if not _BATCH_RUNNING:                   # ... or its batch ended (points saved)
                 os._exit(0)
         os._exit(1)                                  # ... or, stuck, is ended here
-    # the watch thread never takes SIGTERM (it inherits the mask): the main thread alone
-    # does, so that _sigterm_held holds a stop sent to the process
-    mask = getattr(signal, "pthread_sigmask", None)
-    if mask is not None:
-        mask(signal.SIG_BLOCK, {signal.SIGTERM})
-    try:
+    # started with SIGTERM held, the watch thread never takes it (it inherits the mask): the
+    # main thread alone does, so that _sigterm_held holds a stop sent to the process
+    with _sigterm_held():
         threading.Thread(target=watch, name="refdem-watch-parent", daemon=True).start()
-    finally:
-        if mask is not None:
-            mask(signal.SIG_UNBLOCK, {signal.SIGTERM})
 
 
 def process_pool(workers: int) -> ProcessPoolExecutor:
