@@ -14,6 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from refdem.model.integrate import INTEGRATORS
 from refdem.model.neighbors import VerletList, brute_force_pairs
 from refdem.model.presets import saeki2005
 from refdem.model.state import State, scene_from_configs
@@ -154,7 +155,7 @@ def test_a_run_warns_when_its_beds_friction_can_chatter(tmp_path, monkeypatch):
         simulate(gear.replace(contacts=gear.contacts.with_(slip_ramp_factor=11.0)), progress=False)
 
 
-INTEGRATOR_NAMES = ("velocity_verlet", "symplectic_euler", "gear", "rk4")
+INTEGRATOR_NAMES = tuple(INTEGRATORS)
 
 
 def test_the_critical_rates_are_those_of_the_recurrences_closed_forms():
@@ -191,7 +192,6 @@ def test_each_integrator_steps_a_sticking_contact_by_its_recurrence(integrator):
     start-up (zero higher derivatives) and its second root 0.779 make it converge slowly:
     -0.8890 after 80 steps, within 1e-5 after 120, and its friction reaches round-off
     after 250."""
-    from refdem.model.integrate import INTEGRATORS
     from refdem.model.forces import compute_forces
     from refdem.model.neighbors import VerletList
     cfg = saeki2005(n_cavities=1, per_cavity=1, model="prescribed", amplitude=0.0,

@@ -67,12 +67,13 @@ from pathlib import Path
 import numpy as np
 
 from refdem.model._validate import check_int
+from refdem.model.integrate import INTEGRATORS
 from refdem.run.results import strict_json
 from refdem.run.files import atomic_write_text
 from refdem.studies.speed import log_stderr as _log
 
-#: Integrators in the order of the tables and plots.
-INTEGRATOR_NAMES = ("velocity_verlet", "symplectic_euler", "gear", "rk4")
+#: Integrators in the order of the tables and plots: the model's own, in its order.
+INTEGRATOR_NAMES = tuple(INTEGRATORS)
 
 FULL = dict(
     scales=[1.0, 0.1, 0.01],
@@ -326,7 +327,7 @@ def timing_cell(s: dict, scale: float, shaken) -> dict:
     the force evaluations one step makes (counted, untimed)."""
     from refdem.studies.speed import Stepper, step_times, time_interleaved
     from refdem.model.forces import compute_forces
-    from refdem.model.integrate import INTEGRATORS, Stepping, advance
+    from refdem.model.integrate import Stepping, advance
     from refdem.model.state import scene_from_configs
     runs, evaluations = {}, {}
     for name in INTEGRATOR_NAMES:
