@@ -297,6 +297,33 @@ def test_figure_comparison_gives_each_points_ratio_and_z_and_the_peaks():
         "| 30 | 7.8 | 30.00 +- 0.20 | 8 | 20.00 +- 0.10 | 1.500 |")
 
 
+def test_seed_scatter_pools_each_points_relative_sd_by_its_degrees_of_freedom_once():
+    """Pooled by hand: points of 3 seeds at 1 % and 2 % and one of 5 seeds at 0.5 %:
+    sqrt((2 * 1 + 2 * 4 + 4 * 0.25) / 8) = sqrt(11 / 8) %; the one-seed point and the
+    point a second file shares (the same rms, sd and n) are left out. The interval:
+    chi-square quantiles of 8 degrees of freedom from a table, 17.535 and 2.180."""
+    resp = {"curves": [{"label": "a", "frequency": [7.8, 8.0, 8.2, 8.4],
+                        "rms_x": [0.01, 0.02, 0.004, 0.003],
+                        "rms_x_seed_sd": [1e-4, 4e-4, 2e-5, float("nan")],
+                        "n_seeds": [3, 3, 5, 1]}]}
+    peaks = {"curves": [{"label": "b", "R": [0.03, 0.032], "peak_rms": [0.02, 0.01],
+                         "peak_rms_seed_sd": [4e-4, None], "peak_n_seeds": [3, 1]}]}
+    out = figures.seed_scatter([("resp.json", resp), ("peaks.json", peaks)])
+    assert [(p[0], p[2], p[3], p[4]) for p in out["points"]] == [
+        ("resp.json", "f", 7.8, 3), ("resp.json", "f", 8.0, 3), ("resp.json", "f", 8.2, 5)]
+    assert out["shared"] == 1 and out["dof"] == 8
+    assert out["pooled"] == pytest.approx(0.01 * (11 / 8) ** 0.5, rel=1e-12)
+    lo, hi = out["interval"]
+    assert lo == pytest.approx(out["pooled"] * (8 / 17.535) ** 0.5, rel=1e-4)
+    assert hi == pytest.approx(out["pooled"] * (8 / 2.180) ** 0.5, rel=1e-3)
+    table = figures.seed_scatter_table(out).splitlines()
+    assert table[2] == "| resp.json | a | 7.8 Hz | 3 | 1.00 % |"
+    assert table[-1].startswith("pooled over 3 points (8 degrees of freedom; 1 shared")
+    none = figures.seed_scatter([("x.json", {"curves": [{"label": "c", "frequency": [8.0],
+                                                          "rms_x": [0.01], "n_seeds": [1]}]})])
+    assert none["dof"] == 0 and np.isnan(none["pooled"])
+
+
 @pytest.mark.parametrize("n_seeds", [1, 3])
 def test_fig6_legend_sits_above_the_curves(n_seeds):
     import matplotlib.pyplot as plt

@@ -875,15 +875,85 @@ def figure_comparison(new, old) -> str:
     return "\n".join(lines)
 
 
+def seed_scatter(named_data) -> dict:
+    """The between-seed scatter of the figures' multi-seed points, pooled.
+
+    ``named_data``: (name, NAME.json data) pairs. Every point run at n >= 2 seeds (a
+    response curve's ``rms_x_seed_sd``; a peak figure's ``peak_rms_seed_sd``) gives its
+    relative sample sd s = sd / rms with n - 1 degrees of freedom; the pooled relative
+    scatter of one run is sqrt(sum (n - 1) s^2 / sum (n - 1)) (each point's own mean
+    removed), with its 95 % interval from the chi-square distribution of nu = sum (n - 1)
+    degrees of freedom (the seeds independent, the scatter Gaussian and the same
+    everywhere). A point two figures share (the same rms, sd and n: Figs. 14 and 15 have
+    two curves in common, and a radius's peak may be a point of Fig. 12 or 13) counts
+    once. This is the number
+    refdem.run.analysis.SEED_SCATTER estimates from long runs; a pooled value far above it
+    says a one-seed point's error bar is too small there.
+
+    Returns {"points": [(name, curve label, "f" or "R", f (Hz) or R (m), n, s)], "shared":
+    the points left out as another file's, "pooled": s_pooled, "dof": nu, "interval": (low,
+    high)}; pooled NaN when no point has two seeds. s and the pooled values relative (1)."""
+    points, seen, shared = [], set(), 0
+    for name, data in named_data:
+        for c in data.get("curves") or []:
+            if "frequency" in c:
+                kind, xs, rms = "f", c["frequency"], c["rms_x"]
+                sd, ns = c.get("rms_x_seed_sd"), c.get("n_seeds")
+            else:
+                kind, xs, rms = "R", c["R"], c["peak_rms"]
+                sd, ns = c.get("peak_rms_seed_sd"), c.get("peak_n_seeds")
+            if sd is None or ns is None:
+                continue
+            for x, q, d, n in zip(xs, rms, sd, ns):
+                if n is None or n < 2 or d is None or not np.isfinite(d) or not q:
+                    continue
+                key = (q, d, n)     # the same runs: a figure's peak may be another's point
+                if key in seen:
+                    shared += 1
+                    continue
+                seen.add(key)
+                points.append((name, c["label"], kind, x, int(n), float(d) / abs(q)))
+    dof = sum(p[4] - 1 for p in points)
+    if dof == 0:
+        return {"points": points, "shared": shared, "pooled": float("nan"), "dof": 0,
+                "interval": (float("nan"), float("nan"))}
+    from scipy.stats import chi2          # lazily: import refdem stays light
+    pooled = float(np.sqrt(sum((p[4] - 1) * p[5] ** 2 for p in points) / dof))
+    interval = (pooled * float(np.sqrt(dof / chi2.ppf(0.975, dof))),
+                pooled * float(np.sqrt(dof / chi2.ppf(0.025, dof))))
+    return {"points": points, "shared": shared, "pooled": pooled, "dof": dof,
+            "interval": interval}
+
+
+def seed_scatter_table(summary) -> str:
+    """:func:`seed_scatter`'s result in Markdown: one row per multi-seed point (relative sd
+    in %), then the pooled scatter with its 95 % interval."""
+    lines = ["| file | curve | point | seeds | seed sd / rms |", "|---|---|---|---|---|"]
+    for name, label, kind, x, n, s in summary["points"]:
+        where = f"{x:g} Hz" if kind == "f" else f"R = {1e3 * x:g} mm (peak)"
+        lines.append(f"| {name} | {label} | {where} | {n} | {100 * s:.2f} % |")
+    lo, hi = summary["interval"]
+    lines += ["", f"pooled over {len(summary['points'])} points ({summary['dof']} degrees of "
+              f"freedom; {summary['shared']} shared with an earlier file left out): "
+              f"{100 * summary['pooled']:.2f} % (95 %: {100 * lo:.2f}-{100 * hi:.2f} %)"]
+    return "\n".join(lines) + "\n"
+
+
+_USAGE = ("usage: python -m refdem.figures.paper NAME.json [--against OLDER.json]\n"
+          "       python -m refdem.figures.paper --seed-scatter NAME.json [NAME.json ...]")
+
 if __name__ == "__main__":    # python -m refdem.figures.paper NAME.json [--against OLD.json]
     args = sys.argv[1:]
     if args in (["-h"], ["--help"]):
-        print("usage: python -m refdem.figures.paper NAME.json [--against OLDER.json]\n"
-              "prints a figure's data file as a Markdown table, or its ratios to an older one")
+        print(_USAGE + "\nprints a figure's data file as a Markdown table, its ratios to an "
+              "older one, or the pooled between-seed scatter of the files' multi-seed points")
+    elif len(args) >= 2 and args[0] == "--seed-scatter":
+        print(seed_scatter_table(seed_scatter(
+            (Path(a).name, json.loads(Path(a).read_text())) for a in args[1:])), end="")
     elif len(args) == 1:
         print(figure_table(json.loads(Path(args[0]).read_text())), end="")
     elif len(args) == 3 and args[1] == "--against":
         print(figure_comparison(json.loads(Path(args[0]).read_text()),
                                 json.loads(Path(args[2]).read_text())), end="")
     else:
-        sys.exit("usage: python -m refdem.figures.paper NAME.json [--against OLDER.json]")
+        sys.exit(_USAGE)
