@@ -155,3 +155,84 @@ def test_a_crash_is_not_a_physics_kill_and_a_failed_assertion_is():
                            "git": {"commit": "x", "dirty": False}, "baseline": None,
                            "cpu_s": 0.0, "all_killed_by_physics": False})
     assert "(crashed: TypeError)" in text and "| no: crashed |" in text
+
+
+def test_a_run_stopped_at_its_time_limit_keeps_the_failures_it_saw(tmp_path):
+    """The probe writes its record after every test: a mutant whose first test fails by an
+    assertion and whose second never ends is still killed by physics, the row says the time
+    limit was reached. A stand-in checkout (the real refdem/ and pyproject.toml, two tests
+    of its own), so that the time limit does not depend on the real tests' speed: the
+    sleeping test sleeps 600 s, the limit is 25 s (pytest's start and importing refdem
+    took 2-9 s here, under load)."""
+    import shutil
+    root = tmp_path / "checkout"
+    shutil.copytree(ROOT / "refdem", root / "refdem",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    shutil.copy2(ROOT / "pyproject.toml", root / "pyproject.toml")
+    (root / "tests").mkdir()
+    (root / "tests" / "test_stand_in.py").write_text(
+        "import time\n"
+        "from refdem.model.contact import laws\n\n"
+        "def test_fails_at_once():\n"
+        "    assert laws.FRICTION_RAMP_FACTOR == 4.0\n\n"
+        "def test_never_ends():\n"
+        "    time.sleep(600)\n", encoding="utf-8")
+    m = Mutant("ramp-five", "model/contact/laws.py", "FRICTION_RAMP_FACTOR = 4.0",
+               "FRICTION_RAMP_FACTOR = 5.0", "another ramp factor", ("tests/test_stand_in.py",))
+    ids = ["tests/test_stand_in.py::test_fails_at_once", "tests/test_stand_in.py::test_never_ends"]
+    row = mutants.run_mutant(m, ids, 25.0, root=root)
+    assert row["status"] == "timeout" and 25.0 <= row["wall_s"] < 300.0
+    assert row["failed"] == ids[:1] and row["physics_failed"] == ids[:1]
+    assert row["killed_by_physics"]
+    table = mutants.report({"listing": False, "rows": [row], "baseline": None, "cpu_s": 0.0,
+                            "settings": {"suite": "targeted", "tests": None},
+                            "git": {"commit": "x", "dirty": False},
+                            "all_killed_by_physics": True})
+    assert "(time limit reached after 0 passed) stand_in::test_fails_at_once" in table
+
+
+def test_an_interrupted_run_saves_each_mutant_and_continues_where_it_stopped(monkeypatch):
+    """study(save=...) saves the result after every mutant; a second study given that result
+    runs only the mutants it lacks and keeps the rows done; another commit, uncommitted
+    changes or other settings are refused (their rows would be another code's)."""
+    from refdem.studies import speed
+    git = {"commit": "abc1234", "dirty": False, "modified_refdem_files": []}
+    monkeypatch.setattr(speed, "git_info", lambda: dict(git))
+    ran = []
+
+    def fake_run(m, ids, timeout, root=None, baseline_failures=()):
+        if m.id == "nu-plus-one" and not ran.count("stop"):
+            ran.append("stop")
+            raise KeyboardInterrupt
+        ran.append(m.id)
+        return {"id": m.id, "status": "ran", "failed": ["t"], "physics_failed": ["t"],
+                "golden_failed": [], "killed_by_physics": True, "cpu_s": 1.0, "wall_s": 1.0,
+                "passed": 0}
+    monkeypatch.setattr(mutants, "run_mutant", fake_run)
+    settings = {"mutants": ["side-wall-flat", "nu-plus-one", "friction-sign"], "list": False,
+                "suite": "targeted", "tests": None, "timeout": 10.0, "baseline": False}
+    saved = []
+    with pytest.raises(KeyboardInterrupt):
+        mutants.study(settings, lambda msg: None, save=saved.append)
+    assert ran == ["side-wall-flat", "stop"]
+    partial = saved[-1]
+    assert not partial["complete"] and [r["id"] for r in partial["rows"]] == ["side-wall-flat"]
+    result = mutants.study(settings, lambda msg: None, save=saved.append, previous=partial)
+    assert ran == ["side-wall-flat", "stop", "nu-plus-one", "friction-sign"]
+    assert result["complete"] and [r["id"] for r in result["rows"]] == settings["mutants"]
+    assert result["all_killed_by_physics"] and result["cpu_s"] == 3.0
+    with pytest.raises(ValueError, match="another run"):
+        mutants.study({**settings, "timeout": 20.0}, lambda msg: None, previous=partial)
+    git["dirty"] = True
+    with pytest.raises(ValueError, match="another run"):
+        mutants.study(settings, lambda msg: None, previous=partial)
+    assert not mutants.resumable(partial, settings, {**git, "dirty": False, "commit": "def5678"})
+
+
+def test_an_output_file_of_something_else_is_refused_not_overwritten(tmp_path, capsys):
+    from refdem.studies import speed
+    out = tmp_path / "other.json"
+    out.write_text("not a result", encoding="utf-8")
+    assert speed.main(["mutants", "--mutants", "friction-sign", "--output", str(out)]) == 2
+    assert "is not a result of this command" in capsys.readouterr().err
+    assert out.read_text(encoding="utf-8") == "not a result"

@@ -19,10 +19,13 @@ replacement. Applying one (:func:`run_mutant`):
    also finds the copy) and REFDEM_CACHE in the temporary directory (a mutated
    packing is never cached for real runs), under a per-mutant timeout;
 4. a small pytest plugin written into the copy (the probe) records the test
-   ids that failed (or errored) and, at the end of the session, the file of
-   every refdem module imported: the run is refused unless ``refdem.__file__``
-   and every refdem module are the copy's and the mutated module was imported
-   (otherwise the tests would have tested the unmutated code).
+   ids that failed (or errored), their exceptions and the file of every refdem
+   module imported, after every test and at the end of the session (a run
+   stopped at its time limit keeps the failures of the tests that ended: a
+   physics failure among them still kills): the run is refused unless
+   ``refdem.__file__`` and every refdem module are the copy's and the mutated
+   module was imported (otherwise the tests would have tested the unmutated
+   code).
 
 The failing tests are classified by :func:`is_golden_regression` and by the
 exception they failed with: a mutant is *killed by physics* when at least one
@@ -51,7 +54,11 @@ A baseline run of the same selection on the unmutated copy comes first
 Command line: ``refdem bench mutants [--mutants ID ...] [--list] [--suite
 targeted|files] [--tests ID ...] [--timeout S] [--no-baseline] [--output
 FILE.json]``. The exit status is 0 when every mutant run is killed by
-physics, 1 otherwise.
+physics, 1 otherwise. With ``--output`` the result is saved after the baseline
+and after every mutant (``"complete": false`` until the end), and a run started
+again with the same file, settings and commit (no uncommitted change) continues
+where it stopped; a file of other settings or code is refused, never
+overwritten.
 """
 
 from __future__ import annotations
@@ -365,8 +372,9 @@ def check_mutant(mutant: Mutant, root: Path = ROOT) -> str:
     return text.replace(mutant.original, mutant.replacement)
 
 
-#: The probe, a pytest plugin written into the copy: records the failing test ids and
-#: where every refdem module imported came from.
+#: The probe, a pytest plugin written into the copy: records the failing test ids, their
+#: exceptions and where every refdem module imported came from, after every test (so a
+#: run stopped at its time limit keeps the failures it saw) and at the session's end.
 PROBE = '''
 import json, os, sys
 
@@ -392,11 +400,25 @@ def pytest_exception_interact(node, call, report):
                                                      for c in type(leaf).__mro__})}
 
 
+def _dump(exitstatus=None):
+    mods = {name: getattr(m, "__file__", None) for name, m in list(sys.modules.items())
+            if name == "refdem" or name.startswith("refdem.")}
+    path = os.environ["REFDEM_MUTANT_PROBE"]
+    with open(path + ".tmp", "w") as fh:
+        json.dump({"failed": _failed, "errors": sorted(set(_errors) - set(_failed)),
+                   "passed": _passed[0], "complete": exitstatus is not None,
+                   "exitstatus": None if exitstatus is None else int(exitstatus),
+                   "modules": mods, "exceptions": _exceptions}, fh)
+    os.replace(path + ".tmp", path)     # a run killed at its time limit keeps what it saw
+
+
 def pytest_runtest_logreport(report):
     if report.failed:
         (_failed if report.when == "call" else _errors).append(report.nodeid)
     elif report.passed and report.when == "call":
         _passed[0] += 1
+    if report.when == "teardown":
+        _dump()
 
 
 def pytest_collectreport(report):
@@ -405,12 +427,7 @@ def pytest_collectreport(report):
 
 
 def pytest_sessionfinish(session, exitstatus):
-    mods = {name: getattr(m, "__file__", None) for name, m in list(sys.modules.items())
-            if name == "refdem" or name.startswith("refdem.")}
-    with open(os.environ["REFDEM_MUTANT_PROBE"], "w") as fh:
-        json.dump({"failed": _failed, "errors": sorted(set(_errors) - set(_failed)),
-                   "passed": _passed[0], "exitstatus": int(exitstatus), "modules": mods,
-                   "exceptions": _exceptions}, fh)
+    _dump(exitstatus)
 '''
 
 
@@ -466,12 +483,12 @@ def run_tests(copy: Path, ids, timeout: float, module=None) -> dict:
     rec = {"status": status, "wall_s": time.perf_counter() - t0,
            "cpu_s": (c1.children_user - c0.children_user) + (c1.children_system - c0.children_system),
            "tail": out.strip().splitlines()[-3:]}
-    if status == "timeout":
-        rec.update(failed=[], errors=[], passed=0, modules={}, exceptions={})
+    if status == "timeout" and not probe.exists():     # stopped before its first test ended
+        rec.update(failed=[], errors=[], passed=0, modules={}, exceptions={}, complete=False)
         return rec
     if not probe.exists():
         raise RuntimeError(f"the tests did not run (no probe record); pytest said: {out[-2000:]}")
-    rec.update(json.loads(probe.read_text()))
+    rec.update(json.loads(probe.read_text()))   # at a timeout: the tests that ended in time
     mods = rec.pop("modules")
     foreign = sorted(n for n, f in mods.items() if f is not None
                      and not Path(f).resolve().is_relative_to(copy.resolve()))
@@ -550,11 +567,31 @@ def run_mutant(mutant, ids, timeout, root=ROOT, baseline_failures=()) -> dict:
             "input_refused": refused,
             "crashed": {t: e for t, e in crashes.items() if not is_golden_regression(t)},
             "passed": rec["passed"], "killed": bool(failed),
-            "killed_by_physics": rec["status"] == "ran" and bool(physics),
+            # a physics failure is a kill even when the run later hit its time limit:
+            # the tests that ended before it were judged in full
+            "killed_by_physics": bool(physics),
             "cpu_s": rec["cpu_s"], "wall_s": rec["wall_s"], "tail": rec["tail"]}
 
 
-def study(settings, log) -> dict:
+def resumable(previous, settings, git) -> bool:
+    """Whether ``previous`` (an earlier --output of this command, or None) may be continued
+    by a run of ``settings`` on the code ``git`` (refdem.studies.speed.git_info): the same
+    format, the same settings and the same commit, with no uncommitted change in either
+    (a mutant's result is only valid for the code it mutated)."""
+    return (isinstance(previous, dict) and previous.get("format") == "refdem-bench-mutants-1"
+            and not previous.get("listing") and previous.get("settings") == settings
+            and previous.get("git") == git and git.get("commit") is not None
+            and git.get("dirty") is False)
+
+
+def study(settings, log, save=None, previous=None) -> dict:
+    """The table's data: the baseline and one row per mutant (:func:`run_mutant`).
+
+    ``save(result)``, if given, is called with the result so far after the baseline and
+    after every mutant (``"complete": False`` until the last), so an interrupted run loses
+    at most the mutant it was running; ``previous``, a saved result that
+    :func:`resumable` accepts, is continued: its baseline and rows are kept and only the
+    mutants it lacks run."""
     from refdem.studies.speed import git_info
     mutants = by_id(settings["mutants"])
     for m in mutants:
@@ -563,8 +600,22 @@ def study(settings, log) -> dict:
         return {"format": "refdem-bench-mutants-1", "listing": True,
                 "mutants": [m.__dict__ | {"kill_tests": list(m.kill_tests)} for m in mutants]}
     suite, tests, timeout = settings["suite"], settings["tests"], float(settings["timeout"])
-    baseline = None
-    if settings["baseline"]:
+    git, started = git_info(), time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    if previous is not None and not resumable(previous, settings, git):
+        raise ValueError("the --output file holds another run (other settings or code); "
+                         "give another file name")
+    done = {r["id"]: r for r in (previous or {}).get("rows", [])}
+    baseline = (previous or {}).get("baseline")
+
+    def result(rows, complete):
+        return {"format": "refdem-bench-mutants-1", "listing": False, "settings": settings,
+                "git": git, "time": (previous or {}).get("time", started),
+                "complete": complete, "baseline": baseline, "rows": rows,
+                "all_killed_by_physics": all(r["killed_by_physics"] for r in rows),
+                "cpu_s": sum(r["cpu_s"] for r in rows)}
+    if done:
+        log(f"continuing {len(done)} mutants done (of {len(mutants)}) from the --output file")
+    if settings["baseline"] and baseline is None:
         ids = sorted({t for m in mutants for t in selection(m, suite, tests)})
         log(f"baseline: the unmutated copy on {len(ids)} test ids")
         with tempfile.TemporaryDirectory(prefix="refdem-mutant-baseline-") as tmp:
@@ -579,19 +630,23 @@ def study(settings, log) -> dict:
         log(f"baseline: {rec['passed']} passed, {len(baseline['failed'])} failed "
             f"({rec['cpu_s']:.0f} CPU-s)"
             + "".join(f"\n    {t}: {baseline['exceptions'][t]}" for t in baseline["failed"]))
+        if save is not None:
+            save(result([], False))
     rows = []
     for k, m in enumerate(mutants, 1):
+        if m.id in done:
+            rows.append(done[m.id])
+            continue
         log(f"[{k}/{len(mutants)}] {m.id}: {m.breaks}")
         row = run_mutant(m, selection(m, suite, tests), timeout,
                          baseline_failures=baseline["failed"] if baseline else ())
         log(f"    {'killed by physics' if row['killed_by_physics'] else 'NOT killed by physics'}"
-            f" ({len(row['failed'])} failed, {row['cpu_s']:.0f} CPU-s, {row['wall_s']:.0f} s)")
+            f" ({len(row['failed'])} failed, {row['cpu_s']:.0f} CPU-s, {row['wall_s']:.0f} s"
+            + (", stopped at the time limit" if row["status"] == "timeout" else "") + ")")
         rows.append(row)
-    return {"format": "refdem-bench-mutants-1", "listing": False, "settings": settings,
-            "git": git_info(), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "baseline": baseline, "rows": rows,
-            "all_killed_by_physics": all(r["killed_by_physics"] for r in rows),
-            "cpu_s": sum(r["cpu_s"] for r in rows)}
+        if save is not None and k < len(mutants):
+            save(result(rows, False))
+    return result(rows, True)
 
 
 def _short(test_id):
@@ -618,14 +673,14 @@ def report(result) -> str:
     lines += ["| mutant | file | tests that failed | killed by physics | CPU (s) |",
               "|---|---|---|---|---|"]
     for r in rows:
-        if r["status"] == "timeout":
-            failed = "(timeout)"
-        elif not r["failed"]:
-            failed = "none"
+        timeout = (f"(time limit reached after {r['passed']} passed) "
+                   if r["status"] == "timeout" else "")
+        if not r["failed"]:
+            failed = timeout + "none"
         else:
             refused = r.get("input_refused", [])
             crashes = r.get("crashed", {})
-            failed = ", ".join([_short(t) for t in r["physics_failed"]]
+            failed = timeout + ", ".join([_short(t) for t in r["physics_failed"]]
                                + [f"{_short(t)} (golden)" for t in r["golden_failed"]]
                                + [f"{_short(t)} (input refused)" for t in refused
                                   if t not in r["golden_failed"]]
@@ -660,21 +715,36 @@ def build_parser():
     p.add_argument("--tests", nargs="+", metavar="ID",
                    help="run these test files or ids for every mutant instead")
     p.add_argument("--timeout", type=float, default=1800.0, metavar="S",
-                   help="per-mutant time limit of the test run (wall s; default 1800)")
+                   help="per-mutant time limit of the test run (wall s; default 1800); the "
+                        "failures of the tests that ended before it count")
     p.add_argument("--no-baseline", dest="baseline", action="store_false",
                    help="skip the run of the same tests on the unmutated copy")
-    p.add_argument("--output", metavar="FILE.json", help="write the results as JSON")
+    p.add_argument("--output", metavar="FILE.json",
+                   help="write the results as JSON, after every mutant; the same command "
+                        "again with this file continues an interrupted run")
     return p
 
 
 def main(argv=None) -> int:
-    from refdem.studies.speed import log_stderr, study_main
+    from refdem.studies.speed import log_stderr, study_main, write_json
     box = {}
 
     def run(args):
         settings = {"mutants": args.mutants, "list": args.list, "suite": args.suite,
                     "tests": args.tests, "timeout": args.timeout, "baseline": args.baseline}
-        box["result"] = study(settings, log_stderr)
+        save = previous = None
+        if args.output and not args.list:
+            out = Path(args.output)
+            if out.exists():        # an interrupted run of the same settings continues
+                try:
+                    previous = json.loads(out.read_text(encoding="utf-8"))
+                except (OSError, ValueError) as exc:
+                    raise ValueError(f"--output {out} exists and is not a result of this "
+                                     f"command ({exc}); give another file name") from exc
+
+            def save(partial):
+                write_json(out, partial)
+        box["result"] = study(settings, log_stderr, save=save, previous=previous)
         return box["result"]
     code = study_main(build_parser(), argv, run, report)
     result = box.get("result")
