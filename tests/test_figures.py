@@ -318,7 +318,7 @@ def test_seed_scatter_pools_each_points_relative_sd_by_its_degrees_of_freedom_on
     assert hi == pytest.approx(out["pooled"] * (8 / 2.180) ** 0.5, rel=1e-3)
     table = figures.seed_scatter_table(out).splitlines()
     assert table[2] == "| resp.json | a | 7.8 Hz | 3 | 1.00 % |"
-    assert table[-1].startswith("pooled over 3 points (8 degrees of freedom; 1 shared")
+    assert table[-1].startswith("pooled over 3 points (8 degrees of freedom; 1 repeated")
     none = figures.seed_scatter([("x.json", {"curves": [{"label": "c", "frequency": [8.0],
                                                           "rms_x": [0.01], "n_seeds": [1]}]})])
     assert none["dof"] == 0 and np.isnan(none["pooled"])

@@ -1,6 +1,7 @@
 """The physics mutation suite (refdem bench mutants, refdem/studies/mutants.py): the list is
 maintained, and (slow) a side-wall stiffness mutant and an N_U mutant are killed by physics."""
 
+import json
 import re
 from pathlib import Path
 
@@ -209,24 +210,46 @@ def test_an_interrupted_run_saves_each_mutant_and_continues_where_it_stopped(mon
                 "golden_failed": [], "killed_by_physics": True, "cpu_s": 1.0, "wall_s": 1.0,
                 "passed": 0}
     monkeypatch.setattr(mutants, "run_mutant", fake_run)
+    baselines = []
+
+    def fake_tests(copy, ids, timeout, module=None):
+        baselines.append(ids)
+        return {"status": "ran", "failed": ["flaky"], "errors": [], "passed": 9, "cpu_s": 2.0,
+                "wall_s": 2.0, "exceptions": {"flaky": None}, "tail": []}
+    monkeypatch.setattr(mutants, "run_tests", fake_tests)
     settings = {"mutants": ["side-wall-flat", "nu-plus-one", "friction-sign"], "list": False,
-                "suite": "targeted", "tests": None, "timeout": 10.0, "baseline": False}
+                "suite": "targeted", "tests": None, "timeout": 10.0, "baseline": True}
     saved = []
     with pytest.raises(KeyboardInterrupt):
         mutants.study(settings, lambda msg: None, save=saved.append)
-    assert ran == ["side-wall-flat", "stop"]
-    partial = saved[-1]
+    assert ran == ["side-wall-flat", "stop"] and len(baselines) == 1
+    partial = json.loads(json.dumps(saved[-1]))          # as the file holds it
     assert not partial["complete"] and [r["id"] for r in partial["rows"]] == ["side-wall-flat"]
-    result = mutants.study(settings, lambda msg: None, save=saved.append, previous=partial)
+    assert partial["baseline"]["failed"] == ["flaky"]
+    logged = []
+    result = mutants.study(settings, logged.append, save=saved.append, previous=partial)
     assert ran == ["side-wall-flat", "stop", "nu-plus-one", "friction-sign"]
+    assert len(baselines) == 1                           # the saved baseline is kept
+    assert "continuing: 1 of 3 mutants done in the --output file" in logged
     assert result["complete"] and [r["id"] for r in result["rows"]] == settings["mutants"]
+    assert result["baseline"] == partial["baseline"]
     assert result["all_killed_by_physics"] and result["cpu_s"] == 3.0
-    with pytest.raises(ValueError, match="another run"):
+    logged.clear()
+    again = mutants.study(settings, logged.append, previous=json.loads(json.dumps(result)))
+    assert again["rows"] == json.loads(json.dumps(result["rows"])) and len(ran) == 4
+    assert any("complete run" in msg for msg in logged)
+    with pytest.raises(ValueError, match="other settings"):
         mutants.study({**settings, "timeout": 20.0}, lambda msg: None, previous=partial)
+    assert "other code" in mutants.not_resumable(partial, settings,
+                                                 {**git, "commit": "def5678"})
     git["dirty"] = True
-    with pytest.raises(ValueError, match="another run"):
+    with pytest.raises(ValueError, match="uncommitted changes"):
         mutants.study(settings, lambda msg: None, previous=partial)
-    assert not mutants.resumable(partial, settings, {**git, "dirty": False, "commit": "def5678"})
+    logged.clear()
+    with pytest.raises(KeyboardInterrupt):               # a fresh run on a dirty tree says so
+        ran.remove("stop")
+        mutants.study(settings, logged.append, save=saved.append)
+    assert any("cannot be continued" in msg for msg in logged)
 
 
 def test_an_output_file_of_something_else_is_refused_not_overwritten(tmp_path, capsys):
@@ -236,3 +259,37 @@ def test_an_output_file_of_something_else_is_refused_not_overwritten(tmp_path, c
     assert speed.main(["mutants", "--mutants", "friction-sign", "--output", str(out)]) == 2
     assert "is not a result of this command" in capsys.readouterr().err
     assert out.read_text(encoding="utf-8") == "not a result"
+
+
+def test_a_listing_does_not_overwrite_a_runs_results(tmp_path, capsys):
+    from refdem.studies import speed
+    out = tmp_path / "run.json"
+    out.write_text(json.dumps({"format": "refdem-bench-mutants-1", "listing": False,
+                               "rows": []}), encoding="utf-8")
+    before = out.read_text(encoding="utf-8")
+    assert speed.main(["mutants", "--list", "--output", str(out)]) == 2
+    assert "which --list would overwrite" in capsys.readouterr().err
+    assert out.read_text(encoding="utf-8") == before
+
+
+def test_a_record_is_checked_against_the_copy_and_a_timeout_before_the_mutant_keeps_nothing(
+        tmp_path):
+    """checked_record: a refdem module from outside the copy is an error in any run; a run
+    that ended without importing the mutated module is an error; a run stopped at its time
+    limit before a test that ended had imported it keeps no failure (none can be the
+    mutant's), one that had imported it keeps its failures."""
+    copy = tmp_path / "copy"
+    mine = {"refdem": str(copy / "refdem" / "__init__.py"),
+            "refdem.model.forces": str(copy / "refdem" / "model" / "forces.py")}
+    rec = {"status": "timeout", "failed": ["t"], "errors": [], "exceptions": {"t": None},
+           "passed": 1}
+    kept = mutants.checked_record({**rec, "modules": mine}, copy, "refdem.model.forces")
+    assert kept["failed"] == ["t"] and kept["mutated_module_imported"]
+    early = mutants.checked_record({**rec, "modules": mine}, copy, "refdem.model.energy")
+    assert early["failed"] == [] and not early["mutated_module_imported"]
+    with pytest.raises(RuntimeError, match="never imported refdem.model.energy"):
+        mutants.checked_record({**rec, "status": "ran", "modules": mine}, copy,
+                               "refdem.model.energy")
+    foreign = {**mine, "refdem.model.energy": "/elsewhere/refdem/model/energy.py"}
+    with pytest.raises(RuntimeError, match="outside the mutated copy"):
+        mutants.checked_record({**rec, "modules": foreign}, copy, "refdem.model.forces")

@@ -884,11 +884,20 @@ def seed_scatter(named_data) -> dict:
     scatter of one run is sqrt(sum (n - 1) s^2 / sum (n - 1)) (each point's own mean
     removed), with its 95 % interval from the chi-square distribution of nu = sum (n - 1)
     degrees of freedom (the seeds independent, the scatter Gaussian and the same
-    everywhere). A point two figures share (the same rms, sd and n: Figs. 14 and 15 have
-    two curves in common, and a radius's peak may be a point of Fig. 12 or 13) counts
-    once. This is the number
-    refdem.run.analysis.SEED_SCATTER estimates from long runs; a pooled value far above it
-    says a one-seed point's error bar is too small there.
+    everywhere: pooling resonance and off-resonance points, the interval is too narrow
+    where the scatter varies). A point two figures or curves share (the same rms, sd and
+    n: Figs. 14 and 15 have two curves in common, and a radius's peak may be a point of
+    Fig. 12 or 13) counts once; two runs of one point with different seed counts (3
+    seeds in one file, 5 in another, the first 3 the same) are not recognised: give
+    files that do not overlap so. Response curves' points and peak figures' peaks are
+    pooled; a peak figure's caption-frequency points are not.
+
+    What it measures: each run's rms differs from another bed's by the between-bed
+    scatter and by the run's own noise over its window, and the sd between seeds holds
+    both. A one-seed point's error bar (refdem.run.sweep) is hypot(its run error,
+    refdem.run.analysis.SEED_SCATTER x rms), never below SEED_SCATTER (0.6 %, from 16 s
+    runs): a pooled value at or below it says such error bars are not too small; one far
+    above both it and the runs' own errors says they are.
 
     Returns {"points": [(name, curve label, "f" or "R", f (Hz) or R (m), n, s)], "shared":
     the points left out as another file's, "pooled": s_pooled, "dof": nu, "interval": (low,
@@ -905,7 +914,8 @@ def seed_scatter(named_data) -> dict:
             if sd is None or ns is None:
                 continue
             for x, q, d, n in zip(xs, rms, sd, ns):
-                if n is None or n < 2 or d is None or not np.isfinite(d) or not q:
+                if (n is None or n < 2 or d is None or q is None or not np.isfinite(d)
+                        or not np.isfinite(q) or q == 0):
                     continue
                 key = (q, d, n)     # the same runs: a figure's peak may be another's point
                 if key in seen:
@@ -934,7 +944,8 @@ def seed_scatter_table(summary) -> str:
         lines.append(f"| {name} | {label} | {where} | {n} | {100 * s:.2f} % |")
     lo, hi = summary["interval"]
     lines += ["", f"pooled over {len(summary['points'])} points ({summary['dof']} degrees of "
-              f"freedom; {summary['shared']} shared with an earlier file left out): "
+              f"freedom; {summary['shared']} repeated points, shared by two curves or "
+              f"files, counted once): "
               f"{100 * summary['pooled']:.2f} % (95 %: {100 * lo:.2f}-{100 * hi:.2f} %)"]
     return "\n".join(lines) + "\n"
 
@@ -947,10 +958,10 @@ if __name__ == "__main__":    # python -m refdem.figures.paper NAME.json [--agai
     if args in (["-h"], ["--help"]):
         print(_USAGE + "\nprints a figure's data file as a Markdown table, its ratios to an "
               "older one, or the pooled between-seed scatter of the files' multi-seed points")
-    elif len(args) >= 2 and args[0] == "--seed-scatter":
+    elif args[:1] == ["--seed-scatter"] and len(args) >= 2:
         print(seed_scatter_table(seed_scatter(
             (Path(a).name, json.loads(Path(a).read_text())) for a in args[1:])), end="")
-    elif len(args) == 1:
+    elif len(args) == 1 and not args[0].startswith("-"):
         print(figure_table(json.loads(Path(args[0]).read_text())), end="")
     elif len(args) == 3 and args[1] == "--against":
         print(figure_comparison(json.loads(Path(args[0]).read_text()),

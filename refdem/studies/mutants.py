@@ -398,6 +398,7 @@ def pytest_exception_interact(node, call, report):
     _exceptions[report.nodeid] = {"type": _name(type(exc)),
                                   "classes": sorted({_name(c) for leaf in _leaves(exc)
                                                      for c in type(leaf).__mro__})}
+    _dump()             # after the report's own dump: the exception would wait for teardown
 
 
 def _dump(exitstatus=None):
@@ -417,7 +418,7 @@ def pytest_runtest_logreport(report):
         (_failed if report.when == "call" else _errors).append(report.nodeid)
     elif report.passed and report.when == "call":
         _passed[0] += 1
-    if report.when == "teardown":
+    if report.failed or report.when == "teardown":
         _dump()
 
 
@@ -479,26 +480,46 @@ def run_tests(copy: Path, ids, timeout: float, module=None) -> dict:
         os.killpg(proc.pid, signal.SIGKILL)       # our own child's group, by its id
         out, _ = proc.communicate()
         status = "timeout"
+    except BaseException:       # Ctrl-C, a stop: the child has its own session and would
+        os.killpg(proc.pid, signal.SIGKILL)       # go on testing in a deleted directory
+        proc.wait()
+        raise
     c1 = os.times()
     rec = {"status": status, "wall_s": time.perf_counter() - t0,
            "cpu_s": (c1.children_user - c0.children_user) + (c1.children_system - c0.children_system),
            "tail": out.strip().splitlines()[-3:]}
     if status == "timeout" and not probe.exists():     # stopped before its first test ended
-        rec.update(failed=[], errors=[], passed=0, modules={}, exceptions={}, complete=False)
+        rec.update(failed=[], errors=[], passed=0, exceptions={}, complete=False,
+                   mutated_module_imported=False)
         return rec
     if not probe.exists():
         raise RuntimeError(f"the tests did not run (no probe record); pytest said: {out[-2000:]}")
     rec.update(json.loads(probe.read_text()))   # at a timeout: the tests that ended in time
+    return checked_record(rec, copy, module)
+
+
+def checked_record(rec, copy: Path, module=None) -> dict:
+    """The probe's record ``rec`` (with ``status`` and its ``modules``: name -> file) checked
+    against the copy at ``copy``: RuntimeError if a refdem module came from outside the copy
+    (the tests would have tested the unmutated code), or, in a run that ended, if refdem or
+    the mutated ``module`` was never imported. A run stopped at its time limit before a test
+    that ended had imported them keeps no failure (none can be the mutant's). Returns the
+    record without ``modules``, with ``refdem_file`` and ``mutated_module_imported``."""
+    rec = dict(rec)
     mods = rec.pop("modules")
+    status = rec["status"]
     foreign = sorted(n for n, f in mods.items() if f is not None
-                     and not Path(f).resolve().is_relative_to(copy.resolve()))
-    if "refdem" not in mods or foreign:
+                     and not Path(f).resolve().is_relative_to(Path(copy).resolve()))
+    if foreign or ("refdem" not in mods and status != "timeout"):
         raise RuntimeError(f"the tests imported refdem from outside the mutated copy {copy} "
                            f"({', '.join(foreign[:3]) or 'refdem not imported'}): a mutant run "
                            "would test the unmutated code")
-    rec["refdem_file"] = mods["refdem"]
-    if module is not None and module not in mods:
-        raise RuntimeError(f"the tests never imported {module}, the mutated module")
+    rec["refdem_file"] = mods.get("refdem")
+    rec["mutated_module_imported"] = "refdem" in mods and (module is None or module in mods)
+    if not rec["mutated_module_imported"]:
+        if status != "timeout":
+            raise RuntimeError(f"the tests never imported {module}, the mutated module")
+        rec.update(failed=[], errors=[], exceptions={})
     return rec
 
 
@@ -573,15 +594,28 @@ def run_mutant(mutant, ids, timeout, root=ROOT, baseline_failures=()) -> dict:
             "cpu_s": rec["cpu_s"], "wall_s": rec["wall_s"], "tail": rec["tail"]}
 
 
+def not_resumable(previous, settings, git):
+    """Why ``previous`` (an earlier --output of this command) may not be continued by a run
+    of ``settings`` on the code ``git`` (refdem.studies.speed.git_info), or None when it
+    may: it must have this command's format, the same settings and the same commit, with
+    no uncommitted change in either (a mutant's result is only valid for the code it
+    mutated)."""
+    if not isinstance(previous, dict) or previous.get("format") != "refdem-bench-mutants-1" \
+            or previous.get("listing"):
+        return "it is not a result of refdem bench mutants"
+    if previous.get("settings") != settings:
+        return f"it was run with other settings ({previous.get('settings')})"
+    if git.get("commit") is None or git.get("dirty") is not False:
+        return ("this checkout has uncommitted changes or no git commit, so a saved row "
+                "cannot be known to be of this code")
+    if previous.get("git") != git:
+        return f"it was run on other code ({previous.get('git')})"
+    return None
+
+
 def resumable(previous, settings, git) -> bool:
-    """Whether ``previous`` (an earlier --output of this command, or None) may be continued
-    by a run of ``settings`` on the code ``git`` (refdem.studies.speed.git_info): the same
-    format, the same settings and the same commit, with no uncommitted change in either
-    (a mutant's result is only valid for the code it mutated)."""
-    return (isinstance(previous, dict) and previous.get("format") == "refdem-bench-mutants-1"
-            and not previous.get("listing") and previous.get("settings") == settings
-            and previous.get("git") == git and git.get("commit") is not None
-            and git.get("dirty") is False)
+    """:func:`not_resumable` is None."""
+    return not_resumable(previous, settings, git) is None
 
 
 def study(settings, log, save=None, previous=None) -> dict:
@@ -601,9 +635,14 @@ def study(settings, log, save=None, previous=None) -> dict:
                 "mutants": [m.__dict__ | {"kill_tests": list(m.kill_tests)} for m in mutants]}
     suite, tests, timeout = settings["suite"], settings["tests"], float(settings["timeout"])
     git, started = git_info(), time.strftime("%Y-%m-%dT%H:%M:%S%z")
-    if previous is not None and not resumable(previous, settings, git):
-        raise ValueError("the --output file holds another run (other settings or code); "
-                         "give another file name")
+    if previous is not None:
+        why = not_resumable(previous, settings, git)
+        if why is not None:
+            raise ValueError(f"the --output file cannot be continued: {why}; give another "
+                             "file name (it is not overwritten)")
+    elif save is not None and (git.get("commit") is None or git.get("dirty") is not False):
+        log("note: uncommitted changes (or no git commit): the --output file is saved after "
+            "every mutant but an interrupted run cannot be continued")
     done = {r["id"]: r for r in (previous or {}).get("rows", [])}
     baseline = (previous or {}).get("baseline")
 
@@ -613,8 +652,11 @@ def study(settings, log, save=None, previous=None) -> dict:
                 "complete": complete, "baseline": baseline, "rows": rows,
                 "all_killed_by_physics": all(r["killed_by_physics"] for r in rows),
                 "cpu_s": sum(r["cpu_s"] for r in rows)}
-    if done:
-        log(f"continuing {len(done)} mutants done (of {len(mutants)}) from the --output file")
+    if previous is not None and previous.get("complete"):
+        log("the --output file holds a complete run of these settings on this code: "
+            "nothing to run (remove the file to run again)")
+    elif done:
+        log(f"continuing: {len(done)} of {len(mutants)} mutants done in the --output file")
     if settings["baseline"] and baseline is None:
         ids = sorted({t for m in mutants for t in selection(m, suite, tests)})
         log(f"baseline: the unmutated copy on {len(ids)} test ids")
@@ -627,6 +669,10 @@ def study(settings, log, save=None, previous=None) -> dict:
                     "exceptions": {t: rec.get("exceptions", {}).get(t)
                                    for t in rec["failed"] + rec["errors"]},
                     "tail": rec.get("tail", [])}
+        if rec["status"] == "timeout":
+            log(f"WARNING: the baseline reached the time limit ({timeout:g} s) after "
+                f"{rec['passed']} passed: a mutant failing a test it never reached counts "
+                "that failure as a kill (raise --timeout)")
         log(f"baseline: {rec['passed']} passed, {len(baseline['failed'])} failed "
             f"({rec['cpu_s']:.0f} CPU-s)"
             + "".join(f"\n    {t}: {baseline['exceptions'][t]}" for t in baseline["failed"]))
@@ -668,6 +714,8 @@ def report(result) -> str:
     b = result["baseline"]
     if b is not None:
         lines += [f"baseline (unmutated copy): {b['passed']} passed, {len(b['failed'])} failed"
+                  + (" (stopped at the time limit: its failures are partial)"
+                     if b.get("status") == "timeout" else "")
                   + (f" ({', '.join(map(_short, b['failed']))}: not counted as kills)"
                      if b["failed"] else ""), ""]
     lines += ["| mutant | file | tests that failed | killed by physics | CPU (s) |",
@@ -733,14 +781,19 @@ def main(argv=None) -> int:
         settings = {"mutants": args.mutants, "list": args.list, "suite": args.suite,
                     "tests": args.tests, "timeout": args.timeout, "baseline": args.baseline}
         save = previous = None
-        if args.output and not args.list:
-            out = Path(args.output)
-            if out.exists():        # an interrupted run of the same settings continues
-                try:
-                    previous = json.loads(out.read_text(encoding="utf-8"))
-                except (OSError, ValueError) as exc:
-                    raise ValueError(f"--output {out} exists and is not a result of this "
-                                     f"command ({exc}); give another file name") from exc
+        out = Path(args.output) if args.output else None
+        if out is not None and out.exists():   # an interrupted run of these settings continues
+            try:
+                previous = json.loads(out.read_text(encoding="utf-8"))
+            except (OSError, ValueError) as exc:
+                raise ValueError(f"--output {out} exists and is not a result of this "
+                                 f"command ({exc}); give another file name") from exc
+            if args.list and not (isinstance(previous, dict) and previous.get("listing")):
+                raise ValueError(f"--output {out} holds a run's results, which --list would "
+                                 "overwrite; give another file name")
+        if args.list:
+            previous = None
+        elif out is not None:
 
             def save(partial):
                 write_json(out, partial)
