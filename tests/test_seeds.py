@@ -457,3 +457,19 @@ def test_a_run_that_stops_is_named_by_its_point_and_seed(ensembles, base, monkey
     assert index == 1 and changes == {"excitation.frequency": 40.0, "numerics.seed": 3}
     assert info.value.saved == 7
     assert len(list(store.glob("*.npz"))) == 7
+
+
+def test_fig9_runs_three_seeds_per_point_by_default_and_the_others_one(tmp_path):
+    """Fig. 9's between-seed scatter at a = 0.5 mm (1.3 % pooled, docs/validation.md) is twice
+    the 0.6 % a one-seed error bar assumes, so at the paper's resolution it runs 3 seeds per
+    point unless told otherwise; quick figures and the other figures run 1; an explicit
+    count wins."""
+    assert figures.figure_seeds("fig9") == (3, 3)
+    assert figures.figure_seeds("fig9", quick=True) == (1, 1)
+    assert figures.figure_seeds("fig9", 1) == (1, 1)
+    assert figures.figure_seeds("fig9", None, 5) == (3, 5)
+    for name in ("fig2", "fig6", "fig8", "fig10", "fig14"):
+        assert figures.figure_seeds(name) == (1, 1), name
+    assert figures.check_figure_outputs("fig9", tmp_path).name == "fig9-seeds3"
+    assert figures.check_figure_outputs("fig9", tmp_path, quick=True).name == "fig9-quick"
+    assert figures.check_figure_outputs("fig8", tmp_path).name == "fig8"

@@ -26,12 +26,15 @@ At the paper's resolution every point runs until steady (--duration auto of
 refdem run: the stationarity test, at most 40 s; Figs. 10-11 run 6 s); quick
 figures run 0.6 s.
 
-Which error a number carries: with one seed (the default) a point is one run
-of one settled bed and its error bar (rms_x_stderr in NAME.json) is that
-run's standard error (its block standard error is the older, cruder
-estimate of the same: the noise of this bed's response over the steady
-window) combined with the measured between-seed scatter of one run (0.6 %
-of the rms; refdem bench stationarity). With --seeds N (N >= 2) every point
+Which error a number carries: with one seed (the default, but for fig9) a
+point is one run of one settled bed and its error bar (rms_x_stderr in
+NAME.json) is that run's standard error (its block standard error is the
+older, cruder estimate of the same: the noise of this bed's response over the
+steady window) combined with the measured between-seed scatter of one run
+(0.6 % of the rms at a = 1 mm; refdem bench stationarity, and the a = 1 mm
+figures' 54 multi-seed points: 0.55 %). fig9 (a = 0.5 mm) runs 3 seeds per
+point by default: its scatter is 1.3 % (up to 2.8 % near the peak), which a
+one-seed error bar would understate. With --seeds N (N >= 2) every point
 runs at N packing seeds: the rms drawn is their mean and its error bar the
 between-seed standard error of the mean (it contains each run's own noise;
 never less than the within-run part, nor than 0.6 % of the rms over
@@ -68,10 +71,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", type=directory_name,
                    help=f"output directory (default: {DEFAULT_OUT})")
     p.add_argument("--no-progress", action="store_true", help="no progress report on stderr")
-    p.add_argument("--seeds", type=int, default=1, metavar="N",
+    p.add_argument("--seeds", type=int, default=None, metavar="N",
                    help="run every point at N packing seeds (the figure's numerics.seed + 0, "
                         "..., N-1): error bars between seeds (default 1: one run's error "
-                        "combined with the measured 0.6 %% between-seed scatter)")
+                        "combined with the measured 0.6 %% between-seed scatter; fig9: 3; "
+                        "--quick: 1)")
     p.add_argument("--resonance-seeds", type=int, default=None, metavar="K",
                    help="K >= N seeds at the resonance points of the response curves and of "
                         "the peak search (default: N)")
@@ -86,7 +90,7 @@ def cmd_figure(args) -> int:
     if args.list or not args.name:
         given = [opt for opt, used in (("NAME", args.name), ("--quick", args.quick),
                                        ("--no-progress", args.no_progress),
-                                       ("--seeds", args.seeds != 1),
+                                       ("--seeds", args.seeds is not None),
                                        ("--resonance-seeds", args.resonance_seeds is not None),
                                        ("--out", args.out != DEFAULT_OUT),
                                        ("--workers", args.workers is not None),
@@ -110,7 +114,7 @@ def cmd_figure(args) -> int:
                               f"{', '.join(FIGURES)} (refdem figure --list)")
         check_parallel_args(args)
         seeds, resonance = figure_seeds(args.name, args.seeds, args.resonance_seeds,
-                                        names=("--seeds", "--resonance-seeds"))
+                                        names=("--seeds", "--resonance-seeds"), quick=args.quick)
         backend = backend_from_args(args, "refdem figure")
         check_output_dir(args.out, "--out")
     except (ConfigError, ValueError) as exc:

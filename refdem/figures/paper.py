@@ -121,6 +121,12 @@ class Figure:
     ensembles: bool = False
     #: it has resonance points: compute also takes ``resonance_seeds=K``
     resonance: bool = False
+    #: packing seeds per point at the paper's resolution when none are asked for (quick
+    #: figures: 1). 3 for Fig. 9: at a = 0.5 mm the between-seed scatter of one run (1.3 %
+    #: pooled over its 14 points, up to 2.8 % near the peak) is twice the 0.6 % that a
+    #: one-seed error bar assumes (refdem.run.analysis.SEED_SCATTER, which the a = 1 mm
+    #: figures confirm: docs/validation.md, "Fig. 9 at the ramp factor 4")
+    default_seeds: int = 1
 
 
 def _numerics(quick, snapshots=False):
@@ -612,12 +618,12 @@ def _plot_peak(title):
     return plot
 
 
-def _response_figure(name, title, curves, description):
+def _response_figure(name, title, curves, description, default_seeds=1):
     return Figure(name, title, description,
                   compute=lambda out, quick, kw, prog, resonance_seeds=None: _response_curves(
                       out, quick, kw, prog, curves, resonance_seeds),
                   plot=lambda data, path=None, ax=None: _plot_response(data, path, title, ax=ax),
-                  ensembles=True, resonance=True)
+                  ensembles=True, resonance=True, default_seeds=default_seeds)
 
 
 FIGURES = {
@@ -635,7 +641,10 @@ FIGURES = {
                              [("lambda 0.058", dict(mass_ratio=0.058)),
                               ("lambda 0.098", dict(mass_ratio=0.098))], "rms of x versus f."),
     "fig9": _response_figure("fig9", "Fig. 9: a = 0.5 mm, 5 cavities, lambda = 0.098",
-                             [("a 0.5 mm", dict(amplitude=0.0005))], "rms of x versus f."),
+                             [("a 0.5 mm", dict(amplitude=0.0005))],
+                             "rms of x versus f; 3 seeds per point by default (its seed "
+                             "scatter is twice the one-seed error bar's 0.6 %).",
+                             default_seeds=3),
     "fig10": Figure("fig10", "snapshots, lambda = 0.058", "Grains in one cavity over the last "
                     "period, side view (x-y), 5 cavities, R = 0.03 m.", _snapshots(0.058),
                     _plot_snapshots("Fig. 10: lambda = 0.058, R = 0.03 m")),
@@ -664,18 +673,23 @@ FIGURES = {
 }
 
 
-def figure_seeds(name, seeds=1, resonance_seeds=None,
-                 names=("make_figure seeds", "make_figure resonance_seeds")) -> tuple:
+def figure_seeds(name, seeds=None, resonance_seeds=None,
+                 names=("make_figure seeds", "make_figure resonance_seeds"),
+                 quick=False) -> tuple:
     """(seeds, resonance seeds) of figure ``name`` for :func:`make_figure`, checked.
 
-    seeds: an int >= 1 (refdem.run.sweep.check_seeds); resonance_seeds: an int >= seeds
-    (None: seeds). A figure whose data come from no sweep (fig2, fig3: no simulation;
+    seeds: an int >= 1 (refdem.run.sweep.check_seeds; None: the figure's
+    ``default_seeds``, 1 for a quick figure); resonance_seeds: an int >= seeds (None:
+    seeds). A figure whose data come from no sweep (fig2, fig3: no simulation;
     fig10, fig11: one bed's snapshots) takes only seeds = 1, and one without
     resonance points (fig6) only resonance_seeds = seeds: a ParameterError (ValueError)
     otherwise, naming the argument (as ``names`` says: refdem figure names its
     options), its value and what is allowed.
     """
     seeds_name, resonance_name = names
+    fig = FIGURES.get(name)
+    if seeds is None:
+        seeds = fig.default_seeds if fig is not None and not quick else 1
     seeds = check_seeds(seeds, seeds_name)
     resonance = seeds if resonance_seeds is None else check_seeds(resonance_seeds,
                                                                   resonance_name)
@@ -683,7 +697,6 @@ def figure_seeds(name, seeds=1, resonance_seeds=None,
     def refuse(field, value, message, allowed):
         raise ParameterError(f"{field} = {value} {message}", field=field, value=value,
                              allowed=allowed)
-    fig = FIGURES.get(name)
     if resonance < seeds:
         allowed = f"an integer >= {seeds_name} ({seeds})"
         refuse(resonance_name, resonance, f"is out of range: must be {allowed}", allowed)
@@ -696,7 +709,7 @@ def figure_seeds(name, seeds=1, resonance_seeds=None,
     return seeds, resonance
 
 
-def check_figure_outputs(name, out_dir, quick=False, backend=None, seeds=1,
+def check_figure_outputs(name, out_dir, quick=False, backend=None, seeds=None,
                          resonance_seeds=None) -> Path:
     """The directory a figure is written to (out_dir/NAME[-quick][-BACKEND][-seedsN]
     [-resonanceK]: -seedsN with seeds N >= 2, -resonanceK with resonance_seeds K > N),
@@ -706,7 +719,7 @@ def check_figure_outputs(name, out_dir, quick=False, backend=None, seeds=1,
     # named by the backend too: refdem.run.sweep.point_id)
     tag = "" if backend is None else "-" + re.sub(r"[^A-Za-z0-9_.-]", "_", backend_label(backend))
     # ... and so is a figure of seed ensembles (whose sweeps list other points)
-    seeds, resonance = figure_seeds(name, seeds, resonance_seeds)
+    seeds, resonance = figure_seeds(name, seeds, resonance_seeds, quick=quick)
     tag += (f"-seeds{seeds}" if seeds > 1 else "") + (
         f"-resonance{resonance}" if resonance > seeds else "")
     out = Path(out_dir) / (name + ("-quick" if quick else "") + tag)
@@ -717,13 +730,14 @@ def check_figure_outputs(name, out_dir, quick=False, backend=None, seeds=1,
 
 
 def make_figure(name, out_dir, quick=False, executor=None, progress=True, max_batch=None,
-                backend=None, seeds=1, resonance_seeds=None):
+                backend=None, seeds=None, resonance_seeds=None):
     """Compute (or resume) and draw one figure; writes NAME.png and NAME.json in out_dir.
 
     executor, max_batch, backend (refdem.run.backend.resolve_backend) and seeds (runs
     per point at packing seeds + 0, ..., seeds-1: the rms drawn is their mean, its error
     bar the between-seed standard error; refdem.run.sweep) are passed to every
-    refdem.run.sweep.sweep the figure runs. resonance_seeds (default: seeds): the
+    refdem.run.sweep.sweep the figure runs (default: the figure's ``default_seeds``, 3
+    for Fig. 9 and 1 for the others; 1 when quick). resonance_seeds (default: seeds): the
     resonance points of the response curves and of the peak search run with that many
     seeds in all, once the sweeps with ``seeds`` are done (the module docstring). The
     checks of :func:`figure_seeds`; the output directory of
@@ -732,7 +746,7 @@ def make_figure(name, out_dir, quick=False, executor=None, progress=True, max_ba
     if name not in FIGURES:
         raise ValueError(f"figure = {name!r} is not allowed: must be one of {sorted(FIGURES)}")
     fig = FIGURES[name]
-    seeds, resonance = figure_seeds(name, seeds, resonance_seeds)
+    seeds, resonance = figure_seeds(name, seeds, resonance_seeds, quick=quick)
     backend = resolve_backend(backend)
     out = check_figure_outputs(name, out_dir, quick, backend, seeds, resonance)  # before any point
     if progress:
