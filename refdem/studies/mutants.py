@@ -594,6 +594,12 @@ def run_mutant(mutant, ids, timeout, root=ROOT, baseline_failures=()) -> dict:
             "cpu_s": rec["cpu_s"], "wall_s": rec["wall_s"], "tail": rec["tail"]}
 
 
+def _clean(git) -> bool:
+    """Whether the checkout ``git`` (refdem.studies.speed.git_info) is a commit with no
+    uncommitted change: only then can a saved row be known to be of this code."""
+    return git.get("commit") is not None and git.get("dirty") is False
+
+
 def not_resumable(previous, settings, git):
     """Why ``previous`` (an earlier --output of this command) may not be continued by a run
     of ``settings`` on the code ``git`` (refdem.studies.speed.git_info), or None when it
@@ -605,17 +611,12 @@ def not_resumable(previous, settings, git):
         return "it is not a result of refdem bench mutants"
     if previous.get("settings") != settings:
         return f"it was run with other settings ({previous.get('settings')})"
-    if git.get("commit") is None or git.get("dirty") is not False:
+    if not _clean(git):
         return ("this checkout has uncommitted changes or no git commit, so a saved row "
                 "cannot be known to be of this code")
     if previous.get("git") != git:
         return f"it was run on other code ({previous.get('git')})"
     return None
-
-
-def resumable(previous, settings, git) -> bool:
-    """:func:`not_resumable` is None."""
-    return not_resumable(previous, settings, git) is None
 
 
 def study(settings, log, save=None, previous=None) -> dict:
@@ -624,7 +625,7 @@ def study(settings, log, save=None, previous=None) -> dict:
     ``save(result)``, if given, is called with the result so far after the baseline and
     after every mutant (``"complete": False`` until the last), so an interrupted run loses
     at most the mutant it was running; ``previous``, a saved result that
-    :func:`resumable` accepts, is continued: its baseline and rows are kept and only the
+    :func:`not_resumable` accepts, is continued: its baseline and rows are kept and only the
     mutants it lacks run."""
     from refdem.studies.speed import git_info
     mutants = by_id(settings["mutants"])
@@ -640,7 +641,7 @@ def study(settings, log, save=None, previous=None) -> dict:
         if why is not None:
             raise ValueError(f"the --output file cannot be continued: {why}; give another "
                              "file name (it is not overwritten)")
-    elif save is not None and (git.get("commit") is None or git.get("dirty") is not False):
+    elif save is not None and not _clean(git):
         log("note: uncommitted changes (or no git commit): the --output file is saved after "
             "every mutant but an interrupted run cannot be continued")
     done = {r["id"]: r for r in (previous or {}).get("rows", [])}
