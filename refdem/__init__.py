@@ -20,19 +20,49 @@ configuration or with :func:`log_to_stderr` (refdem.run.progress).
 """
 
 import logging as _logging
+from importlib import import_module as _import_module
 
 __version__ = "0.1.0"
 
 _logging.getLogger("refdem").addHandler(_logging.NullHandler())
 
-from refdem.model import contact, params, presets  # noqa: E402
-from refdem.model.impact import ImpactResult, binary_impact  # noqa: E402
-from refdem.model.params import DamperConfig  # noqa: E402
-from refdem.model.presets import saeki2005  # noqa: E402
-from refdem.run.progress import log_to_stderr  # noqa: E402
-from refdem.run.simulate import SimulationResult, simulate, simulate_batch  # noqa: E402
-from refdem.run.sweep import SweepResult, sweep, sweep_points  # noqa: E402
+#: The exported names and the module each comes from. They are imported on first use
+#: (PEP 562's module ``__getattr__``), so ``import refdem`` costs no NumPy: a CLI's
+#: ``--help`` and a tool that only reads ``refdem.__version__`` start at once, and
+#: ``refdem.simulate`` imports the simulator the first time it is looked up.
+_EXPORTS = {
+    "contact": "refdem.model.contact",
+    "params": "refdem.model.params",
+    "presets": "refdem.model.presets",
+    "binary_impact": "refdem.model.impact",
+    "ImpactResult": "refdem.model.impact",
+    "DamperConfig": "refdem.model.params",
+    "saeki2005": "refdem.model.presets",
+    "simulate": "refdem.run.simulate",
+    "simulate_batch": "refdem.run.simulate",
+    "SimulationResult": "refdem.run.simulate",
+    "sweep": "refdem.run.sweep",
+    "sweep_points": "refdem.run.sweep",
+    "SweepResult": "refdem.run.sweep",
+    "log_to_stderr": "refdem.run.progress",
+}
 
-__all__ = ["contact", "params", "presets", "binary_impact", "ImpactResult", "DamperConfig",
-           "saeki2005", "simulate", "simulate_batch", "SimulationResult", "sweep",
-           "sweep_points", "SweepResult", "log_to_stderr", "__version__"]
+#: The exports that are modules (the rest are names defined in their module).
+_MODULES = {"contact", "params", "presets"}
+
+__all__ = [*_EXPORTS, "__version__"]
+
+
+def __getattr__(name: str):
+    try:
+        module = _EXPORTS[name]
+    except KeyError:
+        raise AttributeError(f"module 'refdem' has no attribute {name!r}") from None
+    value = (_import_module(module) if name in _MODULES
+             else getattr(_import_module(module), name))
+    globals()[name] = value   # looked up once: the next access is a plain attribute
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -50,3 +51,43 @@ def test_zeta_table_still_builds_its_spline():
 
     table = ZetaTable(n=33)
     assert abs(table(0.004, 0.03) / cylinder_stiffness_factor(0.004, 0.03) - 1.0) < 1e-5
+
+
+def test_import_refdem_imports_nothing_heavy_until_a_name_is_used():
+    # the exports are imported on first use (PEP 562): `import refdem` alone imports no NumPy
+    # (python -X importtime: 0.28 s -> 0.015 s cumulative on the 2-core machine); the first
+    # look-up of an export imports its module, and only that one
+    out = _fresh_python(
+        "import sys, refdem\n"
+        "print('numpy' in sys.modules, 'refdem.run.simulate' in sys.modules)\n"
+        "refdem.saeki2005\n"
+        "print('numpy' in sys.modules, 'refdem.run.simulate' in sys.modules)\n")
+    assert out.split() == ["False", "False", "True", "False"]
+
+
+def test_every_export_is_the_object_of_its_module():
+    import importlib
+
+    import refdem
+    for name, module in refdem._EXPORTS.items():
+        mod = importlib.import_module(module)
+        expected = mod if name in refdem._MODULES else getattr(mod, name)
+        assert getattr(refdem, name) is expected, name
+        assert name in dir(refdem) and name in refdem.__all__
+    assert refdem.simulate.__name__ == "simulate" and callable(refdem.sweep)
+    from refdem import DamperConfig, saeki2005
+    assert isinstance(saeki2005(), DamperConfig)
+    with pytest.raises(AttributeError, match="no attribute 'simulator'"):
+        refdem.simulator
+
+
+def test_the_readme_lists_every_export_with_one_line():
+    import re
+
+    import refdem
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## In Python", 1)[1].split("\n## ", 1)[0]
+    rows = re.findall(r"^\| `refdem\.(\w+)` \| (.+) \|$", section, flags=re.M)
+    listed = [name for name, what in rows if what.strip()]
+    assert sorted(listed) == sorted(n for n in refdem.__all__ if n != "__version__")
+    assert len(listed) == len(set(listed))

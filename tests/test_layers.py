@@ -14,7 +14,8 @@ functions, ``import x``, ``from x import y``, relative imports resolved,
     rank-2 packages do not import each other; a refdem package outside the
     layers is an error too. The top level (refdem/__init__.py,
     refdem/__main__.py) is the public face and may import anything; as an
-    import target ``refdem`` itself has the rank of what its __init__ imports.
+    import target ``refdem`` itself has the rank of what its __init__ imports
+    or exports lazily (its ``_EXPORTS``).
 (b) refdem/model imports only the standard library, NumPy, SciPy and
     refdem.model itself.
 (c) no code outside refdem/model assigns an attribute of a model module or
@@ -153,11 +154,21 @@ def rank_of_target(target: str, top_rank: int) -> int | None:
     return RANK.get(target.split(".")[1])
 
 
+def lazy_exports(tree) -> list[str]:
+    """The modules of refdem/__init__.py's lazy exports: the string values of its
+    ``_EXPORTS = {name: "refdem.module", ...}`` (imported on first use, PEP 562)."""
+    return [v.value for node in ast.walk(tree) if isinstance(node, ast.Assign)
+            and any(isinstance(t, ast.Name) and t.id == "_EXPORTS" for t in node.targets)
+            and isinstance(node.value, ast.Dict)
+            for v in node.value.values if isinstance(v, ast.Constant) and isinstance(v.value, str)]
+
+
 def _top_level_rank() -> int:
-    """The rank of ``import refdem``: the highest rank refdem/__init__.py imports."""
-    path = PACKAGE_DIR / "__init__.py"
-    ranks = [rank_of_target(t, 0) for _, _, t in imports_of(ast.parse(path.read_text()), "refdem", True)
-             if t.split(".")[0] == "refdem" and t != "refdem"]
+    """The rank of ``import refdem``: the highest rank refdem/__init__.py imports, or
+    exports lazily (a name looked up on ``refdem`` imports its module)."""
+    tree = ast.parse((PACKAGE_DIR / "__init__.py").read_text())
+    targets = [t for _, _, t in imports_of(tree, "refdem", True)] + lazy_exports(tree)
+    ranks = [rank_of_target(t, 0) for t in targets if t.split(".")[0] == "refdem" and t != "refdem"]
     return max([r for r in ranks if r is not None], default=0)
 
 
@@ -772,6 +783,7 @@ def test_tree_is_read():
     targets = {t for _, _, t in imports_of(ast.parse(forces.read_text()), "refdem.model.forces", False)}
     assert "numpy" in targets and "refdem.model.geometry" in targets
     assert TOP_LEVEL_RANK >= RANK["run"]   # refdem/__init__.py exports refdem.run's simulate
+    assert "refdem.run.simulate" in lazy_exports(ast.parse((PACKAGE_DIR / "__init__.py").read_text()))
 
 
 def test_tree_has_no_new_violations():
