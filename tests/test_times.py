@@ -109,3 +109,62 @@ def test_wait_for_quiet_waits_until_the_load_decays(monkeypatch):
     assert times.wait_for_quiet(1.0, max_wait=60, poll=0) == 0.9
     monkeypatch.setattr(times, "load_average", lambda: 3.0)
     assert times.wait_for_quiet(1.0, max_wait=0.05, poll=0.01) == 3.0   # gives up: loaded
+
+
+def test_warning_lines_are_found_in_stderr():
+    err = ("settling ... done\nrefdem: warning: faster impacts than the rule assumed\n"
+           "x.py:3: RuntimeWarning: overflow\n100%|####| 40/40\nWARNING: the machine was loaded\n")
+    assert times.warning_lines(err) == ["refdem: warning: faster impacts than the rule assumed",
+                                        "x.py:3: RuntimeWarning: overflow",
+                                        "WARNING: the machine was loaded"]
+    assert times.warning_lines("settling ... done\n") == []
+
+
+def _task(key, seconds, commit, stamp, warnings=()):
+    return {"key": key, "command": times.TASKS[key][0], "seconds": seconds, "commit": commit,
+            "time": stamp, "loaded": False, "warnings": list(warnings)}
+
+
+def test_write_keeps_the_replaced_measurement_and_the_readme_compares_with_it():
+    old = {"machine": {"nproc": 2}, "time": "2026-12-18 04:52 UTC",
+           "tasks": {"table": _task("table", 1.2, "aaa1111", "2026-12-18 04:52 UTC"),
+                     "run_cold": _task("run_cold", 840.0, "aaa1111", "2026-12-18 04:52 UTC"),
+                     "run": _task("run", 780.0, "aaa1111", "2026-12-18 04:52 UTC")},
+           "earlier": [{"commit": "0000000", "time": "2026-12-01 00:00 UTC", "loaded": False,
+                        "nproc": 2, "tasks": {"run": 500.0}}]}
+    new = {"machine": {"nproc": 2}, "time": "2026-12-24 23:00 UTC", "loaded": False,
+           "tasks": {"run_cold": _task("run_cold", 400.0, "bbb2222", "2026-12-24 23:00 UTC"),
+                     "run": _task("run", 390.0, "bbb2222", "2026-12-24 23:00 UTC")}}
+    merged = times.merge(old, new)
+    assert merged["tasks"]["table"]["commit"] == "aaa1111"        # not re-measured: kept
+    assert merged["tasks"]["run"]["seconds"] == 390.0
+    assert [e["commit"] for e in merged["earlier"]] == ["aaa1111", "0000000"]   # newest first
+    assert merged["earlier"][0]["tasks"] == {"run_cold": 840.0, "run": 780.0}
+    earlier, low, high = times.slowest_earlier(merged)
+    assert earlier["commit"] == "aaa1111" and (low, high) == (2.0, 2.1)
+    del merged["tasks"]["table"]["warnings"]   # measured before the study kept them
+    block = times.readme_block(merged)
+    assert "(commit aaa1111, 2026-12-18) took 2.0-2.1 times as long" in block
+    assert "`refdem run` 14 min the first time" in block
+    # the table's own task has no "warnings" record: no sentence about them
+    assert "warning" not in block
+    merged["tasks"]["table"]["warnings"] = []
+    merged["tasks"]["run"]["warnings"] = ["refdem: warning: x"]
+    assert "Printed a warning: `refdem run`." in times.readme_block(merged)
+    merged["tasks"]["run"]["warnings"] = []
+    assert "None of them printed a warning." in times.readme_block(merged)
+    for i in range(times.EARLIER_KEPT + 2):   # the history is bounded
+        merged = times.merge(merged, dict(new, tasks={"run": _task(
+            "run", 390.0 + i, "c%06d" % i, f"2026-12-25 0{i}:00 UTC")}))
+    assert len(merged["earlier"]) == times.EARLIER_KEPT
+
+
+def test_no_earlier_measurement_on_as_many_cpus_means_no_comparison():
+    data = {"machine": {"nproc": 2}, "time": "2026-12-24 23:00 UTC",
+            "tasks": {"run": _task("run", 390.0, "bbb2222", "2026-12-24 23:00 UTC")},
+            "earlier": [{"commit": "aaa1111", "time": "2026-12-18 04:52 UTC", "nproc": 8,
+                         "tasks": {"run": 100.0}},
+                        {"commit": "aaa2222", "time": "2026-12-17 04:52 UTC", "nproc": 2,
+                         "tasks": {"table": 3.0}}]}   # a task below COMPARED_FROM only
+    assert times.slowest_earlier(data) is None
+    assert "times as long" not in times.readme_block(data)

@@ -52,6 +52,15 @@ TASKS = {
 }
 
 
+#: The tasks timed with the fast backend's kernels already in Numba's cache.
+COMPILED = {"run_fast"}
+#: How many earlier measurements times.json keeps (``"earlier"``, newest first).
+EARLIER_KEPT = 4
+#: The README compares with earlier measurements only on tasks at least this long: below it
+#: a process's start-up and the machine's noise dominate the ratio.
+COMPARED_FROM = 10.0
+
+
 def human(seconds: float) -> str:
     """A measured time as the docs quote it: "N s" below 100 s (two significant figures),
     else "N min" (whole minutes below 20 min, else to 5 min)."""
@@ -110,7 +119,29 @@ def run_task(key: str, cache_dir: Path, timeout: float) -> dict:
                            f"{proc.stderr.strip()[-500:]}")
     return {"key": key, "command": command, "cache": cache, "what": what, "seconds": wall,
             "shaking_seconds": shaking, "response": response, "load_before": load0,
-            "load_after": load_average()}
+            "load_after": load_average(), "warnings": warning_lines(proc.stderr)}
+
+
+def warning_lines(stderr: str) -> list[str]:
+    """The lines of a command's stderr that warn ("refdem: warning: ...", a Python
+    ``...Warning: ...``, a logged WARNING): a first run must print none (issue 15), so the
+    study records them beside the time and tests/test_times.py checks the record."""
+    return [line.strip() for line in stderr.splitlines() if "warning" in line.lower()]
+
+
+def warm_up_compiled(cache_dir: Path, timeout: float) -> None:
+    """Compile the fast backend's kernels into Numba's cache before ``run_fast`` is timed
+    (its quoted time is that of a later run, which loads them; the first use compiles for
+    10-30 s more): one untimed ``refdem run --quick --backend fast``, whose kernels are the
+    default run's (the same types)."""
+    with tempfile.TemporaryDirectory(prefix="refdem-times-warm-up-") as out:
+        env = dict(os.environ, REFDEM_CACHE=str(cache_dir / "warm"))
+        proc = subprocess.run([sys.executable, "-m", "refdem", "run", "--quick", "--backend",
+                               "fast", "--out", out], env=env, capture_output=True, text=True,
+                              timeout=timeout)
+    if proc.returncode != 0:
+        raise RuntimeError(f"the fast backend's warm-up exited with status {proc.returncode}: "
+                           f"{proc.stderr.strip()[-500:]}")
 
 
 def measure(keys, timeout: float = 3600.0, progress=True) -> dict:
@@ -129,6 +160,8 @@ def measure(keys, timeout: float = 3600.0, progress=True) -> dict:
         for key in [k for k in TASKS if k in keys]:
             if progress:
                 print(f"times: {TASKS[key][0]} ({key}) ...", file=sys.stderr, flush=True)
+            if key in COMPILED:
+                warm_up_compiled(cache_dir, timeout)
             wait_for_quiet(0.5 * (os.cpu_count() or 1))
             tasks.append(run_task(key, cache_dir, timeout))
             if progress:
@@ -191,6 +224,9 @@ def report(result: dict) -> str:
         lines.append(f"{t['key']:12s} {t['command']:28s} {t['cache']:5s} {t['seconds']:8.1f}s "
                      f"{human(t['seconds']):>8s} {shake:>9s} {load:>10s}")
     for t in result["tasks"].values():
+        for line in t.get("warnings", []):
+            lines.append(f"{t['key']}: printed: {line}")
+    for t in result["tasks"].values():
         r = t.get("response")
         if r:
             lines.append(f"{t['key']}: rms x = {r['rms_x_mm']:.3f} +- {r['rms_x_stderr_mm']:.3f} mm "
@@ -242,7 +278,65 @@ def readme_block(data: dict) -> str:
     if tasks:
         lines += ["", f"Measured by `refdem bench times --write` ({times_measured_on_data(data)}; "
                       "docs/performance.md has the table with the load of the machine)."]
+        if all("warnings" in t for t in tasks.values()):   # recorded since the study kept them
+            warned = [f"`{t['command']}`" for t in tasks.values() if t["warnings"]]
+            lines[-1] += (" None of them printed a warning." if not warned else
+                          f" Printed a warning: {', '.join(dict.fromkeys(warned))}.")
+        other = slowest_earlier(data)
+        if other is not None:
+            earlier, low, high = other
+            run = earlier["tasks"].get("run_cold")
+            lines[-1] += (f" The slowest earlier measurement on as many CPUs ({earlier_on(earlier)}) "
+                          f"took {low:.1f}-{high:.1f} times as long"
+                          + (f" (`refdem run` {human(run)} the first time)" if run else "")
+                          + ": machines of one kind differ, so expect up to that.")
     return "\n".join(lines) + "\n"
+
+
+def _ratios(earlier: dict, tasks: dict) -> list[float]:
+    return [earlier["tasks"][k] / tasks[k]["seconds"] for k in earlier["tasks"]
+            if k in tasks and tasks[k]["seconds"] >= COMPARED_FROM]
+
+
+def slowest_earlier(data: dict):
+    """The earlier measurement (``data["earlier"]``) on as many CPUs whose tasks took longest
+    against the current ones, as (earlier, least ratio, largest ratio) over the tasks of at
+    least :data:`COMPARED_FROM` s; None if there is none."""
+    tasks = data.get("tasks", {})
+    nproc = data.get("machine", {}).get("nproc")
+    best = None
+    for earlier in data.get("earlier", []):
+        ratios = _ratios(earlier, tasks)
+        if earlier.get("nproc") == nproc and ratios and (best is None or max(ratios) > best[2]):
+            best = (earlier, min(ratios), max(ratios))
+    return best
+
+
+def earlier_on(earlier: dict) -> str:
+    return f"commit {earlier['commit']}, {earlier['time'][:10]}" + (
+        ", a loaded machine" if earlier.get("loaded") else "")
+
+
+def merge(old: dict, result: dict) -> dict:
+    """times.json after ``--write``: the new tasks over the old ones; the old tasks the new
+    ones replace, grouped by the measurement (commit and time) they came from, are kept in
+    ``"earlier"`` (seconds per task, the machine's CPU count), newest first, at most
+    :data:`EARLIER_KEPT`."""
+    old_tasks = old.get("tasks", {})
+    tasks = {**old_tasks, **result["tasks"]}
+    replaced = {}
+    for key in result["tasks"]:
+        t = old_tasks.get(key)
+        if t is not None:
+            entry = replaced.setdefault((t["commit"], t["time"]), {
+                "commit": t["commit"], "time": t["time"], "loaded": False,
+                "nproc": old.get("machine", {}).get("nproc"), "tasks": {}})
+            entry["tasks"][key] = t["seconds"]
+            entry["loaded"] = entry["loaded"] or bool(t.get("loaded"))
+    earlier = sorted(replaced.values(), key=lambda e: e["time"], reverse=True)
+    earlier = (earlier + list(old.get("earlier", [])))[:EARLIER_KEPT]
+    return dict(result, tasks={k: tasks[k] for k in TASKS if k in tasks},
+                loaded=any(t.get("loaded") for t in tasks.values()), earlier=earlier)
 
 
 def times_measured_on_data(data: dict) -> str:
@@ -309,10 +403,7 @@ def main(argv=None) -> int:
                 raise RuntimeError("the machine was loaded while measuring (see the load "
                                    "averages): not written; measure on a quiet machine or "
                                    "pass --allow-loaded")
-            old = read_times()
-            tasks = {**old.get("tasks", {}), **result["tasks"]}
-            merged = dict(result, tasks={k: tasks[k] for k in TASKS if k in tasks},
-                          loaded=any(t.get("loaded") for t in tasks.values()))
+            merged = merge(read_times(), result)
             atomic_write_text(TIMES_FILE, json.dumps(merged, indent=1) + "\n")
             for path, block in checkout_docs().items():
                 if path.exists():
