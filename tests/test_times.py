@@ -47,6 +47,7 @@ def test_run_help_quotes_the_measured_times():
         assert times.quoted(key) in flat
     assert "not measured" not in flat
     assert times.times_measured_on() in flat
+    assert times.slower_on().strip() in flat   # the slowest earlier measurement, where there is one
 
 
 @pytest.mark.parametrize("seconds, quoted", [
@@ -125,7 +126,7 @@ def _task(key, seconds, commit, stamp, warnings=()):
             "time": stamp, "loaded": False, "warnings": list(warnings)}
 
 
-def test_write_keeps_the_replaced_measurement_and_the_readme_compares_with_it():
+def test_write_keeps_the_replaced_measurement_and_the_readme_compares_with_it(tmp_path):
     old = {"machine": {"nproc": 2}, "time": "2026-12-18 04:52 UTC",
            "tasks": {"table": _task("table", 1.2, "aaa1111", "2026-12-18 04:52 UTC"),
                      "run_cold": _task("run_cold", 840.0, "aaa1111", "2026-12-18 04:52 UTC"),
@@ -151,6 +152,12 @@ def test_write_keeps_the_replaced_measurement_and_the_readme_compares_with_it():
     merged["tasks"]["table"]["warnings"] = []
     merged["tasks"]["run"]["warnings"] = ["refdem: warning: x"]
     assert "Printed a warning: `refdem run`." in times.readme_block(merged)
+    stored = tmp_path / "times.json"
+    stored.write_text(json.dumps(merged))
+    assert times.slower_on(stored) == (" Another machine of the same kind took up to 2.1 times "
+                                       "as long (commit aaa1111, 2026-12-18).")
+    stored.write_text(json.dumps(dict(merged, earlier=[])))
+    assert times.slower_on(stored) == ""
     merged["tasks"]["run"]["warnings"] = []
     assert "None of them printed a warning." in times.readme_block(merged)
     for i in range(times.EARLIER_KEPT + 2):   # the history is bounded

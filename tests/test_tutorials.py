@@ -87,6 +87,20 @@ def test_notebook_runs(path, kernel_env):
                     + "\n".join(differences), pytrace=False)
 
 
+def test_the_kernel_starts_without_a_warning(kernel_env, capfd):
+    """ipykernel >= 7.3 warns on stderr ("Kernel is running over TCP without encryption")
+    at every start unless the kernel manager gives it CurveZMQ keys; the notebooks' runner
+    asks for them where ipykernel and pyzmq can (notebooks.kernel_encryption): a student
+    running `refdem bench notebooks` sees no warning about a setting that is not theirs."""
+    nb = nbformat.v4.new_notebook()
+    nb.cells.append(nbformat.v4.new_code_cell("print(6 * 7)"))
+    capfd.readouterr()
+    notebooks.execute(nb, TUTORIALS, CELL_TIMEOUT)   # the kernel's stderr is this process's fd 2
+    err = capfd.readouterr().err
+    assert [line for line in err.splitlines() if "warning" in line.lower()] == [], err
+    assert nb.cells[0].outputs[0]["text"] == "42\n"
+
+
 # ---------------------------------------------------------------------------
 # The comparison itself, on small made-up notebooks (no kernel)
 # ---------------------------------------------------------------------------

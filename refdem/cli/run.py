@@ -27,7 +27,7 @@ import numpy as np
 
 from refdem import __version__
 from refdem.cli.backend_args import add_backend_arg, backend_from_args
-from refdem.studies.times import quoted_times, times_measured_on
+from refdem.studies.times import quoted_times, slower_on, times_measured_on
 from refdem.cli.config_args import (QUICK, SHORTCUTS, ConfigError, add_config_args,
                                     add_dump_config_arg, bed_not_prepared, build_config,
                                     cache_warning, dest, directory_name, dump_config,
@@ -44,7 +44,7 @@ grains of d = 6 mm per cavity), Table 1 contact laws, reduced model (one cavity
 simulated, its force on the primary times 5), 3 s of shaking. It takes {run_cold}
 the first time (settling included), {run} with the packing cached, {run_fast} with
 --backend fast; --quick is a smoke test of {quick_cold} ({quick} cached). Times
-measured by `refdem bench times` ({where}; docs/performance.md).
+measured by `refdem bench times` ({where}; docs/performance.md).{slower}
 
 The grains are first settled under gravity (settled packings are cached in
 $REFDEM_CACHE or ~/.cache/refdem), then the support is shaken. A progress bar
@@ -112,7 +112,8 @@ examples:
 exit status: 0 done, 1 the simulation stopped (a guard of the run or the
 settling of the grains; its message says why and what to change), 2 bad
 input, 130 interrupted."""
-DESCRIPTION = DESCRIPTION.format(**quoted_times(), where=times_measured_on())
+DESCRIPTION = DESCRIPTION.format(**quoted_times(), where=times_measured_on(),
+                                 slower=slower_on())
 
 QUICK_HELP = ("a short smoke test: 40 grains per cavity (lambda about 0.02) and 0.3 s of "
               "shaking ({quick_cold} with settling, {quick} cached; refdem bench times); the "

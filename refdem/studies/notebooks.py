@@ -132,6 +132,35 @@ class NotebookFailed(RuntimeError):
 # The kernel: this interpreter, this refdem
 # ---------------------------------------------------------------------------
 
+def kernel_encryption() -> dict:
+    """The kernel spec's ``supported_encryption``, as ipykernel's own spec declares it.
+
+    ipykernel 7.3 and later print "Kernel is running over TCP without encryption" at every
+    start unless the kernel manager gives the kernel CurveZMQ keys; jupyter_client does
+    when the spec declares support and its ``transport_encryption`` is "auto"
+    (:func:`client_config`). The declaration is copied from ipykernel (an older one that
+    cannot encrypt declares nothing, and then nothing is asked of it), and only where
+    pyzmq has CurveZMQ."""
+    try:
+        import zmq
+        from ipykernel.kernelspec import get_kernel_dict
+    except ImportError:
+        return {}
+    supported = get_kernel_dict().get("metadata", {}).get("supported_encryption")
+    return {"supported_encryption": supported} if supported and zmq.has("curve") else {}
+
+
+def client_config():
+    """The traitlets configuration of the notebook client's kernel manager: transport
+    encryption "auto" where jupyter_client has the option (:func:`kernel_encryption`)."""
+    from jupyter_client.manager import KernelManager
+    from traitlets.config import Config
+    config = Config()
+    if hasattr(KernelManager, "transport_encryption") and kernel_encryption():
+        config.KernelManager.transport_encryption = "auto"
+    return config
+
+
 def kernel_environment(jupyter_dir) -> dict[str, str]:
     """Write a "python3" kernel spec for ``sys.executable`` under ``jupyter_dir``/kernels;
     returns the environment variables that pin the kernel (JUPYTER_PATH with
@@ -144,7 +173,7 @@ def kernel_environment(jupyter_dir) -> dict[str, str]:
         "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
         "display_name": f"Python 3 ({sys.executable})",
         "language": "python",
-        "metadata": {"debugger": False},
+        "metadata": {"debugger": False, **kernel_encryption()},
     }
     (spec_dir / "kernel.json").write_text(json.dumps(spec, indent=1))
     refdem_root = str(pathlib.Path(refdem.__file__).resolve().parent.parent)
@@ -199,7 +228,7 @@ def execute(nb, directory=TUTORIALS, timeout=CELL_TIMEOUT) -> list[str]:
     nb.cells.append(nbformat.v4.new_code_cell(
         "import os, sys, refdem\nprint(sys.executable)\nprint(os.path.realpath(refdem.__file__))"))
     client = nbclient.NotebookClient(nb, kernel_name=KERNEL_NAME, timeout=timeout,
-                                     record_timing=False,
+                                     record_timing=False, config=client_config(),
                                      resources={"metadata": {"path": str(directory)}})
     failure = None
     try:

@@ -208,6 +208,17 @@ def times_measured_on(path: Path | None = None) -> str:
     return times_measured_on_data(data) if data.get("tasks") else "not measured yet"
 
 
+def slower_on(path: Path | None = None) -> str:
+    """What the help texts add to the committed times: how much longer the slowest earlier
+    measurement on as many CPUs took (:func:`slowest_earlier`), or "" if there is none."""
+    other = slowest_earlier(read_times(path))
+    if other is None:
+        return ""
+    earlier, _, high = other
+    return (f" Another machine of the same kind took up to {high:.1f} times as long "
+            f"({earlier_on(earlier)}).")
+
+
 def report(result: dict) -> str:
     from refdem.studies.speed import machine_text, source_text
     lines = [f"refdem bench times: {result['time']}", source_text(result["git"]),
