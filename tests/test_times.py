@@ -175,3 +175,12 @@ def test_no_earlier_measurement_on_as_many_cpus_means_no_comparison():
                          "tasks": {"table": 3.0}}]}   # a task below COMPARED_FROM only
     assert times.slowest_earlier(data) is None
     assert "times as long" not in times.readme_block(data)
+
+
+def test_no_measured_command_printed_a_warning():
+    """Issue 15: a first run must not warn. The committed measurement keeps each command's
+    warning lines (``refdem bench times`` records them since 9e3bcbe): the default run, cold
+    and cached, the quick run and the tutorial printed none."""
+    for key, t in DATA["tasks"].items():
+        assert "warnings" in t, f"{key} was measured before the study kept warnings: re-measure"
+        assert t["warnings"] == [], f"`{t['command']}` printed: {t['warnings']}"
