@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -114,6 +115,10 @@ settling of the grains; its message says why and what to change), 2 bad
 input, 130 interrupted."""
 DESCRIPTION = DESCRIPTION.format(**quoted_times(), where=times_measured_on(),
                                  slower=slower_on())
+# the paragraph with the measured times, filled again (their lengths vary with the measurement)
+_paragraphs = DESCRIPTION.split("\n\n")
+_paragraphs[1] = textwrap.fill(" ".join(_paragraphs[1].split()), width=79)
+DESCRIPTION = "\n\n".join(_paragraphs)
 
 QUICK_HELP = ("a short smoke test: 40 grains per cavity (lambda about 0.02) and 0.3 s of "
               "shaking ({quick_cold} with settling, {quick} cached; refdem bench times); the "
