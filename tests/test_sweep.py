@@ -1,6 +1,7 @@
 """Sweeps: batching, checkpoints and resume, executors (process pool, Dask LocalCluster)."""
 
 import json
+import re
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -192,7 +193,7 @@ def test_process_pool_shows_the_progress_of_running_batches(base, serial, tmp_pa
     err = capfd.readouterr().err
     running = [line for line in err.splitlines() if "running:" in line]
     assert running, err
-    assert "points at" in running[-1] and "left ~" in running[-1]
+    assert re.search(r"\d+ points? at \d+ %", running[-1]) and "left ~" in running[-1]
     assert f"{len(FREQS)}/{len(FREQS)} points done" in err
     assert not list(tmp_path.glob(".running-*"))   # removed when a batch ends
 
@@ -350,3 +351,9 @@ def test_bed_activity_against_a_hand_computed_snapshot():
 def test_sweep_refuses_bad_settings_before_running(base, kw, name):
     with pytest.raises(ValueError, match=f"sweep {name} = "):
         sweep(base, frequencies=FREQS, progress=False, **kw)
+
+
+def test_the_time_left_is_quoted_in_units_a_reader_takes_in():
+    from refdem.run.sweep import time_left
+    assert [time_left(t) for t in (4.2, 99.4, 100.0, 5990.0, 6000.0, 24699669.0)] == [
+        "4 s", "99 s", "2 min", "100 min", "1.7 h", "6861.0 h"]

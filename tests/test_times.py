@@ -172,7 +172,9 @@ def test_no_earlier_measurement_on_as_many_cpus_means_no_comparison():
             "earlier": [{"commit": "aaa1111", "time": "2026-12-18 04:52 UTC", "nproc": 8,
                          "tasks": {"run": 100.0}},
                         {"commit": "aaa2222", "time": "2026-12-17 04:52 UTC", "nproc": 2,
-                         "tasks": {"table": 3.0}}]}   # a task below COMPARED_FROM only
+                         "tasks": {"table": 3.0}},    # a task below COMPARED_FROM only
+                        {"commit": "aaa3333", "time": "2026-12-16 04:52 UTC", "nproc": 2,
+                         "tasks": {"run": 300.0}}]}   # faster: this one is the slowest seen
     assert times.slowest_earlier(data) is None
     assert "times as long" not in times.readme_block(data)
 

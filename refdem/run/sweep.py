@@ -861,6 +861,20 @@ def _tabulate(points, runs, results, seeds, n_blocks) -> SweepResult:
                        seeds=seeds, seed_results=results, seed_rows=seed_rows)
 
 
+#: The fraction of a sweep's work done before its progress line estimates the time left.
+ETA_FROM = 0.02
+
+
+def time_left(seconds: float) -> str:
+    """A progress line's estimate of the time left: "N s" below 100 s, "N min" below 100
+    min, else "N.N h"."""
+    if seconds < 100:
+        return f"{seconds:.0f} s"
+    if seconds < 6000:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
 def _run_points(points, out_dir, store_dir, executor, max_batch, progress, progress_every,
                 definition, backend, backend_obj, force_dt=False, point_of=None) -> list:
     """:func:`sweep_points` once its arguments are checked and its directory locked: the
@@ -916,9 +930,12 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, progr
         elapsed = time.perf_counter() - t_start
         new = done_points - (len(configs) - len(todo)) + sum(n * f for n, f in running)
         remaining = len(configs) - done_points - len(failed) - sum(n * f for n, f in running)
-        left = f"{elapsed / new * remaining:.0f} s" if new > 0 else "unknown"
-        now = (", running: " + ", ".join(f"{n} points at {100 * f:.0f} %" for n, f in running)
-               if running else "")
+        # no estimate from the first ETA_FROM of this run's work: the time per point is
+        # not known yet (a batch's settling comes before its first percent)
+        left = (time_left(elapsed / new * remaining) if new >= ETA_FROM * max(len(todo), 1)
+                else "unknown")
+        now = (", running: " + ", ".join(f"{n} point{'s' if n != 1 else ''} at {100 * f:.0f} %"
+                                         for n, f in running) if running else "")
         log.info(f"sweep: {done_points}/{len(configs)} points done{now}, elapsed {elapsed:.0f} s, "
                  f"left ~{left}")
 

@@ -312,7 +312,8 @@ def _ratios(earlier: dict, tasks: dict) -> list[float]:
 def slowest_earlier(data: dict):
     """The earlier measurement (``data["earlier"]``) on as many CPUs whose tasks took longest
     against the current ones, as (earlier, least ratio, largest ratio) over the tasks of at
-    least :data:`COMPARED_FROM` s; None if there is none."""
+    least :data:`COMPARED_FROM` s; None if there is none, or if none was slower on any task
+    (the current measurement is then the slowest seen, and the docs need no warning)."""
     tasks = data.get("tasks", {})
     nproc = data.get("machine", {}).get("nproc")
     best = None
@@ -320,7 +321,7 @@ def slowest_earlier(data: dict):
         ratios = _ratios(earlier, tasks)
         if earlier.get("nproc") == nproc and ratios and (best is None or max(ratios) > best[2]):
             best = (earlier, min(ratios), max(ratios))
-    return best
+    return best if best is not None and best[2] > 1.0 else None
 
 
 def earlier_on(earlier: dict) -> str:
