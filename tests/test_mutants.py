@@ -272,6 +272,33 @@ def test_a_listing_does_not_overwrite_a_runs_results(tmp_path, capsys):
     assert out.read_text(encoding="utf-8") == before
 
 
+def test_two_runs_with_one_output_file_cannot_overwrite_each_other(tmp_path, capsys):
+    """A run holds a kernel lock for its --output file (the hidden .NAME.lock beside it)
+    while it saves after every mutant: a second run given the same file is refused, naming
+    the holder, and writes nothing; once the lock is released the file is written."""
+    import subprocess
+    import sys
+
+    from refdem.studies import speed
+    out = tmp_path / "results.json"
+    holder = subprocess.Popen(
+        [sys.executable, "-c",
+         "import sys; from refdem.run.files import DirectoryLock\n"
+         "lock = DirectoryLock(sys.argv[1], 'refdem bench mutants (the first)', "
+         "name='.results.json.lock').acquire()\nprint('held', flush=True); sys.stdin.read()",
+         str(tmp_path)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        assert speed.main(["mutants", "--list", "--output", str(out)]) == 1
+        err = capsys.readouterr().err
+        assert f"{out} is in use by another refdem process (refdem bench mutants (the first)" in err
+        assert "use another --output" in err and not out.exists()
+    finally:
+        holder.communicate("")
+    assert speed.main(["mutants", "--list", "--output", str(out)]) == 0
+    assert json.loads(out.read_text(encoding="utf-8"))["listing"] is True
+
+
 def test_a_record_is_checked_against_the_copy_and_a_timeout_before_the_mutant_keeps_nothing(
         tmp_path):
     """checked_record: a refdem module from outside the copy is an error in any run; a run

@@ -126,11 +126,19 @@ class DirectoryLock:
     it would let a process that opened it a moment before lock a file no one else
     sees). A lock file that is a directory, or in a directory refdem cannot write, is
     an :class:`OutputError`.
+
+    ``name``, ``target`` and ``option`` lock one output file instead of a directory: the
+    lock file ``directory/name`` stands for ``target`` (for example the hidden
+    ``.results.json.lock`` beside ``results.json``), and the refusal names ``target`` and
+    the option that gave it.
     """
 
-    def __init__(self, directory, command: str):
+    def __init__(self, directory, command: str, *, name: str = LOCK_NAME, target=None,
+                 option: str = "--out"):
         self.directory = Path(directory)
-        self.path = self.directory / LOCK_NAME
+        self.path = self.directory / name
+        self.target = Path(target) if target is not None else self.directory
+        self.option = option
         self.command = command
         self.stale = None
         self.held = False
@@ -174,9 +182,9 @@ class DirectoryLock:
             owner = self._record(fd) or {}
             os.close(fd)
             raise DirectoryInUse(
-                f"{self.directory} is in use by another refdem process ({owner.get('command')}, "
+                f"{self.target} is in use by another refdem process ({owner.get('command')}, "
                 f"pid {owner.get('pid')} on {owner.get('host')}, since {owner.get('started')}); "
-                "use another --out, or wait for it to finish") from None
+                f"use another {self.option}, or wait for it to finish") from None
         self._fd = fd
         self.stale = self._record(fd)        # a record no process holds any more
         me = {"pid": os.getpid(), "host": socket.gethostname(), "command": self.command,

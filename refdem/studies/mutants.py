@@ -779,10 +779,22 @@ def main(argv=None) -> int:
     box = {}
 
     def run(args):
+        if not args.output:
+            return run_locked(args, None)
+        # one process at a time per --output file: two runs saving after every mutant would
+        # overwrite each other's results (the lock is the kernel's: released however we end)
+        from refdem.run.files import DirectoryLock
+        out = Path(args.output)
+        with DirectoryLock(out.parent, f"refdem bench mutants --output {out}",
+                           name=f".{out.name}.lock", target=out, option="--output"):
+            result = run_locked(args, out)
+            write_json(out, result)   # the final result, still under the lock
+        return result
+
+    def run_locked(args, out):
         settings = {"mutants": args.mutants, "list": args.list, "suite": args.suite,
                     "tests": args.tests, "timeout": args.timeout, "baseline": args.baseline}
         save = previous = None
-        out = Path(args.output) if args.output else None
         if out is not None and out.exists():   # an interrupted run of these settings continues
             try:
                 previous = json.loads(out.read_text(encoding="utf-8"))
@@ -800,7 +812,7 @@ def main(argv=None) -> int:
                 write_json(out, partial)
         box["result"] = study(settings, log_stderr, save=save, previous=previous)
         return box["result"]
-    code = study_main(build_parser(), argv, run, report)
+    code = study_main(build_parser(), argv, run, report, write_output=False)
     result = box.get("result")
     if code == 0 and result is not None and not result["listing"] \
             and not result["all_killed_by_physics"]:
