@@ -27,9 +27,9 @@ __version__ = "0.1.0"
 _logging.getLogger("refdem").addHandler(_logging.NullHandler())
 
 #: The exported names and the module each comes from. They are imported on first use
-#: (PEP 562's module ``__getattr__``), so ``import refdem`` costs no NumPy: a CLI's
-#: ``--help`` and a tool that only reads ``refdem.__version__`` start at once, and
-#: ``refdem.simulate`` imports the simulator the first time it is looked up.
+#: (PEP 562's module ``__getattr__``), so ``import refdem`` costs no NumPy: a tool that
+#: only reads ``refdem.__version__`` starts at once, and ``refdem.simulate`` imports the
+#: simulator the first time it is looked up.
 _EXPORTS = {
     "contact": "refdem.model.contact",
     "params": "refdem.model.params",

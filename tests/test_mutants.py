@@ -299,6 +299,20 @@ def test_two_runs_with_one_output_file_cannot_overwrite_each_other(tmp_path, cap
     assert json.loads(out.read_text(encoding="utf-8"))["listing"] is True
 
 
+def test_a_final_write_that_fails_still_shows_the_report(tmp_path, monkeypatch, capsys):
+    from refdem.studies import speed
+
+    def full_disk(path, data):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(speed, "write_json", full_disk)
+    out = tmp_path / "listing.json"
+    assert speed.main(["mutants", "--list", "--output", str(out)]) == 1
+    captured = capsys.readouterr()
+    assert "friction-sign" in captured.out                 # the report, before the error
+    assert f"could not write the results to {out}" in captured.err
+    assert "No space left on device" in captured.err
+
+
 def test_a_record_is_checked_against_the_copy_and_a_timeout_before_the_mutant_keeps_nothing(
         tmp_path):
     """checked_record: a refdem module from outside the copy is an error in any run; a run

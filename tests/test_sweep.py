@@ -355,5 +355,17 @@ def test_sweep_refuses_bad_settings_before_running(base, kw, name):
 
 def test_the_time_left_is_quoted_in_units_a_reader_takes_in():
     from refdem.run.sweep import time_left
-    assert [time_left(t) for t in (4.2, 99.4, 100.0, 5990.0, 6000.0, 24699669.0)] == [
-        "4 s", "99 s", "2 min", "100 min", "1.7 h", "6861.0 h"]
+    assert [time_left(t) for t in (4.2, 99.4, 99.7, 100.0, 5969.0, 5990.0, 24699669.0)] == [
+        "4 s", "99 s", "2 min", "2 min", "99 min", "1.7 h", "6861.0 h"]
+
+
+def test_the_time_left_is_measured_from_the_first_progress_seen():
+    from refdem.run.sweep import TimeLeft
+    # one point: 28 s of settling (no progress), then 560 s of shaking
+    left = TimeLeft(1)
+    assert left(10.0, 0.0, 1.0) == "unknown"
+    assert left(33.6, 0.01, 0.99) == "unknown"            # the first progress: the rate's start
+    assert left(36.4, 0.015, 0.985) == "unknown"          # less than 2 % since then
+    assert left(44.8, 0.031, 0.969) == "9 min"            # (44.8 - 33.6) / 0.021 * 0.969 = 517 s
+    # whole points done and nothing running: their whole cost per point
+    assert TimeLeft(4)(120.0, 1.0, 3.0) == "6 min"

@@ -154,16 +154,21 @@ def test_write_keeps_the_replaced_measurement_and_the_readme_compares_with_it(tm
     assert "Printed a warning: `refdem run`." in times.readme_block(merged)
     stored = tmp_path / "times.json"
     stored.write_text(json.dumps(merged))
-    assert times.slower_on(stored) == (" Another machine of the same kind took up to 2.1 times "
-                                       "as long (commit aaa1111, 2026-12-18).")
+    assert times.slower_on(stored) == (" An earlier measurement on as many CPUs took up to 2.1 "
+                                       "times as long (commit aaa1111, 2026-12-18).")
     stored.write_text(json.dumps(dict(merged, earlier=[])))
     assert times.slower_on(stored) == ""
     merged["tasks"]["run"]["warnings"] = []
     assert "None of them printed a warning." in times.readme_block(merged)
+    # a retake the same day on the same CPU is not history: nothing is added
+    retake = times.merge(merged, dict(new, tasks={"run": _task(
+        "run", 391.0, "bbb3333", "2026-12-24 23:30 UTC")}))
+    assert retake["earlier"] == merged["earlier"] and retake["tasks"]["run"]["seconds"] == 391.0
     for i in range(times.EARLIER_KEPT + 2):   # the history is bounded
         merged = times.merge(merged, dict(new, tasks={"run": _task(
-            "run", 390.0 + i, "c%06d" % i, f"2026-12-25 0{i}:00 UTC")}))
+            "run", 390.0 + i, "c%06d" % i, f"2026-12-{25 + i} 01:00 UTC")}))
     assert len(merged["earlier"]) == times.EARLIER_KEPT
+    assert merged["earlier"][0]["time"].startswith(f"2026-12-{24 + times.EARLIER_KEPT + 1}")
 
 
 def test_no_earlier_measurement_on_as_many_cpus_means_no_comparison():
@@ -174,7 +179,11 @@ def test_no_earlier_measurement_on_as_many_cpus_means_no_comparison():
                         {"commit": "aaa2222", "time": "2026-12-17 04:52 UTC", "nproc": 2,
                          "tasks": {"table": 3.0}},    # a task below COMPARED_FROM only
                         {"commit": "aaa3333", "time": "2026-12-16 04:52 UTC", "nproc": 2,
-                         "tasks": {"run": 300.0}}]}   # faster: this one is the slowest seen
+                         "tasks": {"run": 300.0}},    # faster: this one is the slowest seen
+                        {"commit": "aaa4444", "time": "2026-12-15 04:52 UTC", "nproc": 2,
+                         "tasks": {"run": 410.0}},    # 1.05 times: noise, not a slower machine
+                        {"commit": "aaa5555", "time": "2026-12-14 04:52 UTC", "nproc": 2,
+                         "loaded": True, "tasks": {"run": 900.0}}]}   # loaded: not a machine's
     assert times.slowest_earlier(data) is None
     assert "times as long" not in times.readme_block(data)
 

@@ -99,6 +99,9 @@ def test_the_kernel_starts_without_a_warning(kernel_env, capfd):
     err = capfd.readouterr().err
     assert [line for line in err.splitlines() if "warning" in line.lower()] == [], err
     assert nb.cells[0].outputs[0]["text"] == "42\n"
+    # where ipykernel can encrypt, the client asks for it (else there is nothing to ask)
+    if notebooks.kernel_encryption():
+        assert notebooks.client_config().KernelManager.transport_encryption == "auto"
 
 
 # ---------------------------------------------------------------------------

@@ -117,7 +117,8 @@ DESCRIPTION = DESCRIPTION.format(**quoted_times(), where=times_measured_on(),
                                  slower=slower_on())
 # the paragraph with the measured times, filled again (their lengths vary with the measurement)
 _paragraphs = DESCRIPTION.split("\n\n")
-_paragraphs[1] = textwrap.fill(" ".join(_paragraphs[1].split()), width=79)
+_paragraphs[1] = textwrap.fill(" ".join(_paragraphs[1].split()), width=79,
+                               break_on_hyphens=False, break_long_words=False)   # dates whole
 DESCRIPTION = "\n\n".join(_paragraphs)
 
 QUICK_HELP = ("a short smoke test: 40 grains per cavity (lambda about 0.02) and 0.3 s of "

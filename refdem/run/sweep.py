@@ -861,18 +861,44 @@ def _tabulate(points, runs, results, seeds, n_blocks) -> SweepResult:
                        seeds=seeds, seed_results=results, seed_rows=seed_rows)
 
 
-#: The fraction of a sweep's work done before its progress line estimates the time left.
+#: The fraction of a sweep's work done, after the first progress it saw, before its
+#: progress line estimates the time left from the rate.
 ETA_FROM = 0.02
 
 
 def time_left(seconds: float) -> str:
     """A progress line's estimate of the time left: "N s" below 100 s, "N min" below 100
-    min, else "N.N h"."""
-    if seconds < 100:
-        return f"{seconds:.0f} s"
-    if seconds < 6000:
-        return f"{seconds / 60:.0f} min"
+    min, else "N.N h" (rounded first, so 99.7 s is "2 min", not "100 s")."""
+    if round(seconds) < 100:
+        return f"{round(seconds)} s"
+    if round(seconds / 60) < 100:
+        return f"{round(seconds / 60)} min"
     return f"{seconds / 3600:.1f} h"
+
+
+class TimeLeft:
+    """The time left of a sweep's ``work`` points, for its progress lines.
+
+    Called with (elapsed s, points' worth done so far, points' worth left), each a report.
+    The rate is measured from the first report that saw progress: a batch settles its
+    grains before its first percent of shaking, and a rate from the start would count that
+    settling against each percent (a settling batch at 0 % gave "left ~24699669 s"; at 2 %
+    the default bed's 28 s of settling made 550 s look like 1900 s). Before ETA_FROM of the
+    work has been done since then the estimate is "unknown", unless whole points are done:
+    then their whole cost, settling included, per point."""
+
+    def __init__(self, work: int):
+        self.work = max(int(work), 1)
+        self.start = None   # (elapsed, done) of the first report with progress
+
+    def __call__(self, elapsed: float, done: float, remaining: float) -> str:
+        if self.start is None and done > 0:
+            self.start = (elapsed, done)
+        if self.start is not None:
+            e0, d0 = self.start
+            if done - d0 >= ETA_FROM * self.work and elapsed > e0:
+                return time_left((elapsed - e0) / (done - d0) * remaining)
+        return time_left(elapsed / done * remaining) if done >= 1 else "unknown"
 
 
 def _run_points(points, out_dir, store_dir, executor, max_batch, progress, progress_every,
@@ -923,6 +949,8 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, progr
     done_points = len(configs) - len(todo)
     failed: dict[int, BaseException] = {}   # point -> why it stopped (alone, or named by .systems)
 
+    estimate = TimeLeft(len(todo))
+
     def report(running=()):
         """running: (points in the batch, fraction done) of each batch still running."""
         if not progress:
@@ -930,10 +958,7 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, progr
         elapsed = time.perf_counter() - t_start
         new = done_points - (len(configs) - len(todo)) + sum(n * f for n, f in running)
         remaining = len(configs) - done_points - len(failed) - sum(n * f for n, f in running)
-        # no estimate from the first ETA_FROM of this run's work: the time per point is
-        # not known yet (a batch's settling comes before its first percent)
-        left = (time_left(elapsed / new * remaining) if new >= ETA_FROM * max(len(todo), 1)
-                else "unknown")
+        left = estimate(elapsed, new, remaining)
         now = (", running: " + ", ".join(f"{n} point{'s' if n != 1 else ''} at {100 * f:.0f} %"
                                          for n, f in running) if running else "")
         log.info(f"sweep: {done_points}/{len(configs)} points done{now}, elapsed {elapsed:.0f} s, "

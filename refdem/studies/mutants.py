@@ -785,10 +785,16 @@ def main(argv=None) -> int:
         # overwrite each other's results (the lock is the kernel's: released however we end)
         from refdem.run.files import DirectoryLock
         out = Path(args.output)
-        with DirectoryLock(out.parent, f"refdem bench mutants --output {out}",
-                           name=f".{out.name}.lock", target=out, option="--output"):
+        real = out.resolve()   # a symlink's lock is its target's
+        with DirectoryLock(real.parent, f"refdem bench mutants --output {out}",
+                           name=f".{real.name}.lock", target=out, option="--output"):
             result = run_locked(args, out)
-            write_json(out, result)   # the final result, still under the lock
+            try:
+                write_json(out, result)   # the final result, still under the lock
+            except OSError as exc:        # a full disk: the report still shows, then status 1
+                print(report(result))
+                raise RuntimeError(f"could not write the results to {out} ({exc}); the saves "
+                                   "after each mutant are what it holds") from None
         return result
 
     def run_locked(args, out):

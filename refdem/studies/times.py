@@ -59,6 +59,9 @@ EARLIER_KEPT = 4
 #: The README compares with earlier measurements only on tasks at least this long: below it
 #: a process's start-up and the machine's noise dominate the ratio.
 COMPARED_FROM = 10.0
+#: An earlier measurement is quoted as slower only when one of its tasks took at least this
+#: many times as long (below it: the noise of one machine between runs).
+SLOWER_FROM = 1.1
 
 
 def human(seconds: float) -> str:
@@ -170,10 +173,12 @@ def measure(keys, timeout: float = 3600.0, progress=True) -> dict:
     if git_info()["commit"] != git["commit"]:   # the checkout moved while measuring
         git = dict(git, dirty=True)
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    machine = machine_info()
     for t in tasks:   # each task keeps its provenance (--write merges tasks of several runs)
         t.update(commit=git["commit"], dirty=git["dirty"], time=stamp,
-                 loaded=t["load_before"] is not None and t["load_before"] > 0.5 * nproc)
-    return {"study": "times", "git": git, "machine": machine_info(), "time": stamp,
+                 loaded=t["load_before"] is not None and t["load_before"] > 0.5 * nproc,
+                 nproc=machine["nproc"], cpu_model=machine["cpu_model"])
+    return {"study": "times", "git": git, "machine": machine, "time": stamp,
             "loaded": any(t["loaded"] for t in tasks), "tasks": {t["key"]: t for t in tasks}}
 
 
@@ -215,7 +220,7 @@ def slower_on(path: Path | None = None) -> str:
     if other is None:
         return ""
     earlier, _, high = other
-    return (f" Another machine of the same kind took up to {high:.1f} times as long "
+    return (f" An earlier measurement on as many CPUs took up to {high:.1f} times as long "
             f"({earlier_on(earlier)}).")
 
 
@@ -300,7 +305,8 @@ def readme_block(data: dict) -> str:
             lines[-1] += (f" The slowest earlier measurement on as many CPUs ({earlier_on(earlier)}) "
                           f"took {low:.1f}-{high:.1f} times as long"
                           + (f" (`refdem run` {human(run)} the first time)" if run else "")
-                          + ": machines of one kind differ, so expect up to that.")
+                          + ": machines of one kind differ, and so does the code between "
+                            "commits, so allow for that.")
     return "\n".join(lines) + "\n"
 
 
@@ -312,16 +318,19 @@ def _ratios(earlier: dict, tasks: dict) -> list[float]:
 def slowest_earlier(data: dict):
     """The earlier measurement (``data["earlier"]``) on as many CPUs whose tasks took longest
     against the current ones, as (earlier, least ratio, largest ratio) over the tasks of at
-    least :data:`COMPARED_FROM` s; None if there is none, or if none was slower on any task
-    (the current measurement is then the slowest seen, and the docs need no warning)."""
+    least :data:`COMPARED_FROM` s; measurements on a loaded machine are not compared (their
+    times are not a machine's). None if there is none, or if none took :data:`SLOWER_FROM`
+    times as long on any task (the current measurement is then about the slowest seen, and
+    the docs need no caveat)."""
     tasks = data.get("tasks", {})
     nproc = data.get("machine", {}).get("nproc")
     best = None
     for earlier in data.get("earlier", []):
         ratios = _ratios(earlier, tasks)
-        if earlier.get("nproc") == nproc and ratios and (best is None or max(ratios) > best[2]):
+        if (earlier.get("nproc") == nproc and not earlier.get("loaded") and ratios
+                and (best is None or max(ratios) > best[2])):
             best = (earlier, min(ratios), max(ratios))
-    return best if best is not None and best[2] > 1.0 else None
+    return best if best is not None and best[2] >= SLOWER_FROM else None
 
 
 def earlier_on(earlier: dict) -> str:
@@ -332,19 +341,29 @@ def earlier_on(earlier: dict) -> str:
 def merge(old: dict, result: dict) -> dict:
     """times.json after ``--write``: the new tasks over the old ones; the old tasks the new
     ones replace, grouped by the measurement (commit and time) they came from, are kept in
-    ``"earlier"`` (seconds per task, the machine's CPU count), newest first, at most
-    :data:`EARLIER_KEPT`."""
+    ``"earlier"`` (seconds per task, the machine's CPU count and CPU model), newest first,
+    at most :data:`EARLIER_KEPT`. A task re-timed the same day on the same kind of CPU
+    is a retake, not history: it is not kept (re-timing one task must not push the
+    measurements of other days out)."""
     old_tasks = old.get("tasks", {})
+    old_machine = old.get("machine", {})
     tasks = {**old_tasks, **result["tasks"]}
     replaced = {}
-    for key in result["tasks"]:
+    for key, new in result["tasks"].items():
         t = old_tasks.get(key)
-        if t is not None:
-            entry = replaced.setdefault((t["commit"], t["time"]), {
-                "commit": t["commit"], "time": t["time"], "loaded": False,
-                "nproc": old.get("machine", {}).get("nproc"), "tasks": {}})
-            entry["tasks"][key] = t["seconds"]
-            entry["loaded"] = entry["loaded"] or bool(t.get("loaded"))
+        if t is None:
+            continue
+        # the task's own machine (recorded since 9e3bcbe), else the file's
+        nproc = t.get("nproc", old_machine.get("nproc"))
+        cpu = t.get("cpu_model", old_machine.get("cpu_model"))
+        if (str(t.get("time", ""))[:10] == str(new.get("time", ""))[:10]
+                and cpu == new.get("cpu_model", result.get("machine", {}).get("cpu_model"))):
+            continue
+        entry = replaced.setdefault((t.get("commit"), t.get("time")), {
+            "commit": t.get("commit", "?"), "time": t.get("time", "?"), "loaded": False,
+            "nproc": nproc, "cpu_model": cpu, "tasks": {}})
+        entry["tasks"][key] = t["seconds"]
+        entry["loaded"] = entry["loaded"] or bool(t.get("loaded"))
     earlier = sorted(replaced.values(), key=lambda e: e["time"], reverse=True)
     earlier = (earlier + list(old.get("earlier", [])))[:EARLIER_KEPT]
     return dict(result, tasks={k: tasks[k] for k in TASKS if k in tasks},
