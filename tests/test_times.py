@@ -195,3 +195,32 @@ def test_no_measured_command_printed_a_warning():
     for key, t in DATA["tasks"].items():
         assert "warnings" in t, f"{key} was measured before the study kept warnings: re-measure"
         assert t["warnings"] == [], f"`{t['command']}` printed: {t['warnings']}"
+
+
+def test_a_warm_task_is_warmed_up_untimed_and_the_others_are_not(tmp_path, monkeypatch):
+    """A warm `refdem run` task first runs untimed for WARM_UP_DURATION s (its bed cached even
+    when its cold task was not measured first; the fast kernels compiled); the cold tasks, the
+    table and the tutorial are timed as they are."""
+    calls = []
+
+    class Done:
+        returncode, stderr = 0, ""
+    monkeypatch.setattr(times.subprocess, "run",
+                        lambda args, **kw: calls.append((args, kw["env"]["REFDEM_CACHE"])) or Done())
+    for key in ("table", "tutorial_01", "quick_cold", "run_cold"):
+        times.warm_up(key, tmp_path, timeout=10)
+    assert calls == []
+    for key in ("quick", "run", "run_fast"):
+        times.warm_up(key, tmp_path, timeout=10)
+    for key, (args, _) in zip(("quick", "run", "run_fast"), calls):
+        out = args[args.index("--out") + 1]        # a fresh temporary directory
+        assert args[:3] == [sys.executable, "-m", "refdem"]
+        assert args[3:] == [a.format(out=out) for a in times.TASKS[key][1]] + [
+            "--duration", str(times.WARM_UP_DURATION)]
+    assert {cache for _, cache in calls} == {str(tmp_path / "warm")}   # the warm tasks' cache
+
+    class Failed:
+        returncode, stderr = 1, "boom"
+    monkeypatch.setattr(times.subprocess, "run", lambda args, **kw: Failed())
+    with pytest.raises(RuntimeError, match="warm-up of refdem run --quick .task quick. exited"):
+        times.warm_up("quick", tmp_path, timeout=10)

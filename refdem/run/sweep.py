@@ -982,7 +982,9 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, progr
                 with contextlib.suppress(OSError):
                     f.unlink()
 
-    def store(batch, batch_results):
+    def store(batch, batch_results, running=()):
+        """Keep a finished batch's results; ``running``: the batches still running, for the
+        progress line (without them a sweep's last point, at 98 %, counted as not begun)."""
         nonlocal done_points
         for i, res in zip(batch, batch_results):
             results[i] = res
@@ -992,7 +994,7 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, progr
                     res.save(path)
             done_points += 1
         drop_state(batch)
-        report()
+        report(running)
 
     def retry(batch, exc):
         """The batches to run again after ``batch`` stopped with ``exc`` (a failing point
@@ -1059,6 +1061,13 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, progr
             futures[fut] = (batch, pfile)
             return fut
 
+        def running_batches(pending):
+            """(points, fraction done) of each pending batch that has begun shaking."""
+            if out_dir is None:
+                return []
+            return [(len(futures[f][0]), _read_progress(futures[f][1])) for f in pending
+                    if futures[f][1].exists()]
+
         pending = {submit(b) for b in batches}
         try:
             while pending:
@@ -1074,10 +1083,9 @@ def _run_points(points, out_dir, store_dir, executor, max_batch, progress, progr
                         # guard: the batch runs again without its failing points
                         pending |= {submit(b) for b in retry(batch, exc)}
                         continue
-                    store(batch, batch_results)
+                    store(batch, batch_results, running_batches(pending))
                 if not done and out_dir is not None:   # a batch counts as running once it shakes
-                    report([(len(futures[f][0]), _read_progress(futures[f][1])) for f in pending
-                            if futures[f][1].exists()])
+                    report(running_batches(pending))
         except BaseException:
             # interrupted (or the pool broke): stop the workers (each running one saves its
             # batch's state), keep what finished meanwhile, and let the interrupt go on

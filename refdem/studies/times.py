@@ -52,8 +52,6 @@ TASKS = {
 }
 
 
-#: The tasks timed with the fast backend's kernels already in Numba's cache.
-COMPILED = {"run_fast"}
 #: How many earlier measurements times.json keeps (``"earlier"``, newest first).
 EARLIER_KEPT = 4
 #: The README compares with earlier measurements only on tasks at least this long: below it
@@ -132,19 +130,28 @@ def warning_lines(stderr: str) -> list[str]:
     return [line.strip() for line in stderr.splitlines() if "warning" in line.lower()]
 
 
-def warm_up_compiled(cache_dir: Path, timeout: float) -> None:
-    """Compile the fast backend's kernels into Numba's cache before ``run_fast`` is timed
-    (its quoted time is that of a later run, which loads them; the first use compiles for
-    10-30 s more): one untimed ``refdem run --quick --backend fast``, whose kernels are the
-    default run's (the same types)."""
+#: How long the untimed warm-up of a warm task shakes (s): enough to settle and cache its
+#: bed and, on the fast backend, to compile and cache the kernels.
+WARM_UP_DURATION = 0.05
+
+
+def warm_up(key: str, cache_dir: Path, timeout: float) -> None:
+    """Before a warm task of ``refdem run`` is timed: the same command, untimed, shaking
+    only :data:`WARM_UP_DURATION` s, so that its bed is in the packing cache (when its cold
+    task was not measured first, the warm task would otherwise settle it, 30-90 s) and the
+    fast backend's kernels are in Numba's cache (its quoted time is that of a later run,
+    which loads them; the first use compiles for 10-30 s more). Other tasks need none."""
+    command, argv, cache, _ = TASKS[key]
+    if cache != "warm" or argv[0] != "run":
+        return
     with tempfile.TemporaryDirectory(prefix="refdem-times-warm-up-") as out:
         env = dict(os.environ, REFDEM_CACHE=str(cache_dir / "warm"))
-        proc = subprocess.run([sys.executable, "-m", "refdem", "run", "--quick", "--backend",
-                               "fast", "--out", out], env=env, capture_output=True, text=True,
-                              timeout=timeout)
+        args = [sys.executable, "-m", "refdem", *(a.format(out=out) for a in argv),
+                "--duration", str(WARM_UP_DURATION)]
+        proc = subprocess.run(args, env=env, capture_output=True, text=True, timeout=timeout)
     if proc.returncode != 0:
-        raise RuntimeError(f"the fast backend's warm-up exited with status {proc.returncode}: "
-                           f"{proc.stderr.strip()[-500:]}")
+        raise RuntimeError(f"the warm-up of {command} (task {key}) exited with status "
+                           f"{proc.returncode}: {proc.stderr.strip()[-500:]}")
 
 
 def measure(keys, timeout: float = 3600.0, progress=True) -> dict:
@@ -163,8 +170,7 @@ def measure(keys, timeout: float = 3600.0, progress=True) -> dict:
         for key in [k for k in TASKS if k in keys]:
             if progress:
                 print(f"times: {TASKS[key][0]} ({key}) ...", file=sys.stderr, flush=True)
-            if key in COMPILED:
-                warm_up_compiled(cache_dir, timeout)
+            warm_up(key, cache_dir, timeout)
             wait_for_quiet(0.5 * (os.cpu_count() or 1))
             tasks.append(run_task(key, cache_dir, timeout))
             if progress:
