@@ -91,3 +91,14 @@ def test_the_readme_lists_every_export_with_one_line():
     listed = [name for name, what in rows if what.strip()]
     assert sorted(listed) == sorted(n for n in refdem.__all__ if n != "__version__")
     assert len(listed) == len(set(listed))
+
+
+def test_the_command_line_starts_without_scipy_integrate_or_matplotlib():
+    # `refdem --help` imports every subcommand's module; the conformance kit's independent
+    # implementation imported scipy.integrate and scipy.optimize at module level, 0.45 s of
+    # the 1.0-1.2 s of `refdem --help` (now 0.3-0.4 s): they are imported where they are used
+    out = _fresh_python(
+        "import sys\nfrom refdem.cli.main import build_parser\nbuild_parser()\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib'\n"
+        "             or m.split('.')[:2] in (['scipy', 'integrate'], ['scipy', 'optimize'])))\n")
+    assert out.strip() == "[]"

@@ -51,7 +51,6 @@ from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
-from scipy import integrate, optimize
 
 LEDGER_ORDER = ("support_work", "dashpot", "damping_pp", "damping_pw", "friction_pp",
                 "friction_pw")
@@ -66,6 +65,8 @@ def hertz_time_integral() -> float:
     """I = int_0^1 (1 - x^(5/2))^(-1/2) dx, by Gauss-Jacobi quadrature of the (1 - x)^(-1/2)
     singularity (QUADPACK's algebraic weight); the smooth factor ((1 - x)/(1 - x^(5/2)))^(1/2)
     tends to (2/5)^(1/2) at x = 1."""
+    from scipy import integrate   # here, not at import: `refdem --help` imports this module
+
     def smooth(x):
         return math.sqrt((1.0 - x) / (1.0 - x ** 2.5)) if x < 1.0 else math.sqrt(0.4)
     value, _ = integrate.quad(smooth, 0.0, 1.0, weight="alg", wvar=(0.0, -0.5),
@@ -88,6 +89,8 @@ def _ellipse_integrals(t):
     """K = int dth/w, J_s = int sin^2/w, J_c = int cos^2/w over [0, pi/2], with
     w = sqrt(cos^2 + t^2 sin^2) = sqrt(1 - m sin^2), m = 1 - t^2 (t = b/a of the ellipse).
     K - E = m J_s and E/(1 - m) - K = m J_c/(1 - m): no cancellation at small m."""
+    from scipy import integrate
+
     def q(f):
         return integrate.quad(f, 0.0, 0.5 * math.pi, epsabs=0.0, epsrel=1e-13, limit=400)[0]
 
@@ -113,6 +116,7 @@ def cylinder_factor(r: float, R: float) -> float:
     """
     if not R > r:
         raise ValueError(f"R = {R!r} is out of range: must be > the grain radius r = {r!r} (m)")
+    from scipy import optimize
     target = R / (R - r)                                 # B/A
 
     def f(u):
@@ -623,6 +627,7 @@ def scaled_impact(alpha: float, no_attraction: bool = False):
     L = v T. The start is the series x = tau - (4/9) alpha tau^(9/4) at tau = 1e-8.
     Checked against the closed forms (e at any alpha; tau_c = 2 I (5/4)^(2/5) and
     x_max = (5/4)^(2/5) at alpha = 0) by tests/test_independent.py."""
+    from scipy import integrate
     tau0 = 1e-8
     y0 = [tau0 - 4.0 / 9.0 * alpha * tau0 ** 2.25, 1.0 - alpha * tau0 ** 1.25]
 
