@@ -640,7 +640,7 @@ def stationarity(t, x, period, start=None, z=STATIONARITY_Z, min_window=0.0) -> 
     stderr = err / (2.0 * rms) if rms > 0 else nan
     reasons = []
     if n < MIN_WINDOW_PERIODS:
-        reasons.append(f"{n} periods in the window (< {MIN_WINDOW_PERIODS})")
+        reasons.append(f"{n} period{'' if n == 1 else 's'} in the window (< {MIN_WINDOW_PERIODS})")
     elif n / tau < MIN_EFFECTIVE_PERIODS:
         reasons.append(f"{n / tau:.1f} independent periods in the window "
                        f"(< {MIN_EFFECTIVE_PERIODS:g}; tau = {tau:.1f} periods)")
