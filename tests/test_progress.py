@@ -154,6 +154,7 @@ def test_settling_is_one_line_and_one_bar_not_a_line_per_report(text_bar, monkey
     default bed)."""
     monkeypatch.setattr(packing, "SETTLE_REPORT_EVERY", 0.0)   # a report at every look
     monkeypatch.setattr(progress, "REDRAW_EVERY", 0.0)         # and a draw at every report
+    monkeypatch.setattr(progress, "LOG_REDRAW_EVERY", 0.0)     # (capsys's stderr is no terminal)
     config = saeki2005().replace(**{"filling.per_cavity": 2, "cavities.radius": 0.015,
                                     "numerics.steps_per_contact": 10})
     handler = log_to_stderr()
@@ -181,3 +182,30 @@ def test_a_bar_counts_from_its_origin(text_bar, capsys):
     frames = capsys.readouterr().err.rstrip("\n").split("\r")[1:]
     assert "  0.0%  t = 0.000/1.000 s" in frames[0]
     assert " 75.0%  t = 0.750/1.000 s" in frames[-1]
+
+
+def test_a_bar_into_a_log_file_is_drawn_less_often_than_on_a_terminal(tmp_path):
+    """Into a file or a pipe every draw stays in the log (tqdm and the text bar redraw with
+    \\r): the default interval there is LOG_REDRAW_EVERY, 1 s on a terminal or in a notebook."""
+    import io
+    import os
+    import pty
+
+    assert progress.default_every(io.StringIO()) == progress.LOG_REDRAW_EVERY == 30.0
+    with open(tmp_path / "run.log", "w") as log:
+        assert progress.default_every(log) == progress.LOG_REDRAW_EVERY
+    leader, follower = pty.openpty()
+    try:
+        with os.fdopen(follower, "w", closefd=False) as terminal:
+            assert progress.default_every(terminal) == progress.REDRAW_EVERY == 1.0
+    finally:
+        os.close(leader)
+        os.close(follower)
+
+    class OutStream(io.StringIO):   # what a Jupyter kernel's sys.stderr is
+        pass
+    OutStream.__module__ = "ipykernel.iostream"
+    assert progress.default_every(OutStream()) == progress.REDRAW_EVERY
+    closed = io.StringIO()
+    closed.close()
+    assert progress.default_every(closed) == progress.LOG_REDRAW_EVERY

@@ -35,8 +35,30 @@ import time
 #: The root of refdem's loggers.
 LOGGER_NAME = "refdem"
 
-#: Seconds of wall time between two draws of a bar (its ``every``, by default).
+#: Seconds of wall time between two draws of a bar (its ``every``, by default) on a
+#: terminal or in a notebook, where a draw replaces the last one.
 REDRAW_EVERY = 1.0
+#: ... and when stderr is a file or a pipe (a log), where every draw stays: a 10 min run
+#: redrawn each second left 600 copies of its bar on one line of the log, now 20.
+LOG_REDRAW_EVERY = 30.0
+
+
+def _draws_in_place(stream) -> bool:
+    """Whether a draw on ``stream`` replaces the last one: a terminal, or a Jupyter
+    kernel's stderr (ipykernel's OutStream, which the notebook renders with the \r's)."""
+    try:
+        if stream.isatty():
+            return True
+    except (AttributeError, ValueError):   # no isatty, or closed
+        return False
+    return type(stream).__module__.split(".")[0] == "ipykernel"
+
+
+def default_every(stream=None) -> float:
+    """A bar's seconds between draws on ``stream`` (default sys.stderr): REDRAW_EVERY where
+    a draw replaces the last one, else LOG_REDRAW_EVERY."""
+    return REDRAW_EVERY if _draws_in_place(sys.stderr if stream is None else stream) \
+        else LOG_REDRAW_EVERY
 
 #: The bars being drawn now (at most one in practice), so a log line can step around them.
 _open_bars: list["ProgressBar"] = []
@@ -114,7 +136,8 @@ class ProgressBar:
 
     tqdm's bar when tqdm is installed and ``use_tqdm`` is not False, otherwise a text bar
     ``LABEL[#####.....]  50.0%  t = 1.500/3.000 s  elapsed 20 s  left 20 s`` redrawn in
-    place (``\\r``) at most once per ``every`` seconds (default REDRAW_EVERY). ``update(done)`` moves it,
+    place (``\\r``) at most once per ``every`` seconds (default :func:`default_every`:
+    REDRAW_EVERY on a terminal or in a notebook, LOG_REDRAW_EVERY into a log file). ``update(done)`` moves it,
     ``set_total`` changes the end when it is an estimate (a bed's settling),
     ``set_note`` shows a short text after it; ``close()`` draws it a last time and ends
     its line with a newline (also on an error: use it in a ``finally``, or as a context
@@ -127,7 +150,7 @@ class ProgressBar:
     def __init__(self, total: float, label: str = "", enabled: bool = True,
                  every: float | None = None, unit: str = "s", use_tqdm: bool | None = None,
                  origin: float = 0.0):
-        every = REDRAW_EVERY if every is None else every
+        every = default_every() if every is None else every
         self.total, self.label, self.enabled, self.every = float(total), label, enabled, every
         self.origin = float(origin)
         self.unit = unit
@@ -143,6 +166,8 @@ class ProgressBar:
         if cls is not None:
             self.tqdm = cls(total=self.total, desc=label.rstrip(": ") or None, unit=unit,
                             unit_scale=False, file=sys.stderr, mininterval=every, leave=True,
+                            # tqdm's monitor thread redraws a bar idle for maxinterval (10 s)
+                            maxinterval=max(every, 10.0),
                             dynamic_ncols=True,
                             bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} " + unit
                                        + " [{elapsed}<{remaining}{postfix}]")
