@@ -6,7 +6,7 @@ by this study and written in one place, ``refdem/studies/times.json`` (package d
 CLI's help texts read it, and tests/test_times.py checks that README.md and
 docs/performance.md quote the same rounded values (:func:`human`). Re-measure with::
 
-    refdem bench times --write            # about 15 minutes on a quiet 2-core machine
+    refdem bench times --write            # 23 min at 9e3bcbe on a quiet 2-core machine (32 min at 4de8812)
 
 Each task runs as a fresh process (``python -m refdem ...``, what a user types), its wall
 time measured from outside; the "cold" tasks run with an empty packing cache
