@@ -93,17 +93,28 @@ def wait_for_quiet(limit: float, max_wait: float = 180.0, poll: float = 5.0) -> 
     return load
 
 
+def _refdem(argv, out: str, cache_dir: Path, cache: str, timeout: float, extra=()):
+    """``python -m refdem ARGV EXTRA`` (``{out}`` in ARGV filled in) in a fresh process, with
+    the packing cache ``cache_dir/cache``; its CompletedProcess (stdout, stderr captured)."""
+    env = dict(os.environ, REFDEM_CACHE=str(cache_dir / cache))
+    args = [sys.executable, "-m", "refdem", *(a.format(out=out) for a in argv), *extra]
+    return subprocess.run(args, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def _failed(what: str, proc) -> RuntimeError:
+    return RuntimeError(f"{what} exited with status {proc.returncode}: "
+                        f"{proc.stderr.strip()[-500:]}")
+
+
 def run_task(key: str, cache_dir: Path, timeout: float) -> dict:
     """Run one task of :data:`TASKS` in a fresh process; its wall time (s), exit status and
     the load average before and after. A task that fails is a RuntimeError (a time of a
     command that did not work is not a time)."""
     command, argv, cache, what = TASKS[key]
     with tempfile.TemporaryDirectory(prefix=f"refdem-times-{key}-") as out:
-        env = dict(os.environ, REFDEM_CACHE=str(cache_dir / cache))
-        args = [sys.executable, "-m", "refdem", *(a.format(out=out) for a in argv)]
         load0 = load_average()
         t0 = time.perf_counter()
-        proc = subprocess.run(args, env=env, capture_output=True, text=True, timeout=timeout)
+        proc = _refdem(argv, out, cache_dir, cache, timeout)
         wall = time.perf_counter() - t0
         shaking, response = None, None
         run_file = Path(out) / "run.npz"
@@ -116,8 +127,7 @@ def run_task(key: str, cache_dir: Path, timeout: float) -> dict:
                         "steady_start_s": float(res.steady_start), "settled": res.settled,
                         "steady_reason": res.steady_reason, "backend": res.backend}
     if proc.returncode != 0:
-        raise RuntimeError(f"{command} (task {key}) exited with status {proc.returncode}: "
-                           f"{proc.stderr.strip()[-500:]}")
+        raise _failed(f"{command} (task {key})", proc)
     return {"key": key, "command": command, "cache": cache, "what": what, "seconds": wall,
             "shaking_seconds": shaking, "response": response, "load_before": load0,
             "load_after": load_average(), "warnings": warning_lines(proc.stderr)}
@@ -145,13 +155,10 @@ def warm_up(key: str, cache_dir: Path, timeout: float) -> None:
     if cache != "warm" or argv[0] != "run":
         return
     with tempfile.TemporaryDirectory(prefix="refdem-times-warm-up-") as out:
-        env = dict(os.environ, REFDEM_CACHE=str(cache_dir / "warm"))
-        args = [sys.executable, "-m", "refdem", *(a.format(out=out) for a in argv),
-                "--duration", str(WARM_UP_DURATION)]
-        proc = subprocess.run(args, env=env, capture_output=True, text=True, timeout=timeout)
+        proc = _refdem(argv, out, cache_dir, cache, timeout,
+                       extra=("--duration", str(WARM_UP_DURATION)))
     if proc.returncode != 0:
-        raise RuntimeError(f"the warm-up of {command} (task {key}) exited with status "
-                           f"{proc.returncode}: {proc.stderr.strip()[-500:]}")
+        raise _failed(f"the warm-up of {command} (task {key})", proc)
 
 
 def measure(keys, timeout: float = 3600.0, progress=True) -> dict:
