@@ -115,11 +115,12 @@ settling of the grains; its message says why and what to change), 2 bad
 input, 130 interrupted."""
 DESCRIPTION = DESCRIPTION.format(**quoted_times(), where=times_measured_on(),
                                  slower=slower_on())
-# the paragraph with the measured times, filled again (their lengths vary with the measurement)
-_paragraphs = DESCRIPTION.split("\n\n")
-_paragraphs[1] = textwrap.fill(" ".join(_paragraphs[1].split()), width=79,
-                               break_on_hyphens=False, break_long_words=False)   # dates whole
-DESCRIPTION = "\n\n".join(_paragraphs)
+# the paragraph with the measured times (the one naming `refdem bench times`), filled again:
+# their lengths vary with the measurement; a date is never split at its hyphens
+DESCRIPTION = "\n\n".join(
+    textwrap.fill(" ".join(par.split()), width=79, break_on_hyphens=False,
+                  break_long_words=False) if "`refdem bench times`" in par else par
+    for par in DESCRIPTION.split("\n\n"))
 
 QUICK_HELP = ("a short smoke test: 40 grains per cavity (lambda about 0.02) and 0.3 s of "
               "shaking ({quick_cold} with settling, {quick} cached; refdem bench times); the "
