@@ -6,7 +6,8 @@ from refdem.model.integrate import Observer, Stepping, advance
 from refdem.model.energy import EnergyLedger
 from refdem.model.neighbors import VerletList
 from refdem.model.presets import saeki2005, table1_contact_model
-from refdem.model.state import State, scene_from_configs
+from refdem.model.scene import scene_from_configs
+from refdem.model.state import State
 
 
 def soft_contacts(scale=0.01, **changes):

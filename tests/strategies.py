@@ -152,7 +152,7 @@ class Contact(NamedTuple):
         w_i, w_j = np.asarray(self.omega_i, float), np.asarray(self.omega_j, float)
         v_c = self.rate * n + self.tangential_velocity
         vel_i = np.asarray(self.vel_i, float)
-        # v_c = v_i - v_j + (r w_i + r w_j) x n  (refdem.model.contact.laws.pair_geometry)
+        # v_c = v_i - v_j + (r w_i + r w_j) x n  (refdem.model.geometry.pair_geometry)
         vel_j = vel_i + np.cross(self.r * (w_i + w_j), n) - v_c
         return pos_i, pos_j, vel_i, vel_j, w_i, w_j
 

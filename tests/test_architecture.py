@@ -10,7 +10,7 @@ patched):
   every kind of contact (particle pairs, floor, lid, curved side wall; mu > 0,
   so friction and torques are evaluated): the conformance kit's golden case
   ``forces_bed_table1``;
-* Eqs. (9)-(11): building the scene (refdem.model.state.scene_from_configs).
+* Eqs. (9)-(11): building the scene (refdem.model.scene.scene_from_configs).
   Eq. (11) on the paper's Table 1 configuration (the side wall's constant
   is Table 1's K_pw times zeta(r, R)/sqrt(r/8)); Eqs. (9)-(10) only exist in
   the code where the Hertz constants are derived from elastic moduli (Table 1
@@ -192,7 +192,7 @@ def _state(inputs):
 
 
 def _scene(case):
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     return scene_from_configs(case.configs, case.dt)
 
 
@@ -242,7 +242,7 @@ def _materials_config(case):
 def scene_traces(bed):
     """(Table 1: scene_from_configs alone, materials: from the moduli to the scene, its scene)."""
     from refdem.model import params
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     case = bed[0]
 
     def cold(fn, *args):

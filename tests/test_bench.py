@@ -107,11 +107,12 @@ def test_phase_times_attribute_own_times_by_module_and_name(tmp_path):
     def code(module):
         return str(tmp_path / f"{module}.py")
     modules = {Path(code(m)).resolve(): m for m in
-               ("refdem.model.forces", "refdem.model.integrate", "refdem.model.neighbors",
+               ("refdem.model.forces", "refdem.model.geometry", "refdem.model.integrate",
+                "refdem.model.neighbors",
                 "refdem.studies.speed")}
     adv = (code("refdem.model.integrate"), 1, "advance")
     cf = (code("refdem.model.forces"), 2, "compute_forces")
-    wc = (code("refdem.model.forces"), 3, "wall_contacts")
+    wc = (code("refdem.model.geometry"), 3, "wall_contacts")
     take = (code("refdem.model.forces"), 4, "take")                  # the model's helper
     np_take = ("/numpy/_core/fromnumeric.py", 5, "take")             # NumPy's, under it
     builtin = ("~", 0, "<method 'take' of 'numpy.ndarray' objects>")

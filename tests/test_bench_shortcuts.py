@@ -111,7 +111,8 @@ def _wall_scene_and_states():
     import numpy as np
 
     from refdem.model.presets import saeki2005
-    from refdem.model.state import State, scene_from_configs
+    from refdem.model.scene import scene_from_configs
+    from refdem.model.state import State
     configs = [saeki2005(n_cavities=1, per_cavity=8, radius=R, height=H, steps_per_contact=10.0)
                for R, H in ((0.015, 0.03), (0.02, 0.025), (0.015, 0.02))]
     scene = scene_from_configs(configs, configs[0].time_step())
@@ -144,15 +145,16 @@ def _wall_scene_and_states():
 
 @pytest.mark.parametrize("variant", sorted(bench_shortcuts.WALL_VARIANTS))
 def test_wall_variants_give_the_model_s_contacts_in_its_order(variant):
-    """Each variant of the study is refdem.model.forces.wall_contacts without one filter:
+    """Each variant of the study is refdem.model.geometry.wall_contacts without one filter:
     the same contacts (particle, overlap, normal, kind), bit for bit, in the same order."""
     import functools
 
     import numpy as np
 
-    from refdem.model.forces import compute_forces, wall_contacts
+    from refdem.model.forces import compute_forces
+    from refdem.model.geometry import wall_contacts
     from refdem.model.neighbors import VerletList
-    from refdem.model.state import ContactKind, side_wall_kind
+    from refdem.model.scene import ContactKind, side_wall_kind
     fn = bench_shortcuts.WALL_VARIANTS[variant]
     scene, states = _wall_scene_and_states()
     for what, state in states.items():

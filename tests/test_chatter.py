@@ -11,7 +11,7 @@ commit 5676209: 4 of 16 and 12 times.)
 import numpy as np
 import pytest
 
-from refdem.model.state import scene_from_configs
+from refdem.model.scene import scene_from_configs
 from refdem.run.simulate import initial_state
 from refdem.studies import chatter
 from refdem.studies.chatter import QUICK, case_config, chattering, discrete_work, measure

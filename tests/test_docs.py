@@ -113,9 +113,9 @@ def test_the_name_collector_sees_what_it_should():
 
 def test_resolve_finds_and_refuses():
     assert resolve("refdem.run.simulate.SimulationResult.load") is not None
-    resolve("refdem.model.state.Scene.multiplier")           # a dataclass field without a default
+    resolve("refdem.model.scene.Scene.multiplier")           # a dataclass field without a default
     with pytest.raises(AttributeError):
-        resolve("refdem.model.state.Scene.no_such_field")
+        resolve("refdem.model.scene.Scene.no_such_field")
     with pytest.raises(AttributeError):
         resolve("refdem.ledger")
 

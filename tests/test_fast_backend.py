@@ -163,7 +163,8 @@ def test_overlap_guard_stops_at_the_same_step_as_the_reference():
 
 def test_a_particle_out_of_the_cavities_raises_the_neighbour_lists_error():
     cfg = small_config(per_cavity=5, duration=0.01)
-    from refdem.model.state import State, scene_from_configs
+    from refdem.model.scene import scene_from_configs
+    from refdem.model.state import State
     scene = scene_from_configs([cfg], cfg.time_step())
     pos = np.array([[0.0, 0.004 + 0.007 * k, 0.0] for k in range(5)])
     state = State(0.0, pos, np.zeros((5, 3)), np.zeros((5, 3)), np.zeros(1), np.zeros(1),

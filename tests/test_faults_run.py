@@ -292,7 +292,8 @@ def test_the_energy_guard_stops_a_broken_balance_and_lets_the_ledgers_own_error_
     and the system in the error."""
     from types import SimpleNamespace
     from refdem.model.errors import SimulationError
-    from refdem.model.state import State, scene_from_configs
+    from refdem.model.scene import scene_from_configs
+    from refdem.model.state import State
     from refdem.run.observers import MAX_ENERGY_RESIDUAL, check_state
     from .simhelpers import small_config
     cfg = small_config(per_cavity=1)

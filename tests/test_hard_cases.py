@@ -20,7 +20,7 @@ from refdem.model.impact import binary_impact
 from refdem.model.energy import total_energy
 from refdem.model.presets import table1_contact_model, table1_particle
 from refdem.run.simulate import check_overlap, simulate
-from refdem.model.state import scene_from_configs
+from refdem.model.scene import scene_from_configs
 
 from .simhelpers import manual_run, small_config, soft_contacts
 

@@ -257,7 +257,8 @@ def test_line_step_is_the_damper_integrator_on_one_coordinate(no_attraction):
     from refdem.model.integrate import Observer, Stepping, advance
     from refdem.model.neighbors import VerletList
     from refdem.model.presets import saeki2005, table1_contact_model
-    from refdem.model.state import State, scene_from_configs
+    from refdem.model.scene import scene_from_configs
+    from refdem.model.state import State
 
     alpha, v = 0.3, 0.5
     contacts = table1_contact_model().scaled(alpha=alpha, friction=0.0,

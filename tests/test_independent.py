@@ -38,7 +38,7 @@ from refdem.backends.conformance import (GOLDEN_DIR, GoldenDisagreement, all_cas
 from refdem.backends.conformance import independent as ind
 from refdem.cli.main import main
 from refdem.model.contact.hertz import cylinder_stiffness_factor
-from refdem.model.state import scene_from_configs
+from refdem.model.scene import scene_from_configs
 
 GOLDEN = {spec.name: (spec, refs) for spec, refs in load_golden()}
 MODULE = Path(ind.__file__)
@@ -413,7 +413,7 @@ def test_the_reference_passes_regenerate_unchanged(golden_copy):
 
 #: Mutants planted in a copy of the source, as a user would edit it: (file, line, edit).
 SOURCE_MUTANTS = {
-    "multiplier_plus_one": ("refdem/model/state.py",
+    "multiplier_plus_one": ("refdem/model/scene.py",
                             'multiplier=arr(lambda c: c.cavities.count if model == "reduced" else 1),',
                             'multiplier=arr(lambda c: c.cavities.count + 1 if model == "reduced" else 1),'),
     "side_wall_eq10": ("refdem/model/params.py",

@@ -15,7 +15,8 @@ from refdem.model.energy import total_energy
 from refdem.model.neighbors import VerletList
 from refdem.model.presets import saeki2005, table1_contact_model
 from refdem.run.simulate import simulate, simulate_batch
-from refdem.model.state import State, scene_from_configs
+from refdem.model.scene import scene_from_configs
+from refdem.model.state import State
 
 from .simhelpers import small_config
 

@@ -9,8 +9,9 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from refdem.model.contact import (contact_forces, damping_coefficient, friction_force, normal_force,
-                            pair_geometry, stable_slip_speed, sum_per_particle)
+                            stable_slip_speed, sum_per_particle)
 from refdem.model.contact.laws import ROLLING_SPHERE_MASS_FACTOR
+from refdem.model.geometry import pair_geometry
 
 from .strategies import (RAMP, batches, contacts, friction_coefficients, log_uniform, normal_speeds,
                          slip_ratios, sticking_states, unit_vectors)
@@ -376,16 +377,32 @@ def test_mu_zero_skips_friction(batch):
 
 
 def test_sum_per_particle_matches_loop():
+    """Eq. (12): a pair adds f to i and -f to j, a wall its force to its particle; torques
+    likewise (each end its own); without torques the torque sums are zeros."""
     rng = np.random.default_rng(4)
-    idx = rng.integers(0, 7, 100)
-    vals = rng.normal(size=(100, 3))
-    out = sum_per_particle(idx, vals, 9)
-    ref = np.zeros((9, 3))
-    for i, v in zip(idx, vals):
-        ref[i] += v
-    np.testing.assert_allclose(out, ref, rtol=1e-13, atol=1e-14)
-    np.testing.assert_allclose(sum_per_particle(idx, vals[:, 0], 9), ref[:, 0], rtol=1e-13, atol=1e-14)
-    assert out.shape == (9, 3)
+    n, P, W = 9, 60, 40
+    i, j, w = rng.integers(0, 7, P), rng.integers(0, 7, P), rng.integers(0, 7, W)
+    f_pp, t_i, t_j = rng.normal(size=(3, P, 3))
+    f_w, t_w = rng.normal(size=(2, W, 3))
+    force, torque = sum_per_particle(n, i, j, f_pp, w, f_w, t_i, t_j, t_w)
+    ref_f, ref_t = np.zeros((n, 3)), np.zeros((n, 3))
+    for k in range(P):
+        ref_f[i[k]] += f_pp[k]
+        ref_f[j[k]] -= f_pp[k]
+        ref_t[i[k]] += t_i[k]
+        ref_t[j[k]] += t_j[k]
+    for k in range(W):
+        ref_f[w[k]] += f_w[k]
+        ref_t[w[k]] += t_w[k]
+    np.testing.assert_allclose(force, ref_f, rtol=1e-13, atol=1e-14)
+    np.testing.assert_allclose(torque, ref_t, rtol=1e-13, atol=1e-14)
+    assert force.shape == torque.shape == (n, 3)
+    force0, torque0 = sum_per_particle(n, i, j, f_pp, w, f_w)
+    np.testing.assert_array_equal(force0, force)
+    assert np.all(torque0 == 0.0) and torque0.shape == (n, 3)
+    empty = np.zeros(0, np.int64)
+    force_e, _ = sum_per_particle(n, empty, empty, np.zeros((0, 3)), empty, np.zeros((0, 3)))
+    assert np.all(force_e == 0.0) and force_e.shape == (n, 3)
 
 
 def test_implicit_coulomb_step_removes_a_quarter_of_a_small_pair_slip():
@@ -401,7 +418,8 @@ def test_implicit_coulomb_step_removes_a_quarter_of_a_small_pair_slip():
     with m_t = (2/7) m/2. Tolerance 1e-9: one force evaluation, no integration error."""
     from refdem.model.forces import compute_forces
     from refdem.model.presets import saeki2005
-    from refdem.model.state import State, scene_from_configs
+    from refdem.model.scene import scene_from_configs
+    from refdem.model.state import State
     cfg = saeki2005(n_cavities=1, per_cavity=2, gravity=0.0, model="prescribed", amplitude=0.0)
     dt = cfg.time_step()
     scene = scene_from_configs([cfg], dt)

@@ -49,7 +49,7 @@ def test_momentum_exchange_conserves_total_momentum():
 def test_energy_never_increases_without_excitation_and_the_ledger_closes():
     """No support motion: the total energy E (primary + N_U x grains) only decreases."""
     from refdem.model.energy import total_energy
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     cfg = small_config(per_cavity=25, amplitude=0.0)
     scene = scene_from_configs([cfg], cfg.time_step())
     rng = np.random.default_rng(3)
@@ -248,7 +248,7 @@ def grains_x_force_on_the_walls(result, cfg):
     x-forces, and the grains push the walls with its opposite. Returns (that force, refdem's
     primary_force at the same state)."""
     from refdem.model.forces import compute_forces
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     state = result.final_state
     scene = scene_from_configs([cfg], result.dt)
     pairs = VerletList.for_scene(scene, 0.1).build(state.relative_positions(), state.group)
@@ -292,7 +292,8 @@ def test_full_model_has_one_packing_per_cavity_and_reduced_multiplies():
 def test_full_model_with_identical_cavities_equals_reduced_model():
     """Eq. (2) with N_U copies of one bed is Eq. (3): the paper's reduction is exact then."""
     from refdem.model.integrate import INTEGRATORS
-    from refdem.model.state import State, scene_from_configs
+    from refdem.model.scene import scene_from_configs
+    from refdem.model.state import State
     cfg = small_config(per_cavity=20, amplitude=0.003, frequency=12.0, n_cavities=3)
     rng = np.random.default_rng(7)
     pos, vel, omega = random_gas(20, rng)
@@ -320,7 +321,7 @@ def test_prescribed_motion_reports_force_and_dissipated_power():
     is that trapezoid, so it holds to round-off: measured 8.9e-13); mean_power equals the
     drive's work -int F du/dt dt (du/dt exact) minus the gain of the bed's energy over the same
     window, per unit time (measured 1.2e-4: the ledger's residual over the window)."""
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     cfg = small_config(per_cavity=30, amplitude=0.003, frequency=12.0, duration=0.1,
                        model="prescribed", record_every=1)
     res = simulate(cfg, progress=False, snapshot_times=[0.0])
@@ -448,7 +449,7 @@ def test_overlap_guard_names_time_and_fix():
     def guard(state, forces):
         steps.append(0)
         check_overlap(state, scene_box[0], forces, len(steps))
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     scene_box = [scene_from_configs([cfg], cfg.time_step())]
     with pytest.raises(SimulationError, match=r"overlap reached .* % of the particle radius .* "
                                               r"at t = .* s \(step \d+\).* use dt <= "):
@@ -512,7 +513,8 @@ def test_numerics_defaults_are_valid():
 def test_on_axis_and_coincident_particles_give_finite_forces():
     from refdem.model.forces import compute_forces
     from refdem.model.neighbors import VerletList
-    from refdem.model.state import State, scene_from_configs
+    from refdem.model.scene import scene_from_configs
+    from refdem.model.state import State
     cfg = small_config(per_cavity=3)
     scene = scene_from_configs([cfg], cfg.time_step())
     pos = np.array([[0.0, 0.01, 0.0], [0.0, 0.01, 0.0], [0.0, 0.02, 0.0]])  # on the axis, two coincide
@@ -537,7 +539,7 @@ def test_settled_bed_does_not_depend_on_the_integrator():
 
 
 def test_initial_state_is_taken_as_given_and_checked():
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     from refdem.run.simulate import initial_state
     cfg = small_config(per_cavity=6, duration=0.004, model="prescribed")
     dt = cfg.time_step()
@@ -562,7 +564,7 @@ def test_overlap_guard_advice_uses_the_runs_steps_per_contact():
     # a dt below the one the message asks for
     import re
     from refdem.run.simulate import check_overlap
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     cfg = small_config(per_cavity=1, gravity=0.0, model="prescribed", amplitude=0.0,
                        steps_per_contact=8.0)
     scene = scene_from_configs([cfg], cfg.time_step())

@@ -8,7 +8,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from refdem.model.state import State, scene_from_configs
+from refdem.model.scene import scene_from_configs
+from refdem.model.state import State
 from refdem.run.simulate import simulate
 from refdem.studies import stepped
 

@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 from refdem.model.integrate import INTEGRATORS
 from refdem.model.neighbors import VerletList, brute_force_pairs
 from refdem.model.presets import saeki2005
-from refdem.model.state import State, scene_from_configs
+from refdem.model.scene import scene_from_configs
+from refdem.model.state import State
 from refdem.model.sticking import (contacts_per_grain, coupling_matrix, coupling_number,
                                    critical_rate, spectral_radius, sticking_recurrence)
 from refdem.run.simulate import initial_state, simulate
@@ -115,8 +116,8 @@ def test_the_corner_clusters_touch_the_walls():
     """The corner placement of the property test does make wall contacts (floor and side
     wall), so the bound is checked with them too: a cluster of three grains at the
     corner point touches both, and its wall contacts count."""
-    from refdem.model.forces import wall_contacts
-    from refdem.model.state import ContactKind
+    from refdem.model.geometry import wall_contacts
+    from refdem.model.scene import ContactKind
     cfg, scene, state = _cluster([(0.0, 0.0, 0.0), (2.0, 0.0, 0.0), (0.0, 1.9, 0.0)], True)
     walls = wall_contacts(state, scene)
     assert ContactKind.FLAT_WALL in walls.kind and np.any(walls.kind >= ContactKind.SIDE_WALL)

@@ -415,7 +415,7 @@ def prescribed_initial_state(configs, progress=None):
     with their cavity). Returns (state, scene).
     """
     from refdem.run.simulate import initial_state
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     for c in configs:
         check_exportable(c)
     scene = scene_from_configs(configs, configs[0].time_step())

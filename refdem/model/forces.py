@@ -4,14 +4,14 @@
 the function a faster backend replaces. It composes the named functions of
 the paper's equations, for every contact at once, in a fixed pipeline:
 
-1. geometry: particle pairs from the Verlet candidates,
-   :func:`refdem.model.contact.laws.pair_geometry` (Eq. 6); the walls of
-   each particle's cavity, :func:`wall_contacts` (side wall Eq. 8 and floor
-   and lid Eq. 7, :mod:`refdem.model.geometry`), moving with the primary
+1. geometry (:mod:`refdem.model.geometry`): particle pairs from the Verlet
+   candidates, :func:`refdem.model.geometry.pair_geometry` (Eq. 6); the
+   walls of each particle's cavity, :func:`refdem.model.geometry.wall_contacts`
+   (side wall Eq. 8 and floor and lid Eq. 7), moving with the primary
    system, :func:`refdem.model.geometry.wall_relative_motion`;
 2. only contacts with overlap > 0 are kept; particle-pair and wall contacts
    are concatenated into one set of arrays, each with its
-   :class:`refdem.model.state.ContactKind`;
+   :class:`refdem.model.scene.ContactKind`;
 3. one call of :func:`refdem.model.contact.laws.contact_forces`: normal
    force (Eq. 4, ``normal_force``), Coulomb friction (Eq. 5,
    ``friction_force``), torques (Eq. 13, ``contact_torque``);
@@ -35,16 +35,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from refdem.model import geometry
-from refdem.model.contact.laws import (PairGeometry, concatenate_geometry, contact_forces, elastic_energy,
-                                       pair_geometry, sum_per_particle)
-from refdem.model.state import ContactKind, side_wall_kind
-
-
-def take(a, idx):
-    """a[idx] along the first axis: np.take is several times faster than fancy indexing
-    for (n, 3) row gathers in NumPy 2 (measured in docs/performance.md); same values."""
-    return np.take(a, idx, axis=0)
+from refdem.model.contact.laws import contact_forces, elastic_energy, sum_per_particle
+from refdem.model.geometry import (PairGeometry, concatenate_geometry, pair_geometry, wall_contacts,
+                                   wall_relative_motion)
+from refdem.model.scene import ContactKind
+from refdem.model.vectors import take
 
 
 class Forces(NamedTuple):
@@ -72,69 +67,16 @@ class Forces(NamedTuple):
     n_contacts: int
 
 
-class WallContacts(NamedTuple):
-    """Particle-wall contacts with overlap > 0 (Eqs. 7-8); W contacts.
-
-    particle (W,) int: the particle of each contact; overlap (W,) m; normal
-    (W, 3) unit, from the particle towards the wall; kind (W,) int: the
-    contact's index in the Scene's tables (ContactKind.FLAT_WALL, or
-    ContactKind.SIDE_WALL + group).
-    """
-
-    particle: np.ndarray
-    overlap: np.ndarray
-    normal: np.ndarray
-    kind: np.ndarray
-
-
-def wall_contacts(state, scene) -> WallContacts:
-    """The particle-wall contacts of every cavity: side wall (Eq. 8), floor and lid (Eq. 7).
-
-    Model only what a scene needs: the side wall's square root is taken only
-    for grains within r of it, the lid only for grains within r of it. The
-    contacts come in the order side wall, floor, lid, each in particle order.
-    """
-    pos = state.pos
-    r = scene.r
-    g = state.group
-    axis_x = take(state.x, state.system)
-    R = take(scene.cavity_radius, g)
-    parts = []
-    # side wall (Eq. 8): only particles within r of it need the square root
-    dx = pos[:, 0] - axis_x
-    dz = pos[:, 2]
-    near = np.flatnonzero(dx * dx + dz * dz > (R - r) ** 2)
-    if len(near):
-        ov, nrm = geometry.side_wall(take(pos, near), take(axis_x, near), 0.0, take(R, near), r)
-        hit = ov > 0.0
-        idx = near[hit]
-        parts.append((idx, ov[hit], nrm[hit], side_wall_kind(take(g, idx))))
-    # floor (Eq. 7)
-    idx = np.flatnonzero(pos[:, 1] < r)
-    if len(idx):
-        ov, nrm = geometry.floor(take(pos, idx), r)
-        parts.append((idx, ov, nrm, np.full(len(idx), ContactKind.FLAT_WALL, np.int64)))
-    # lid (Eq. 7): only particles that reach it
-    idx = np.flatnonzero(pos[:, 1] > take(scene.lid_height, g) - r)
-    if len(idx):
-        ov, nrm = geometry.lid(take(pos, idx), take(scene.lid_height, take(g, idx)), r)
-        parts.append((idx, ov, nrm, np.full(len(idx), ContactKind.FLAT_WALL, np.int64)))
-    if not parts:
-        return WallContacts(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)),
-                            np.zeros(0, np.int64))
-    return WallContacts(*(np.concatenate([np.asarray(p[k]) for p in parts]) for k in range(4)))
-
-
 def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None, *,
                    walls=wall_contacts) -> Forces:
     """Forces, torques, force on the primary systems and energy rates.
 
-    state: :class:`refdem.model.state.State`; scene: :class:`refdem.model.state.Scene`;
+    state: :class:`refdem.model.state.State`; scene: :class:`refdem.model.scene.Scene`;
     pairs: (P, 2) candidate pairs (i < j, sorted) from the Verlet list.
     vel, omega, v_primary: velocities to use instead of the state's (the
     integrator passes predicted velocities); default the state's own.
     walls: the wall evaluation, ``walls(state, scene) -> WallContacts``
-    (default :func:`wall_contacts`; ``refdem bench shortcuts`` passes variants).
+    (default :func:`refdem.model.geometry.wall_contacts`; ``refdem bench shortcuts`` passes variants).
     Pure: reads its arguments, returns a new :class:`Forces`.
     """
     vel = state.vel if vel is None else vel
@@ -160,7 +102,7 @@ def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None, *,
     # ... and walls (Eqs. 7-8), which move with the primary system along x
     wall = walls(state, scene)
     wi = wall.particle
-    w_rate, w_vt = geometry.wall_relative_motion(
+    w_rate, w_vt = wall_relative_motion(
         wall.normal, take(vel, wi), None if frictionless else take(omega, wi), r,
         take(v_primary, take(state.system, wi)))
     geom = concatenate_geometry(pair, PairGeometry(wall.overlap, wall.normal, w_rate, w_vt))
@@ -177,21 +119,14 @@ def compute_forces(state, scene, pairs, vel=None, omega=None, v_primary=None, *,
                             m_t=take(scene.type_m_t, kind), dt=scene.dt,
                             ramp_factor=scene.slip_ramp_factor)
 
-    # 3. sums per particle (Eq. 12): pair contacts act on i (+) and j (-), walls on i;
-    # forces and torques of every contact end, component-major so that each
-    # bincount reads contiguous weights
-    owner = np.concatenate([ci, cj, wi])
-    FT = np.empty((3 if frictionless else 6, len(owner)))
-    FT[:3, :n_pp] = cf.force[:n_pp].T
-    np.negative(cf.force[:n_pp].T, out=FT[:3, n_pp:2 * n_pp])
-    FT[:3, 2 * n_pp:] = cf.force[n_pp:].T
-    if not frictionless:
-        FT[3:, :n_pp] = cf.torque_i[:n_pp].T
-        FT[3:, n_pp:2 * n_pp] = cf.torque_j[:n_pp].T
-        FT[3:, 2 * n_pp:] = cf.torque_i[n_pp:].T
-    summed = sum_per_particle(owner, FT.T, n)
-    force = summed[:, :3]
-    torque = np.zeros((n, 3)) if frictionless else summed[:, 3:]
+    # 3. sums per particle (Eq. 12): pair contacts act on i (+) and j (-), walls on their particle
+    # (no torques when frictionless: they are exactly 0)
+    pp, pw = slice(0, n_pp), slice(n_pp, None)
+    if frictionless:
+        force, torque = sum_per_particle(n, ci, cj, cf.force[pp], wi, cf.force[pw])
+    else:
+        force, torque = sum_per_particle(n, ci, cj, cf.force[pp], wi, cf.force[pw],
+                                         cf.torque_i[pp], cf.torque_j[pp], cf.torque_i[pw])
     force[:, 1] -= scene.m * scene.gravity
 
     # 4. the grains push the walls with -force; x-component per system (Eq. 3)

@@ -51,9 +51,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from refdem.model.contact.laws import pair_overlap
-from refdem.model.forces import wall_contacts
-from refdem.model.state import ContactKind
+from refdem.model.geometry import pair_overlap, wall_contacts
+from refdem.model.scene import ContactKind
 
 
 def tangential_jacobian(normal, lever_arm, sign=1.0):

@@ -61,9 +61,9 @@ def check_overlap(state, scene, forces, step):
 
 def overlaps_by_system(state, scene) -> np.ndarray:
     """The largest overlap over the particle radius of each system at ``state``, (S,):
-    its wall contacts (refdem.model.forces.wall_contacts) and its pairs (centre distance
+    its wall contacts (refdem.model.geometry.wall_contacts) and its pairs (centre distance
     below 2r). For a guard's message: which systems of a batch tripped it."""
-    from refdem.model.forces import wall_contacts
+    from refdem.model.geometry import wall_contacts
     from refdem.model.neighbors import VerletList
     out = np.zeros(state.n_systems)
     walls = wall_contacts(state, scene)

@@ -51,7 +51,6 @@ runs to that estimate, after one line on the logger ``refdem.run.packing``.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import logging
@@ -68,7 +67,8 @@ from refdem.model import geometry
 from refdem.model.errors import BedNotPrepared, SimulationError
 from refdem.model.integrate import Observer, Stepping, advance
 from refdem.model.neighbors import VerletList
-from refdem.model.state import State, scene_from_configs
+from refdem.model.scene import scene_from_configs
+from refdem.model.state import State
 from refdem.run.progress import ProgressBar
 
 log = logging.getLogger(__name__)
@@ -323,8 +323,8 @@ def settling_scene(scene, group, top, dt):
     it is then shaken with.
     """
     g = slice(group, group + 1)
-    return dataclasses.replace(
-        scene, cavity_radius=scene.cavity_radius[g].copy(), lid_height=np.array([float(top)]),
+    return scene.replace(
+        cavity_radius=scene.cavity_radius[g].copy(), lid_height=np.array([float(top)]),
         group_system=np.zeros(1, np.int64), k_side=scene.k_side[g].copy(),
         c_side=scene.c_side[g].copy(),
         primary_mass=np.ones(1), primary_damping=np.zeros(1), primary_stiffness=np.zeros(1),
@@ -402,7 +402,7 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None, 
     :func:`settling_end_estimate`), or a callable(message) that hears the
     start and, every SETTLE_REPORT_EVERY s of wall time, t, the largest speed and
     the estimate.
-    ``scene``: the run's Scene (refdem.model.state.scene_from_configs) and
+    ``scene``: the run's Scene (refdem.model.scene.scene_from_configs) and
     ``group`` the cavity's group in it; by default the scene of ``config``
     alone at ``dt`` (default config.time_step()). The grains settle in
     :func:`settling_scene` of it, through the one step loop

@@ -37,7 +37,8 @@ from refdem.model.errors import BedNotPrepared, SimulationError
 from refdem.model.integrate import Observer, advance
 from refdem.model.neighbors import VerletList
 from refdem.model.params import DamperConfig
-from refdem.model.state import State, check_same_batch, scene_from_configs
+from refdem.model.scene import check_same_batch, scene_from_configs
+from refdem.model.state import State
 from refdem.model.sticking import coupling_number, critical_rate
 from refdem.run.analysis import auto_verdict, check_window, default_steady_start, steady_state
 from refdem.run import checkpoint as state_checkpoint

@@ -102,7 +102,7 @@ from refdem.model.errors import SimulationError
 from refdem.run.simulate import SimulationResult, simulate_batch
 from refdem.run.results import provenance
 from refdem.model._validate import ParameterError, check_int, check_range
-from refdem.model.state import BATCH_FIELDS
+from refdem.model.scene import BATCH_FIELDS
 
 log = logging.getLogger(__name__)
 

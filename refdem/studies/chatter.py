@@ -98,7 +98,7 @@ def force_classes(config, dt):
     difference of refdem.model.forces.compute_forces between scenes that differ only in
     mu (friction) or in alpha with mu = 0 (damping), at the same state and velocities."""
     from refdem.model.forces import compute_forces
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     c = config.contacts
     scenes = [scene_from_configs([cfg], dt) for cfg in (
         config, config.replace(contacts=c.scaled(friction=0.0)),
@@ -163,9 +163,10 @@ def friction_coupling(config, state):
     relative Frobenius asymmetry of the measured matrix: Gamma is symmetric when the
     torques are the forces' virtual-work duals, Eq. 13 with Eq. 6), "n_touching".
     """
-    from refdem.model.forces import compute_forces, wall_contacts
+    from refdem.model.forces import compute_forces
+    from refdem.model.geometry import wall_contacts
     from refdem.model.neighbors import VerletList
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     dt = config.time_step()
     full = scene_from_configs([config], dt)
     no_friction = scene_from_configs([config.replace(contacts=config.contacts.scaled(friction=0.0))], dt)
@@ -266,7 +267,7 @@ def states(settings, log):
     """{"rest": the settled bed, "shaken": the state after shake_time s} of the case; the
     shaken state is saved under settings["out"] and loaded when it is there and was made
     with the same configuration (else made again and overwritten)."""
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     from refdem.run.simulate import initial_state, simulate_batch
     from refdem.studies.stepped import continue_from, load_state, save_state
     cfg = case_config(settings)

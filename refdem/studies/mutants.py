@@ -105,7 +105,7 @@ class Mutant:
 
 
 LAWS, FORCES, GEOM = "model/contact/laws.py", "model/forces.py", "model/geometry.py"
-STATE, PARAMS, ENERGY = "model/state.py", "model/params.py", "model/energy.py"
+SCENE, PARAMS, ENERGY = "model/scene.py", "model/params.py", "model/energy.py"
 INTEG, HERTZ, DAMPING = "model/integrate.py", "model/contact/hertz.py", "model/contact/damping.py"
 
 T_LAWS, T_SIM, T_HARD = "tests/test_laws.py", "tests/test_simulate.py", "tests/test_hard_cases.py"
@@ -162,12 +162,12 @@ MUTANTS = (
            "ROLLING_SPHERE_MASS_FACTOR = 2.0 / 5.0",
            "the tangential effective mass (2/5) m_eff instead of (2/7) m_eff (rolling spheres)",
            (f"{T_LAWS}::test_rolling_sphere_tangential_mass",)),
-    Mutant("pair-spin-sign", LAWS,
+    Mutant("pair-spin-sign", GEOM,
            "spin = r_i * (np.asarray(omega_i, float) + np.asarray(omega_j, float))",
            "spin = r_i * (np.asarray(omega_i, float) - np.asarray(omega_j, float))",
            "the contact-point velocity of a pair uses w_i - w_j (Eq. 6's slip: r (w_i + w_j) x n)",
            (f"{T_LAWS}::test_newton_third_law_and_torques",)),
-    Mutant("nu-plus-one", STATE,
+    Mutant("nu-plus-one", SCENE,
            'multiplier=arr(lambda c: c.cavities.count if model == "reduced" else 1)',
            'multiplier=arr(lambda c: c.cavities.count + 1 if model == "reduced" else 1)',
            "the reduced model's force multiplier N_U + 1 instead of N_U (Eq. 3)",
@@ -185,12 +185,12 @@ MUTANTS = (
            'return (m if self.damping_mass == "reduced" else m), m',
            "the pair damping c_n = alpha sqrt(m K) with m instead of m_eff = m/2",
            (f"{T_HARD}::test_damper_pair_impact_at_5_m_s_is_accurate",)),
-    Mutant("wall-damping-mass", STATE,
+    Mutant("wall-damping-mass", SCENE,
            "c_flat=float(damping_coefficient(cm.particle_wall.alpha, m_pw, k_flat))",
            "c_flat=float(damping_coefficient(cm.particle_wall.alpha, m_pp, k_flat))",
            "the floor and lid damping with the pair's m/2 instead of a wall's m_eff = m",
            (f"{T_SIM}::test_particle_dropped_on_the_floor_rebounds_with_the_map_restitution",)),
-    Mutant("tangential-mass-pair", STATE,
+    Mutant("tangential-mass-pair", SCENE,
            "m_t_pp=ROLLING_SPHERE_MASS_FACTOR * 0.5 * m,",
            "m_t_pp=ROLLING_SPHERE_MASS_FACTOR * m,",
            "the pair's tangential mass (2/7) m (a wall's) instead of (2/7) m/2: the pair's slip "
@@ -217,12 +217,12 @@ MUTANTS = (
            "return 2.0 / 3.0 * self.mass * self.radius ** 2",
            "the moment of inertia (2/3) m r^2 (a hollow sphere) instead of (2/5) m r^2",
            (f"{T_HARD}::test_mu_2_oblique_impact_sticks_and_rolls",)),
-    Mutant("lid-ignored", FORCES,
+    Mutant("lid-ignored", GEOM,
            "idx = np.flatnonzero(pos[:, 1] > take(scene.lid_height, g) - r)",
            "idx = np.flatnonzero(pos[:, 1] > take(scene.lid_height, g) + r)",
            "the lid (Eq. 7) is looked for only beyond H + r: grains pass through it",
            (f"{T_HARD}::test_lid_reached_at_high_amplitude",)),
-    Mutant("floor-detection", FORCES,
+    Mutant("floor-detection", GEOM,
            "idx = np.flatnonzero(pos[:, 1] < r)",
            "idx = np.flatnonzero(pos[:, 1] < 0.0)",
            "the floor contact (Eq. 7) is looked for only once the centre is below the floor",
@@ -249,7 +249,7 @@ MUTANTS = (
            "force[:, 1] += scene.m * scene.gravity",
            "gravity (Eq. 1) points up",
            (f"{T_HARD}::test_grain_squeezed_between_floor_and_grain_forces_balance",)),
-    Mutant("gravity-zero", STATE,
+    Mutant("gravity-zero", SCENE,
            "dt=float(dt), gravity=first.numerics.gravity,",
            "dt=float(dt), gravity=0.0,",
            "the scene drops the configured gravity (Eq. 1 without m g)",

@@ -167,7 +167,8 @@ def impact_restitution(config, phases: int) -> dict:
     from refdem.model.impact import IncompleteImpactError, impact_summary
     from refdem.model.integrate import Observer, Stepping, advance
     from refdem.model.neighbors import VerletList
-    from refdem.model.state import State, scene_from_configs
+    from refdem.model.scene import scene_from_configs
+    from refdem.model.state import State
     phases = check_int("phases", phases, lo=1)
     cfg = config.replace(**{"numerics.model": "prescribed", "numerics.gravity": 0.0,
                             "excitation.amplitude": 0.0, "filling.per_cavity": 1})
@@ -237,7 +238,7 @@ def _floor_contact_time(cfg) -> float:
 
 def settled_beds(s: dict, scale: float, seeds):
     """Settled beds (a State) of ``seeds`` at ``scale``: velocity Verlet at the default dt."""
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     from refdem.run.simulate import initial_state
     cfgs = [damper_config(s, scale, spc=s["warm_steps_per_contact"], seed=k) for k in seeds]
     return initial_state(cfgs, scene_from_configs(cfgs, cfgs[0].time_step()), cache=True)
@@ -246,7 +247,7 @@ def settled_beds(s: dict, scale: float, seeds):
 def shaken_bed(s: dict, scale: float, bed):
     """The seed-0 bed after warm_duration s of shaking (velocity Verlet, default dt)."""
     from refdem.studies.speed import Stepper
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     cfg = damper_config(s, scale, spc=s["warm_steps_per_contact"])
     dt = cfg.time_step()
     run = Stepper.start("shaking", cfg, bed, scene_from_configs([cfg], dt),
@@ -328,7 +329,7 @@ def timing_cell(s: dict, scale: float, shaken) -> dict:
     from refdem.studies.speed import Stepper, step_times, time_interleaved
     from refdem.model.forces import compute_forces
     from refdem.model.integrate import Stepping, advance
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     runs, evaluations = {}, {}
     for name in INTEGRATOR_NAMES:
         cfg = damper_config(s, scale, name, TIMING_STEPS_PER_CONTACT)

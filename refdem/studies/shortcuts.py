@@ -62,11 +62,11 @@ Shortcuts (refdem/model/forces.py, refdem/model/contact/laws.py):
   the seed-to-seed spread.
 
 The wall variants are functions of this module with the signature of
-refdem.model.forces.wall_contacts, composed of the model's own geometry
-(refdem.model.geometry.side_wall, floor, lid; refdem.model.state.side_wall_kind):
+refdem.model.geometry.wall_contacts, composed of the model's own geometry
+(refdem.model.geometry.side_wall, floor, lid; refdem.model.scene.side_wall_kind):
 only which grains they evaluate differs. Each run's force function is
 ``functools.partial(compute_forces, walls=...)`` (the production runs' with
-refdem.model.forces.wall_contacts itself, so that every variant is called the
+refdem.model.geometry.wall_contacts itself, so that every variant is called the
 same way), given to the stepper; nothing in the model is replaced.
 
 ``--quick``: a tiny variant for the tests (2 cavities of 32 grains,
@@ -86,9 +86,11 @@ import numpy as np
 
 from refdem.model import geometry
 from refdem.model._validate import check_int, check_range
-from refdem.model.forces import WallContacts, compute_forces, take, wall_contacts
+from refdem.model.forces import compute_forces
+from refdem.model.geometry import wall_contacts, WallContacts
+from refdem.model.vectors import take
 from refdem.model.integrate import Observer
-from refdem.model.state import ContactKind, side_wall_kind
+from refdem.model.scene import ContactKind, side_wall_kind
 from refdem.studies.speed import (Stepper, case_config, log_stderr, machine_info, machine_text, merge_settings,
                     source_info, source_text, study_main, time_interleaved)
 
@@ -186,10 +188,11 @@ def make_runner(label, configs, pos_list, walls=wall_contacts, state=None, scene
     """A Runner of ``configs`` (one config per system) starting from packings ``pos_list``
     (one per system), or from a given ``state`` (and ``scene``, default from the configs).
 
-    ``walls``: the wall evaluation (default the model's refdem.model.forces.wall_contacts,
+    ``walls``: the wall evaluation (default the model's refdem.model.geometry.wall_contacts,
     or a variant of this module); the runner steps with
     ``functools.partial(compute_forces, walls=walls)``."""
-    from refdem.model.state import State, scene_from_configs
+    from refdem.model.scene import scene_from_configs
+    from refdem.model.state import State
     dt = configs[0].time_step()
     scene = scene_from_configs(configs, dt) if scene is None else scene
     if state is None:
@@ -222,7 +225,7 @@ def system_state(state, k):
 
 
 # ---------------------------------------------------------------------------
-# Wall variants: refdem.model.forces.wall_contacts without its filters
+# Wall variants: refdem.model.geometry.wall_contacts without its filters
 # ---------------------------------------------------------------------------
 
 def _side(state, scene, every):
@@ -283,19 +286,19 @@ def _contacts(*parts) -> WallContacts:
 
 
 def walls_side_all(state, scene) -> WallContacts:
-    """refdem.model.forces.wall_contacts with the side wall evaluated for every grain
+    """refdem.model.geometry.wall_contacts with the side wall evaluated for every grain
     (without its "within r of the side wall" filter): the same contacts, in the same order."""
     return _contacts(_side(state, scene, every=True), _floor(state, scene), _lid_near(state, scene))
 
 
 def walls_lid_all(state, scene) -> WallContacts:
-    """refdem.model.forces.wall_contacts with the lid evaluated for every grain (without its
+    """refdem.model.geometry.wall_contacts with the lid evaluated for every grain (without its
     "y > H - r" filter), overlap > 0 kept: the same contacts, in the same order."""
     return _contacts(_side(state, scene, every=False), _floor(state, scene), _lid_every(state, scene))
 
 
 def walls_lid_skip(state, scene) -> WallContacts:
-    """refdem.model.forces.wall_contacts that skips even the lid's per-grain test when the
+    """refdem.model.geometry.wall_contacts that skips even the lid's per-grain test when the
     highest grain is below min(H) - r (then no grain can reach any lid): the same contacts,
     in the same order. The candidate shortcut, not in the model."""
     reach = float(np.max(state.pos[:, 1], initial=-np.inf)) > float(np.min(scene.lid_height)) - scene.r
@@ -356,7 +359,7 @@ def paired(a, b) -> dict:
 
 def study(settings: dict, log=None) -> dict:
     log = log or log_stderr
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     case, A, f = settings["case"], settings["amplitude"], settings["frequency"]
     exact = study_config(case, f, A)
     flat = study_config(case, f, A, cylinder_stiffness="flat")
@@ -497,7 +500,7 @@ def study(settings: dict, log=None) -> dict:
 
 
 def _setup_time(cfg, repeats=5):
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     dt = cfg.time_step()
     best = math.inf
     for _ in range(repeats):

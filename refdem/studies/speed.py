@@ -132,7 +132,7 @@ class Stepper:
 
     ``stepping`` (refdem.model.integrate.Stepping) holds the state
     (refdem.model.state.State), the last forces (refdem.model.forces.Forces), the scene
-    (refdem.model.state.Scene), the Verlet list (refdem.model.neighbors.VerletList) and
+    (refdem.model.scene.Scene), the Verlet list (refdem.model.neighbors.VerletList) and
     the step; :meth:`advance` runs refdem.model.integrate.advance, the one step loop of
     refdem. Per timed block (:meth:`timed`): ``block_wall``, its wall time (s,
     time.perf_counter), ``block_cpu``, the process's CPU time (s, time.process_time),
@@ -363,7 +363,7 @@ def build_run(case: str, systems: int, log=lambda msg: None, backend="reference"
     """Settled state, scene and Verlet list of ``systems`` systems of a case, stepped by
     ``backend``."""
     from refdem.run.simulate import initial_state
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     configs = [case_config(case, float(f)) for f in batch_frequencies(systems)]
     scene = scene_from_configs(configs, configs[0].time_step())
     state = initial_state(configs, scene, progress=_settle_reporter(log))   # settled in this scene
@@ -462,22 +462,22 @@ PHASE_BUILD = "neighbour rebuild (cKDTree)"
 #: each caller. A listed name that the model no longer defines is reported as
 #: ``not_found``, so the table follows refactorings of the model.
 PHASE_OF = {
-    ("refdem.model.contact.laws", "pair_geometry"): PHASE_PAIRS,
-    ("refdem.model.contact.laws", "pair_overlap"): PHASE_PAIRS,
-    ("refdem.model.contact.laws", "contact_kinematics"): PHASE_KINEMATICS,
-    ("refdem.model.forces", "wall_contacts"): PHASE_WALLS,
+    ("refdem.model.geometry", "pair_geometry"): PHASE_PAIRS,
+    ("refdem.model.geometry", "pair_overlap"): PHASE_PAIRS,
+    ("refdem.model.geometry", "contact_kinematics"): PHASE_KINEMATICS,
+    ("refdem.model.geometry", "wall_contacts"): PHASE_WALLS,
     ("refdem.model.geometry", "side_wall"): PHASE_WALLS,
     ("refdem.model.geometry", "floor"): PHASE_WALLS,
     ("refdem.model.geometry", "lid"): PHASE_WALLS,
     ("refdem.model.geometry", "wall_relative_motion"): PHASE_WALLS,
-    ("refdem.model.state", "side_wall_kind"): PHASE_WALLS,
+    ("refdem.model.scene", "side_wall_kind"): PHASE_WALLS,
     ("refdem.model.contact.laws", "contact_forces"): PHASE_LAW,
     ("refdem.model.contact.laws", "normal_force"): PHASE_LAW,
     ("refdem.model.contact.laws", "friction_force"): PHASE_LAW,
     ("refdem.model.contact.laws", "contact_torque"): PHASE_LAW,
     ("refdem.model.contact.laws", "sum_per_particle"): PHASE_BINCOUNT,
     ("refdem.model.contact.laws", "elastic_energy"): PHASE_FORCES,
-    ("refdem.model.contact.laws", "concatenate_geometry"): PHASE_FORCES,
+    ("refdem.model.geometry", "concatenate_geometry"): PHASE_FORCES,
     ("refdem.model.forces", "compute_forces"): PHASE_FORCES,
     ("refdem.model.neighbors", "VerletList.update"): PHASE_UPDATE,
     ("refdem.model.neighbors", "VerletList.build"): PHASE_BUILD,

@@ -130,7 +130,7 @@ def continue_from(state, config, previous=None):
 
 
 def support(config, t):
-    """(u, du/dt) of ``config``'s support at time t (s), as refdem.model.state.Scene.support."""
+    """(u, du/dt) of ``config``'s support at time t (s), as refdem.model.scene.Scene.support."""
     ex = config.excitation
     w = 2.0 * math.pi * ex.frequency
     if ex.phase == "sin":

@@ -14,7 +14,8 @@ from refdem.model.params import ContactParams
 from refdem.model.integrate import INTEGRATORS
 from refdem.model.neighbors import VerletList
 from refdem.run.packing import settled_packing
-from refdem.model.state import State, scene_from_configs
+from refdem.model.scene import scene_from_configs
+from refdem.model.state import State
 
 soft = table1_contact_model().with_(particle_particle=ContactParams(1e5, 0.077, 0.52),
                                     particle_wall=ContactParams(1.3e5, 0.077, 0.52))

@@ -47,7 +47,8 @@ from refdem.model.energy import LEDGER_TERMS, EnergyLedger
 from refdem.model.impact import impact_summary
 from refdem.model.integrate import Observer, Stepping, advance
 from refdem.model.neighbors import VerletList
-from refdem.model.state import State, scene_from_configs
+from refdem.model.scene import scene_from_configs
+from refdem.model.state import State
 from refdem.run.files import atomic_write, atomic_write_text
 from refdem.backends.conformance import independent
 from refdem.backends.conformance.cases import CaseSpec, all_cases, configs_from_json

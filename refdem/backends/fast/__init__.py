@@ -38,7 +38,7 @@ except ImportError as exc:   # pragma: no cover - depends on the installation
 from refdem.backends.fast import kernels
 from refdem.model.forces import Forces
 from refdem.model.integrate import Chunk
-from refdem.model.state import ContactKind
+from refdem.model.scene import ContactKind
 
 __all__ = ["FastBackend", "FAST", "compile_report", "warm_up"]
 
@@ -198,7 +198,8 @@ def warm_up() -> dict:
         return compile_report()
     from refdem.model.neighbors import VerletList
     from refdem.model.presets import saeki2005
-    from refdem.model.state import State, scene_from_configs
+    from refdem.model.scene import scene_from_configs
+    from refdem.model.state import State
     t0 = time.perf_counter()
     cfg = saeki2005()
     scene = scene_from_configs([cfg], cfg.time_step())

@@ -1,10 +1,10 @@
-"""Contact laws as pure vectorised functions (paper Eqs. 4, 5, 6, 12, 13).
+"""Contact laws as pure vectorised functions (paper Eqs. 4, 5, 12, 13).
 
 Every function works on arrays of contacts: scalars per contact have shape
 (n,), vectors shape (n, 3). No Python loop over contacts. The pipeline, for a
 wall contact as for a particle pair, is::
 
-    geometry (overlap, normal, overlap_rate, tangential_velocity)
+    geometry (overlap, normal, overlap_rate, tangential_velocity; refdem.model.geometry, Eqs. 6-8)
       -> normal_force (elastic and damping parts)
       -> friction_force (Coulomb)
       -> contact_torque
@@ -23,6 +23,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+
+from refdem.model.vectors import cross, dot
 
 #: Tangential effective mass of two rolling uniform spheres is (2/7) m_eff:
 #: 1/m_t = (1/m_i + 1/m_j) (1 + r^2 m/I) with I = (2/5) m r^2.
@@ -152,124 +154,6 @@ def contact_torque(radius, normal, f_t):
     return np.asarray(radius, float)[..., None] * cross(normal, f_t)
 
 
-def dot(a, b):
-    """Row-wise dot product of (n, 3) arrays (column products: faster than einsum here)."""
-    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
-
-
-def cross(a, b):
-    """Row-wise cross product of (n, 3) arrays (np.cross without its per-call overhead)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b)))
-    out[..., 0] = a1 * b2 - a2 * b1
-    out[..., 1] = a2 * b0 - a0 * b2
-    out[..., 2] = a0 * b1 - a1 * b0
-    return out
-
-
-def sum_per_particle(index, values, n_particles):
-    """Scatter-add contact quantities onto particles, paper Eq. (12).
-
-    ``index`` (n,) int gives the particle of each contact; ``values`` is
-    (n,) or (n, k). Returns (n_particles,) or (n_particles, k), summed with
-    np.bincount (one call per component, no Python loop over contacts; each
-    bin adds its contacts in array order, so the sums are reproducible).
-    Fastest when each column of ``values`` is contiguous (pass the
-    transpose of a (k, n) array).
-    """
-    index = np.asarray(index)
-    values = np.asarray(values, float)
-    if values.ndim == 1:
-        return np.bincount(index, weights=values, minlength=n_particles).astype(float, copy=False)
-    out = np.empty((n_particles, values.shape[1]))
-    for c in range(values.shape[1]):
-        out[:, c] = np.bincount(index, weights=values[:, c], minlength=n_particles)
-    return out
-
-
-class PairGeometry(NamedTuple):
-    """Kinematics of sphere pairs (Eq. 6). Shapes: scalars (n,), vectors (n, 3)."""
-
-    overlap: np.ndarray             #: delta = r_i + r_j - |p_j - p_i| (m)
-    normal: np.ndarray              #: unit vector from i to j
-    overlap_rate: np.ndarray        #: d(delta)/dt (m/s), > 0 approaching
-    tangential_velocity: np.ndarray  #: contact-point velocity of i relative to j, tangential part (m/s)
-
-
-#: Normal used when two centres coincide (|p_j - p_i| = 0): any unit vector is
-#: a valid choice; a fixed one keeps the force finite and deterministic.
-FALLBACK_NORMAL = np.array([0.0, 1.0, 0.0])
-
-
-def pair_geometry(pos_i, pos_j, vel_i, vel_j, omega_i, omega_j, r_i, r_j, separation=None):
-    """Overlap, normal, overlap rate and tangential velocity of sphere pairs, paper Eq. (6).
-
-    delta_n = r_i + r_j - |p_j - p_i| (m; Eq. 6 with r_i = r_j = r: 2r - |p_j - p_i|).
-    Positions (m), velocities (m/s) and angular velocities (rad/s) are
-    (n, 3); radii (m) are (n,) or scalars. The contact point of i is
-    p_i + r_i n, so the relative contact-point velocity is
-    v_i - v_j + (r_i w_i + r_j w_j) x n. Coincident centres use
-    FALLBACK_NORMAL, so no NaN is produced. ``separation`` may pass
-    pos_j - pos_i when the caller has it already (then pos_i, pos_j are not
-    read). ``omega_i = omega_j = None`` (frictionless contacts, mu = 0):
-    the spins cannot change the overlap rate ((w x n) . n = 0) and no
-    tangential velocity is computed (``tangential_velocity`` is None).
-    """
-    d = np.asarray(pos_j, float) - np.asarray(pos_i, float) if separation is None else separation
-    overlap, normal = pair_overlap(d, r_i, r_j)
-    v_rel = np.asarray(vel_i, float) - np.asarray(vel_j, float)
-    if omega_i is None:
-        spin = None
-    elif np.isscalar(r_i) and np.isscalar(r_j) and r_i == r_j:   # the paper's equal grains
-        spin = r_i * (np.asarray(omega_i, float) + np.asarray(omega_j, float))
-    else:
-        spin = (np.atleast_1d(np.asarray(r_i, float))[:, None] * omega_i
-                + np.atleast_1d(np.asarray(r_j, float))[:, None] * omega_j)
-    overlap_rate, v_t = contact_kinematics(normal, v_rel, spin)
-    return PairGeometry(overlap, normal, overlap_rate, v_t)
-
-
-def pair_overlap(separation, r_i, r_j):
-    """Overlap r_i + r_j - |d| (Eq. 6) and unit normal d/|d| of sphere pairs, d = p_j - p_i (n, 3).
-
-    Coincident centres get FALLBACK_NORMAL, so no NaN is produced.
-    """
-    d = separation
-    dist = np.sqrt(dot(d, d))
-    safe = dist > 0.0
-    normal = np.where(safe[:, None], d / np.where(safe, dist, 1.0)[:, None], FALLBACK_NORMAL)
-    return np.asarray(r_i, float) + np.asarray(r_j, float) - dist, normal
-
-
-def contact_kinematics(normal, v_rel, spin):
-    """Overlap rate and tangential velocity of contacts, particle pairs and walls alike.
-
-    ``normal`` (n, 3) unit, from i towards its partner; ``v_rel`` (n, 3) the
-    velocity of i's centre relative to the partner's centre (or to the wall);
-    ``spin`` (n, 3) = r_i w_i + r_j w_j (r_j w_j = 0 for a wall). The contact
-    point velocity of i relative to the partner's is v_c = v_rel + spin x n;
-    returns (overlap_rate = v_c . n, tangential_velocity = v_c - (v_c . n) n).
-    ``spin=None`` (frictionless contacts): (v_rel . n, None), as (spin x n) . n = 0.
-    """
-    if spin is None:
-        return dot(v_rel, normal), None
-    v_c = v_rel + cross(spin, normal)
-    rate = dot(v_c, normal)
-    return rate, v_c - rate[:, None] * normal
-
-
-def concatenate_geometry(*parts: PairGeometry) -> PairGeometry:
-    """One PairGeometry of the contacts of several (particle pairs, then walls), in order."""
-    if len(parts) == 1:
-        return parts[0]
-    tangential = (None if parts[0].tangential_velocity is None
-                  else np.concatenate([g.tangential_velocity for g in parts]))
-    return PairGeometry(np.concatenate([g.overlap for g in parts]),
-                        np.concatenate([g.normal for g in parts]),
-                        np.concatenate([g.overlap_rate for g in parts]), tangential)
-
-
 class ContactForces(NamedTuple):
     """Forces of a set of contacts, with their parts and energy rates.
 
@@ -287,13 +171,15 @@ class ContactForces(NamedTuple):
     power_friction: np.ndarray  #: -friction . tangential_velocity (W), dissipated by friction
 
 
-def contact_forces(geometry: PairGeometry, k_n, c_n, mu, slip_speed, r_i, r_j,
+def contact_forces(geometry, k_n, c_n, mu, slip_speed, r_i, r_j,
                    no_attraction=False, *, m_t=None, dt=None,
                    ramp_factor=FRICTION_RAMP_FACTOR):
     """Compose the laws for a set of contacts: Eqs. (4), (5) and (13).
 
-    ``geometry`` from :func:`pair_geometry` (or a wall's geometry, with
-    ``r_j`` = 0 as the wall does not rotate), ``k_n`` (N/m^1.5), ``c_n``
+    ``geometry`` a :class:`refdem.model.geometry.PairGeometry` (overlap,
+    normal, overlap_rate, tangential_velocity) of particle pairs
+    (:func:`refdem.model.geometry.pair_geometry`) or of walls (with ``r_j``
+    = 0 as the wall does not rotate), ``k_n`` (N/m^1.5), ``c_n``
     (N s m^(-5/4)), ``mu`` and ``slip_speed`` (m/s) scalars or (n,). With
     ``slip_speed=None`` the implicit Coulomb slip speed
     :func:`stable_slip_speed` is used, which needs the tangential effective
@@ -321,3 +207,41 @@ def contact_forces(geometry: PairGeometry, k_n, c_n, mu, slip_speed, r_i, r_j,
     torque_i, torque_j = contact_torque(lever_arms, geometry.normal, f_t)
     power_friction = -dot(f_t, geometry.tangential_velocity)
     return ContactForces(f_e, f_d, f_t, force, torque_i, torque_j, power_damping, power_friction)
+
+
+def sum_per_particle(n_particles, pair_i, pair_j, pair_force, wall_particle, wall_force,
+                     pair_torque_i=None, pair_torque_j=None, wall_torque=None):
+    """Total contact force and torque on each particle, paper Eq. (12) (torques: Eq. 13).
+
+    F_i = sum of the forces of i's contacts: a particle pair (``pair_i``,
+    ``pair_j``, (P,) int) whose force on i is ``pair_force`` f (P, 3) adds f
+    to i and -f to j (Newton's third law); a wall contact adds its
+    ``wall_force`` (W, 3) to its particle ``wall_particle`` (W,) int. Forces
+    in N. T_i likewise: a pair adds ``pair_torque_i`` to i and
+    ``pair_torque_j`` to j (each (P, 3), N m, Eq. 13), a wall its
+    ``wall_torque`` (W, 3) to its particle; with no torques given (None:
+    frictionless contacts, whose torques are exactly 0) no torque is summed.
+
+    Returns ``(force, torque)``, each (n_particles, 3) (torque zeros without
+    torques). Summed with np.bincount, one call per component over the
+    contact ends in the order (i of every pair, j of every pair, walls), so
+    each particle adds its terms in array order and the sums are
+    reproducible; the ends are first packed component-major, so that each
+    bincount reads contiguous weights. No Python loop over contacts.
+    """
+    n_pp = len(pair_i)
+    owner = np.concatenate([pair_i, pair_j, wall_particle])
+    with_torque = pair_torque_i is not None
+    ends = np.empty((6 if with_torque else 3, len(owner)))
+    ends[:3, :n_pp] = pair_force.T
+    np.negative(pair_force.T, out=ends[:3, n_pp:2 * n_pp])
+    ends[:3, 2 * n_pp:] = wall_force.T
+    if with_torque:
+        ends[3:, :n_pp] = pair_torque_i.T
+        ends[3:, n_pp:2 * n_pp] = pair_torque_j.T
+        ends[3:, 2 * n_pp:] = wall_torque.T
+    summed = np.empty((n_particles, len(ends)))
+    for c in range(len(ends)):
+        summed[:, c] = np.bincount(owner, weights=ends[c], minlength=n_particles)
+    torque = summed[:, 3:] if with_torque else np.zeros((n_particles, 3))
+    return summed[:, :3], torque
