@@ -109,7 +109,7 @@ class EnergyLedger:
 
     def absorb(self, work, last_powers, state, scene, forces):
         """Take the integrals of many steps at once (a compiled backend's loop,
-        refdem.model.integrate.Chunk): ``work`` (6, S) the trapezoidal integrals of
+        refdem.run.chunked.Chunk): ``work`` (6, S) the trapezoidal integrals of
         :func:`powers` over the steps, in LEDGER_TERMS order (J), ``last_powers``
         (6, S) the powers at the last step (W), which the next step's trapezoid
         starts from; state, scene, forces those of the last step."""

@@ -67,7 +67,6 @@ only pos, vel, omega, x, v and never need it.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -392,45 +391,12 @@ class Observer(NamedTuple):
     loop's start: Stepping.steps), ``observe(stepping) -> bool | None``; True stops
     the loop after this step. Recorders, guards, checkpoints, progress bars and end
     conditions (refdem.run.observers) are observers; an exception raised by one
-    stops the loop and propagates.
-
-    For a stepping that runs many steps per call (``Stepping.multistep``, a
-    compiled backend's loop) three optional fields say what the observer needs:
-    ``due(stepping) -> int | None`` the step count at which it must be called
-    next when that is not a multiple of ``every`` (None: never again);
-    ``absorb(stepping, chunk) -> bool | None`` called after every call of the
-    multistep with its :class:`Chunk` *instead of* ``observe`` after each step
-    (the energy ledger integrates the chunk's powers); ``stop_overlap``: the
-    multistep must return no later than the first step whose largest overlap
-    exceeds this fraction of the radius (the overlap guard's limit), so that
-    the observer sees that step.
+    stops the loop and propagates. (A run's observers, refdem.run.chunked.Observer,
+    carry more fields for a compiled backend's loop; :func:`advance` reads these two.)
     """
 
     every: int
     observe: callable
-    due: callable = None
-    absorb: callable = None
-    stop_overlap: float = None
-
-
-class Chunk(NamedTuple):
-    """What a multistep call (``Stepping.multistep``) returns after ``steps`` steps.
-
-    state, forces: those after the last step (forces as the step function
-    returns them). work: (6, S) the trapezoidal integrals of the ledger's
-    powers (refdem.model.energy.powers, LEDGER_TERMS order) over the steps, J;
-    last_powers: (6, S) those powers at the last step, W; peak_overlap: the
-    largest ``forces.max_overlap`` of the steps; contact_steps: the sum of
-    ``forces.n_contacts`` over the steps (the benchmarks' contact count).
-    """
-
-    state: object
-    forces: object
-    steps: int
-    work: np.ndarray
-    last_powers: np.ndarray
-    peak_overlap: float
-    contact_steps: int = 0
 
 
 @dataclass
@@ -439,11 +405,7 @@ class Stepping:
     neighbour list, and the step function; ``steps`` counts the steps taken.
 
     ``step(state, forces, scene, neighbors) -> (state, forces)`` is an
-    integrator's step (:data:`INTEGRATORS`) or a backend's. ``multistep``
-    (optional): ``multistep(state, forces, scene, neighbors, n_steps,
-    stop_overlap) -> Chunk``, up to ``n_steps`` steps of the same method in one
-    call (a compiled backend's own loop); :func:`advance` then returns to
-    Python only where an observer is due.
+    integrator's step (:data:`INTEGRATORS`) or a backend's.
     """
 
     state: object
@@ -452,7 +414,6 @@ class Stepping:
     neighbors: object
     step: callable
     steps: int = 0
-    multistep: callable = None
 
     @classmethod
     def start(cls, state, scene, neighbors, integrator="velocity_verlet", compute=compute_forces):
@@ -474,16 +435,11 @@ def advance(stepping: Stepping, n_steps: int, observers=()) -> bool:
 
     After each step, every :class:`Observer` whose ``every`` divides
     ``stepping.steps`` is called, in order. Returns True if an observer stopped
-    the loop, False after ``n_steps`` steps. The one loop of refdem: simulate,
-    packing, binary impacts, the conformance kit and the studies all run it.
-
-    With ``stepping.multistep`` (a compiled backend) the steps between two
-    observer calls are taken in one multistep call: each observer is called
-    at the same step counts as above (or at its ``due`` step), and an observer
-    with ``absorb`` gets every chunk instead of every step.
+    the loop, False after ``n_steps`` steps. The model's binary impacts
+    (refdem.model.impact) run it; a run (simulate, packing, the conformance kit,
+    the studies) runs it through refdem.run.chunked.advance, which takes a
+    compiled backend's steps in chunks between the observer calls instead.
     """
-    if stepping.multistep is not None:
-        return _advance_chunked(stepping, n_steps, observers)
     scene, neighbors, step = stepping.scene, stepping.neighbors, stepping.step
     for _ in range(n_steps):
         # observers may replace the state (packing damps the velocities), so it is read back
@@ -491,35 +447,5 @@ def advance(stepping: Stepping, n_steps: int, observers=()) -> bool:
         stepping.steps += 1
         for o in observers:
             if stepping.steps % o.every == 0 and o.observe(stepping):
-                return True
-    return False
-
-
-def _next_call(observer, stepping):
-    """The step count at which a non-absorbing observer is due next (inf: never)."""
-    if observer.due is not None:
-        due = observer.due(stepping)
-        return math.inf if due is None else max(int(due), stepping.steps + 1)
-    every = observer.every
-    return (stepping.steps // every + 1) * every
-
-
-def _advance_chunked(stepping, n_steps, observers):
-    """:func:`advance` for a stepping with a multistep: chunks between observer calls."""
-    end = stepping.steps + n_steps
-    limits = [o.stop_overlap for o in observers if o.stop_overlap is not None]
-    stop_overlap = min(limits, default=math.inf)
-    while stepping.steps < end:
-        due = [None if o.absorb is not None else _next_call(o, stepping) for o in observers]
-        target = min([end] + [d for d in due if d is not None])
-        chunk = stepping.multistep(stepping.state, stepping.forces, stepping.scene,
-                                   stepping.neighbors, int(target - stepping.steps), stop_overlap)
-        stepping.state, stepping.forces = chunk.state, chunk.forces
-        stepping.steps += chunk.steps
-        for o, d in zip(observers, due):
-            if o.absorb is not None:
-                if o.absorb(stepping, chunk):
-                    return True
-            elif stepping.steps == d and o.observe(stepping):
                 return True
     return False

@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 from refdem.model.integrate import Stepping
+from refdem.run.chunked import ChunkedStepping
 
 #: Backend names and the ``"module:attribute"`` each is loaded from
 #: (None: the model's own integrators, no backend object).
@@ -147,8 +148,9 @@ def stepping_for(backend, state, scene, neighbors, integrator="velocity_verlet")
 
     A backend with ``step`` runs its own method, which must be the one named
     by ``integrator`` (its ``integrator`` attribute, default velocity Verlet;
-    ValueError otherwise); with ``advance`` too, the step loop uses it for
-    chunks of steps. A backend with only ``compute_forces`` is integrated by
+    ValueError otherwise); with ``advance`` too, the Stepping is a
+    :class:`refdem.run.chunked.ChunkedStepping`, whose loop
+    (refdem.run.chunked.advance) uses it for chunks of steps. A backend with only ``compute_forces`` is integrated by
     the model's ``integrator`` with its forces.
     """
     if backend is None:
@@ -157,6 +159,8 @@ def stepping_for(backend, state, scene, neighbors, integrator="velocity_verlet")
     if not callable(getattr(backend, "step", None)):
         return Stepping.start(state, scene, neighbors, integrator, compute=backend.compute_forces)
     check_integrator(backend, integrator)
+    forces = backend.init(state, scene, neighbors)
     multistep = getattr(backend, "advance", None)
-    return Stepping(state, backend.init(state, scene, neighbors), scene, neighbors, backend.step,
-                    multistep=multistep if callable(multistep) else None)
+    if callable(multistep):
+        return ChunkedStepping(state, forces, scene, neighbors, backend.step, multistep=multistep)
+    return Stepping(state, forces, scene, neighbors, backend.step)

@@ -1,7 +1,7 @@
 """Observers of the step loop (refdem.model.integrate.advance): what a run records and checks.
 
 Each is an object with one or more methods ``observe(stepping) -> bool | None``
-that :meth:`observers` wraps as refdem.model.integrate.Observer with its
+that :meth:`observers` wraps as refdem.run.chunked.Observer with its
 period in steps:
 
 * :class:`LedgerObserver` (every step): the energy ledger, the largest
@@ -27,7 +27,7 @@ from refdem.model import geometry
 from refdem.model.contact.timestep import contact_time, time_step
 from refdem.model.energy import EnergyLedger, residual_scale
 from refdem.model.errors import SimulationError
-from refdem.model.integrate import Observer
+from refdem.run.chunked import Observer
 from refdem.run.progress import ProgressBar
 
 MAX_OVERLAP = 0.05           # of the particle radius
@@ -219,7 +219,7 @@ class LedgerObserver:
         check_overlap(state, scene, forces, stepping.steps)
 
     def absorb(self, stepping, chunk):
-        """The same after a compiled backend's chunk of steps (refdem.model.integrate.Chunk):
+        """The same after a compiled backend's chunk of steps (refdem.run.chunked.Chunk):
         its ledger integrals, its largest overlap, the guard at its last step (a chunk
         ends at the first step beyond MAX_OVERLAP)."""
         state, scene, forces = stepping.state, stepping.scene, stepping.forces

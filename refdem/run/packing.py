@@ -65,7 +65,8 @@ import numpy as np
 
 from refdem.model import geometry
 from refdem.model.errors import BedNotPrepared, SimulationError
-from refdem.model.integrate import Observer, Stepping, advance
+from refdem.model.integrate import Stepping
+from refdem.run.chunked import Observer, advance
 from refdem.model.neighbors import VerletList
 from refdem.model.scene import scene_from_configs
 from refdem.model.state import State

@@ -34,7 +34,7 @@ import numpy as np
 
 from refdem.model._validate import check_range
 from refdem.model.errors import BedNotPrepared, SimulationError
-from refdem.model.integrate import Observer, advance
+from refdem.run.chunked import Observer, advance
 from refdem.model.neighbors import VerletList
 from refdem.model.params import DamperConfig
 from refdem.model.scene import check_same_batch, scene_from_configs

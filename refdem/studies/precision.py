@@ -165,7 +165,8 @@ def impact_restitution(config, phases: int) -> dict:
     """
     from refdem.model.contact.damping import restitution_from_alpha
     from refdem.model.impact import IncompleteImpactError, impact_summary
-    from refdem.model.integrate import Observer, Stepping, advance
+    from refdem.model.integrate import Stepping
+    from refdem.run.chunked import Observer, advance
     from refdem.model.neighbors import VerletList
     from refdem.model.scene import scene_from_configs
     from refdem.model.state import State
@@ -328,7 +329,8 @@ def timing_cell(s: dict, scale: float, shaken) -> dict:
     the force evaluations one step makes (counted, untimed)."""
     from refdem.studies.speed import Stepper, step_times, time_interleaved
     from refdem.model.forces import compute_forces
-    from refdem.model.integrate import Stepping, advance
+    from refdem.model.integrate import Stepping
+    from refdem.run.chunked import advance
     from refdem.model.scene import scene_from_configs
     runs, evaluations = {}, {}
     for name in INTEGRATOR_NAMES:

@@ -89,7 +89,7 @@ from refdem.model._validate import check_int, check_range
 from refdem.model.forces import compute_forces
 from refdem.model.geometry import wall_contacts, WallContacts
 from refdem.model.vectors import take
-from refdem.model.integrate import Observer
+from refdem.run.chunked import Observer
 from refdem.model.scene import ContactKind, side_wall_kind
 from refdem.studies.speed import (Stepper, case_config, log_stderr, machine_info, machine_text, merge_settings,
                     source_info, source_text, study_main, time_interleaved)

@@ -220,7 +220,7 @@ class Stepper:
         (refdem.model.integrate.Observer), all inside the timed call. The wall time is
         time.perf_counter around the advance call.
         """
-        from refdem.model.integrate import Observer, advance
+        from refdem.run.chunked import Observer, advance
         stepping = self.stepping
         nl = stepping.neighbors
         builds0 = nl.builds

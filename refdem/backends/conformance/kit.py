@@ -45,7 +45,8 @@ from refdem.backends.protocol import backend_name, check_backend, stepping_for
 from refdem.backends.reference import REFERENCE
 from refdem.model.energy import LEDGER_TERMS, EnergyLedger
 from refdem.model.impact import impact_summary
-from refdem.model.integrate import Observer, Stepping, advance
+from refdem.model.integrate import Stepping
+from refdem.run.chunked import Observer, advance
 from refdem.model.neighbors import VerletList
 from refdem.model.scene import scene_from_configs
 from refdem.model.state import State

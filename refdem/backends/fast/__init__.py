@@ -37,7 +37,7 @@ except ImportError as exc:   # pragma: no cover - depends on the installation
 
 from refdem.backends.fast import kernels
 from refdem.model.forces import Forces
-from refdem.model.integrate import Chunk
+from refdem.run.chunked import Chunk
 from refdem.model.scene import ContactKind
 
 __all__ = ["FastBackend", "FAST", "compile_report", "warm_up"]
