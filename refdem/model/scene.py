@@ -52,6 +52,13 @@ class Scene:
     N s m^(-5/4), m_t the tangential effective mass (kg) of the implicit
     Coulomb slip speed. no_attraction, slip_speed (m/s or None) and
     slip_ramp_factor as in ContactModel.
+    The same constants per contact kind, (2 + G,) each, indexed by
+    :class:`ContactKind` (the side wall of cavity g at SIDE_WALL + g), which
+    compute_forces gathers per contact: type_k, type_c, type_mu, type_m_t and
+    type_r_j (the lever arm of the partner's torque), the tables of
+    :func:`contact_tables`. scene_from_configs computes them; a Scene whose
+    tables do not match its constants is refused (ValueError), and
+    :meth:`replace` computes them again.
     Primary systems (S,): primary_mass, primary_damping, primary_stiffness;
     amplitude (m), drive_angular_frequency (the paper's omega of Eq. 2, rad/s;
     the grains' spin is State.omega), sin_phase (bool) of the support motion
@@ -103,11 +110,12 @@ class Scene:
     _support_memo: list = field(default_factory=list, init=False, repr=False, compare=False)
 
     def __post_init__(self):
+        """ValueError unless the per-kind tables are those of the constants (contact_tables)."""
         for name, table in contact_tables(**self._table_sources()).items():
             if not np.array_equal(getattr(self, name), table):
-                raise ValueError(f"Scene.{name} = {getattr(self, name)!r} is not allowed: it must be "
-                                 f"{table!r}, the table of the scene's contact constants "
-                                 "(contact_tables); change a Scene with Scene.replace")
+                raise ValueError(f"Scene.{name} = {np.asarray(getattr(self, name)).tolist()} is not "
+                                 f"allowed: it must be {table.tolist()}, the table of the scene's "
+                                 "contact constants (contact_tables); change a Scene with Scene.replace")
 
     def _table_sources(self, **changes) -> dict:
         return {name: changes.get(name, getattr(self, name)) for name in TABLE_SOURCES}
