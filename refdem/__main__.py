@@ -1,8 +1,8 @@
-"""``python -m refdem ARGS``: the same as the ``refdem ARGS`` command (refdem.cli.main)."""
+"""``python -m refdem ARGS``: the same as the ``refdem ARGS`` command (refdem.cli.entry)."""
 
 import sys
 
-from refdem.cli.main import main
+from refdem.cli import entry
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(entry())

@@ -361,3 +361,46 @@ def test_export_lammps_help_gives_the_phase(capsys):
     assert main(["export-lammps", "--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())
     assert "x = u = a cos(wt) (a sin(wt) with --phase sin" in text
+
+
+INTERRUPT_RUN = ["run", "--model", "prescribed", "--cavities", "1", "--per-cavity", "5",
+                 "--duration", "0.01", "--no-progress", "--no-cache"]
+
+
+@pytest.mark.parametrize("delay", [0.02, 0.3, 1.0])
+def test_a_ctrl_c_while_the_command_loads_is_one_line_and_status_130(tmp_path, delay):
+    """SIGINT at any moment after the console script's entry starts (the first ones land
+    in the imports of refdem, NumPy, matplotlib: a KeyboardInterrupt traceback before)."""
+    code = ("import os, signal, sys, threading\n"
+            "from refdem.cli import entry\n"
+            f"threading.Timer({delay}, os.kill, (os.getpid(), signal.SIGINT)).start()\n"
+            f"sys.exit(entry({INTERRUPT_RUN + ['--out', str(tmp_path / 'out')]!r}))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, env={**__import__("os").environ,
+                                            "REFDEM_CACHE": str(tmp_path / "cache")})
+    assert "Traceback" not in done.stderr, done.stderr
+    assert done.returncode in (0, 130), done.stderr    # 0: it finished before the signal
+    if done.returncode == 130:
+        assert done.stderr.strip().splitlines()[-1].startswith("refdem run: interrupted")
+
+
+def test_entry_turns_an_uncaught_interrupt_into_status_130(monkeypatch, capsys):
+    import refdem.cli
+    import refdem.cli.main
+
+    def stopped(argv):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(refdem.cli.main, "main", stopped)
+    assert refdem.cli.entry(["sweep", "--frequencies", "8"]) == 130
+    assert capsys.readouterr().err.strip() == "refdem sweep: interrupted"
+
+
+def test_a_closed_pipe_ends_quietly_with_status_141():
+    """``refdem table --no-simulate | head -1``: the reader is gone before the table is
+    written (no reader at all here, so the first write fails): no BrokenPipeError traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "refdem", "table", "--no-simulate"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert err == "", err

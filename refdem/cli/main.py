@@ -1,5 +1,5 @@
-"""The ``refdem`` command (console script ``refdem``, entry point ``refdem.cli.main:main``;
-also ``python -m refdem``).
+"""The ``refdem`` command (console script ``refdem``, entry point ``refdem.cli.entry``,
+which imports and calls :func:`main`; also ``python -m refdem``).
 
 This module only builds the parser and dispatches; each subcommand is a
 module of refdem.cli:
@@ -105,11 +105,36 @@ def main(argv=None) -> int:
     # what it can (a run's state, a sweep's finished points) and exits with status 130
     term = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     try:
-        return _main(argv)
+        code = _main(argv)
+        sys.stdout.flush()          # a closed pipe shows here, not in the exit's flush
+        return code
+    except KeyboardInterrupt:       # one the command did not catch (a Ctrl-C while it loads)
+        from refdem.cli import interrupted
+        return interrupted(argv)
+    except BrokenPipeError:
+        return _output_closed()
     finally:
         warnings.showwarning = shown
         stop_logging_to_stderr(handler)
         signal.signal(signal.SIGTERM, term)
+
+
+#: Exit status when the reader of the output went away (``refdem table | head -1``):
+#: 128 + SIGPIPE, what a shell reports for a command that a closed pipe stopped.
+EXIT_OUTPUT_CLOSED = 141
+
+
+def _output_closed() -> int:
+    """The reader of stdout closed it: stop quietly (no traceback, no second error when
+    Python flushes stdout at exit) with :data:`EXIT_OUTPUT_CLOSED`."""
+    import os
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):   # stdout is no file (a test's capture)
+        pass
+    return EXIT_OUTPUT_CLOSED
 
 
 def _sigterm_as_interrupt(signum, frame):
