@@ -102,3 +102,11 @@ def test_the_command_line_starts_without_scipy_integrate_or_matplotlib():
         "print(sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib'\n"
         "             or m.split('.')[:2] in (['scipy', 'integrate'], ['scipy', 'optimize'])))\n")
     assert out.strip() == "[]"
+
+
+def test_saeki2005_names_what_it_takes_for_an_unknown_keyword():
+    import refdem
+    with pytest.raises(TypeError, match=r"^saeki2005\(\) got an unexpected keyword argument "
+                                        r"'bogus': it takes n_cavities, .*duration"):
+        refdem.saeki2005(bogus=1)
+    assert refdem.saeki2005(duration=0.5, seed=3).numerics.seed == 3

@@ -53,7 +53,15 @@ def saeki2005(n_cavities=5, mass_ratio=0.098, radius=0.03, height=0.03, amplitud
     Table 1 ContactModel; any other keyword is a Numerics field (dt,
     duration, model, seed, ...).
     """
+    import dataclasses
+
     from refdem.model.params import Cavities, DamperConfig, Excitation, Filling, Numerics, PrimarySystem
+    fields = [f.name for f in dataclasses.fields(Numerics) if f.init]
+    unknown = [name for name in numerics if name not in fields]
+    if unknown:
+        raise TypeError(f"saeki2005() got an unexpected keyword argument {unknown[0]!r}: it takes "
+                        "n_cavities, mass_ratio, radius, height, amplitude, frequency, phase, "
+                        f"per_cavity, contacts and the Numerics fields ({', '.join(fields)})")
     filling = Filling(per_cavity=per_cavity) if per_cavity is not None else Filling(mass_ratio=mass_ratio)
     return DamperConfig(
         primary=PrimarySystem(**SAEKI2005_PRIMARY),
