@@ -4,6 +4,7 @@ explicit stability limit of the time step, absurd scenes and binary_impact's ref
 
 import copy
 import json
+import math
 from dataclasses import fields, is_dataclass
 from pathlib import Path
 
@@ -432,3 +433,58 @@ def test_cli_refuses_absurd_stiffness_and_unstable_dt_before_running(tmp_path, c
     assert main(["run", "--dt", "1e-4", "--out", str(out)]) == 2
     assert "Numerics.dt = 0.0001 is out of range" in _one_line(capsys)
     assert not out.exists()
+
+
+# --- the primary system's own stability limit (issue: a stiffness that passes, then explodes) ---
+
+def _primary_growth(cfg, dt, steps=400):
+    """|x| after ``steps`` velocity-Verlet steps of the model's own integrator, the primary
+    system started at x = 1 mm with one grain floating on the cavity axis (no gravity, no
+    contact): the primary alone, as refdem.model.integrate steps it."""
+    from refdem.model.integrate import INTEGRATORS
+    from refdem.model.neighbors import VerletList
+    from refdem.model.state import State, scene_from_configs
+    scene = scene_from_configs([cfg], dt)
+    state = State(0.0, np.array([[1e-3, 0.5 * cfg.cavities.height, 0.0]]), np.zeros((1, 3)),
+                  np.zeros((1, 3)), np.array([1e-3]), np.zeros(1), np.zeros(1, np.int64),
+                  np.zeros(1, np.int64))
+    vv = INTEGRATORS["velocity_verlet"]
+    nl = VerletList.for_scene(scene, 0.1)
+    forces = vv.init(state, scene, nl)
+    from refdem.model.errors import SimulationError
+    for _ in range(steps):
+        try:
+            state, forces = vv.step(state, forces, scene, nl)
+        except SimulationError:      # the cavity left its grain behind: it has blown up
+            return math.inf
+    return abs(float(state.x[0]))
+
+
+@pytest.mark.parametrize("damping", [0.0, 0.877, 200.0])
+def test_primary_step_limit_is_where_the_models_integrator_turns_unstable(damping):
+    base = saeki2005(n_cavities=1, per_cavity=1, amplitude=0.0, gravity=0.0,
+                     model="reduced").replace(**{"primary.damping": damping})
+    dt = base.time_step()
+    k = 4.0 * (base.primary.mass - damping * dt) / dt ** 2       # the limit at this dt
+    below = base.replace(**{"primary.stiffness": 0.98 * k})
+    above = base.replace(**{"primary.stiffness": 1.02 * k})
+    assert below.primary_step_limit() > dt > above.primary_step_limit()
+    assert _primary_growth(below, dt) < 2e-3                     # bounded
+    assert _primary_growth(above, dt) > 1.0                      # grows without bound
+    below.check_time_step()
+    with pytest.raises(ParameterError, match=r"PrimarySystem.stiffness = .* must be < ") as err:
+        above.check_time_step(force=True)                        # force is for the contacts
+    assert err.value.field == "PrimarySystem.stiffness"
+
+
+def test_cli_refuses_a_primary_stiffness_the_step_cannot_integrate(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert main(["run", "--model", "reduced", "--cavities", "1", "--per-cavity", "5",
+                 "--duration", "0.01", "--no-progress", "--set", "primary.stiffness=1e30",
+                 "--out", str(out)]) == 2
+    line = _one_line(capsys)
+    assert "PrimarySystem.stiffness = 1e+30 is out of range: must be < 1.103e+12 N/m" in line
+    assert "primary.stiffness" in line and not out.exists()
+    # the prescribed model integrates no primary system: its stiffness does not matter
+    assert saeki2005(model="prescribed").replace(
+        **{"primary.stiffness": 1e30}).primary_step_limit() == float("inf")

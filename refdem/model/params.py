@@ -615,6 +615,7 @@ class DamperConfig:
         ``check.warning()`` (None when there is nothing to say).
         """
         check = self.time_step_check()
+        self.check_primary_step(check.dt)
         if force or check.dt <= check.dt_limit:
             return check
         kind = check.kind.replace("_", "-")
@@ -637,6 +638,45 @@ class DamperConfig:
             field="ContactParams.alpha", value=getattr(self.contacts, check.kind).alpha,
             allowed=f"stable at steps_per_contact = {check.rule_steps:g}",
             related=("Numerics.steps_per_contact",))
+
+    def primary_step_limit(self) -> float:
+        """The largest step (s) at which velocity Verlet integrates the primary system of
+        Eq. (2)-(3) stably: with its velocity predictor the recurrence of the linear
+        oscillator M x'' + c x' + k x = 0 is stable for W^2/4 + G < 1 (W = dt sqrt(k/M),
+        G = c dt/M; the matrix of refdem.model.contact.timestep.stable_time_step), i.e.
+        dt < 2/(gamma + sqrt(gamma^2 + omega^2)), gamma = c/M, omega^2 = k/M (inf for
+        k = c = 0). The grains only add mass, which lowers both; the prescribed model
+        integrates no primary system (inf)."""
+        if self.numerics.model == "prescribed":
+            return math.inf
+        M, c, k = self.primary.mass, self.primary.damping, self.primary.stiffness
+        gamma, omega = c / M, math.sqrt(k / M)
+        return math.inf if gamma == 0.0 and omega == 0.0 else 2.0 / (gamma + math.hypot(gamma, omega))
+
+    def check_primary_step(self, dt: float) -> None:
+        """Refuse a primary system that the step ``dt`` (s) cannot integrate (it would blow
+        up at the first steps, whatever the grains do): ParameterError naming
+        PrimarySystem.stiffness (or .damping), the value and the largest the step allows,
+        k < 4 (M - c dt)/dt^2 and c < M/dt - k dt/4 (:meth:`primary_step_limit`). Not
+        subject to ``force``: that overrides the contacts' limit, whose excess costs
+        accuracy first; a linear oscillator beyond its limit always diverges."""
+        if dt < self.primary_step_limit():
+            return
+        M, c, k = self.primary.mass, self.primary.damping, self.primary.stiffness
+        why = (f"the step dt = {dt:.4g} s cannot integrate the primary system (M = {M:g} kg, "
+               f"c = {c:g} N s/m, k = {k:g} N/m): velocity Verlet needs k dt^2/(4M) + c dt/M < 1 "
+               "(DamperConfig.primary_step_limit)")
+        k_max = 4.0 * (M - c * dt) / dt ** 2
+        if k_max > 0.0 and k >= k_max:
+            raise ParameterError(
+                f"PrimarySystem.stiffness = {k!r} is out of range: must be < {k_max:.4g} N/m, {why}",
+                field="PrimarySystem.stiffness", value=k, allowed=f"< {k_max:.4g} (N/m)",
+                related=("Numerics.dt",))
+        c_max = M / dt - 0.25 * k * dt
+        raise ParameterError(
+            f"PrimarySystem.damping = {c!r} is out of range: must be < {max(c_max, 0.0):.4g} N s/m, "
+            f"{why}", field="PrimarySystem.damping", value=c,
+            allowed=f"< {max(c_max, 0.0):.4g} (N s/m)", related=("Numerics.dt",))
 
     def step_count(self, settle_time: float = 0.0) -> float:
         """Steps of a run, (settle_time + numerics.duration)/dt (settle_time in s: the
