@@ -404,3 +404,19 @@ def test_a_closed_pipe_ends_quietly_with_status_141():
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=120) == 141, err
     assert err == "", err
+
+
+def test_table_flags_overlaps_beyond_hertz_and_only_those(capsys):
+    """``refdem table --speeds 1e4``: a peak overlap of 20 r was printed as if fine."""
+    from refdem.model.contact.timestep import HERTZ_OVERLAP_LIMIT
+    from refdem.run.contact_table import contact_table as compute
+    data = compute(speeds=(1.0, 1e4), simulate=False)
+    r = data.particle.radius
+    assert max(row.max_overlaps[0] for row in data.rows) < HERTZ_OVERLAP_LIMIT * r
+    assert max(row.max_overlaps[1] for row in data.rows) > 20 * r
+    assert len(data.notes) == 1 and data.notes[0].startswith(
+        "at 10000 m/s the elastic peak overlap is 23.3 times the grain radius")
+    assert main(["table", "--no-simulate", "--speeds", "0.1", "1e4"]) == 0
+    notes = [line for line in capsys.readouterr().out.splitlines() if line.startswith("note:")]
+    assert len(notes) == 1 and "outside the model's range" in notes[0]
+    assert compute(speeds=(0.1, 1.0), simulate=False).notes == ()

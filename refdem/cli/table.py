@@ -75,6 +75,8 @@ def format_contact_table(table: ContactTable) -> str:
         f"overlap (m); e sim: binary_impact at {speeds[0]:g} m/s")
     out(f"time step rule: dt = t_c(v = {table.impact_speed:g} m/s)/{table.steps_per_contact} "
         f"of the shortest contact = {table.dt:.4g} s")
+    for note in table.notes:
+        out(f"note: {note}")
     out("")
     out(f"side-wall stiffness versus cavity radius (paper Figs. 2-3), r = {particle.radius:g} m:")
     out(f"{'R (m)':>8}{'zeta (m^1/2)':>15}{'K_cyl (N/m^1.5)':>17}{'K_cyl/K_flat':>14}")

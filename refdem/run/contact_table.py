@@ -22,7 +22,8 @@ import numpy as np
 from refdem.model.contact import (contact_time, cylinder_stiffness_factor, damping_coefficient,
                                   max_overlap_elastic, restitution_from_alpha, time_step, zeta,
                                   zeta_flat)
-from refdem.model.contact.timestep import DEFAULT_IMPACT_SPEED, DEFAULT_STEPS_PER_CONTACT
+from refdem.model.contact.timestep import (DEFAULT_IMPACT_SPEED, DEFAULT_STEPS_PER_CONTACT,
+                                           HERTZ_OVERLAP_LIMIT)
 from refdem.model.impact import binary_impact
 from refdem.model.params import Particle
 from refdem.model.presets import table1_contact_model, table1_particle
@@ -75,7 +76,8 @@ class ContactTable:
     flat_wall: the flat-wall limit (radius inf, zeta = sqrt(r/8), K_flat, 1).
     dt: the time step of the default rule, t_c(impact_speed)/steps_per_contact
     of the shortest of the particle-particle contact and the side wall of the
-    smallest radius.
+    smallest radius. notes: one sentence for each output that rests on an
+    assumption its inputs break (a peak overlap above HERTZ_OVERLAP_LIMIT r).
     """
 
     particle: Particle
@@ -89,6 +91,7 @@ class ContactTable:
     steps_per_contact: int
     wall_rows: tuple
     flat_wall: WallRow
+    notes: tuple = ()
 
 
 def contact_table(speeds=SPEEDS, radii=RADII, no_attraction=False, damping_mass="reduced",
@@ -131,6 +134,7 @@ def contact_table(speeds=SPEEDS, radii=RADII, no_attraction=False, damping_mass=
             overlaps.append(max_overlap_elastic(m_eff, K, v))
         rows.append(ContactRow(name, K, m_eff, c_n, alpha_eff, e, e_sim, tuple(times),
                                tuple(overlaps)))
+    notes = tuple(overlap_notes(rows, speeds, r))
     dt = min(time_step(0.5 * m, model.particle_particle.stiffness),
              time_step(m, model.wall_stiffness(particle, min(radii))))
     k_flat = model.particle_wall.stiffness
@@ -140,4 +144,20 @@ def contact_table(speeds=SPEEDS, radii=RADII, no_attraction=False, damping_mass=
                         damping_mass=damping_mass, speeds=speeds, simulated=bool(simulate),
                         rows=tuple(rows), dt=dt, impact_speed=DEFAULT_IMPACT_SPEED,
                         steps_per_contact=DEFAULT_STEPS_PER_CONTACT, wall_rows=wall_rows,
-                        flat_wall=WallRow(float("inf"), zeta_flat(r), k_flat, 1.0))
+                        flat_wall=WallRow(float("inf"), zeta_flat(r), k_flat, 1.0),
+                        notes=notes)
+
+
+def overlap_notes(rows, speeds, r):
+    """A sentence for each impact speed (m/s) at which some row's elastic peak overlap
+    exceeds HERTZ_OVERLAP_LIMIT times the grain radius r (m): there the contact times,
+    overlaps (and a restitution simulated at that speed) lie outside Hertz's law."""
+    for q, v in enumerate(speeds):
+        worst = max(rows, key=lambda row: row.max_overlaps[q])
+        ratio = worst.max_overlaps[q] / r
+        if ratio > HERTZ_OVERLAP_LIMIT:
+            sim = " and the simulated restitution" if q == 0 and worst.e_sim is not None else ""
+            yield (f"at {v:g} m/s the elastic peak overlap is {ratio:.3g} times the grain radius "
+                   f"({worst.name}): Hertz's law (Eqs. 4, 9-11) assumes an overlap small against "
+                   f"the radius (refdem flags above {HERTZ_OVERLAP_LIMIT:g} r), so the contact "
+                   f"times and overlaps at {v:g} m/s{sim} are outside the model's range")

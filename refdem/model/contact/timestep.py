@@ -40,6 +40,13 @@ DEFAULT_STEPS_PER_CONTACT = 50
 #: v^(-1/5), so a faster impact is resolved with proportionally fewer steps.
 DEFAULT_IMPACT_SPEED = 1.0
 
+#: Largest overlap, as a fraction of the grain radius, for which refdem treats Hertz's
+#: law (Eqs. 4, 9-11) as within its assumptions: the theory is that of a contact area
+#: small against the bodies (contact radius a = sqrt(R_eff delta) << R_eff); at
+#: delta = 0.1 r a is already 0.22 r between two grains and 0.32 r against a wall. An
+#: output resting on a larger overlap (``refdem table --speeds 1e4``: 20 r) is flagged.
+HERTZ_OVERLAP_LIMIT = 0.1
+
 
 def contact_time(m_eff, K, v):
     """Duration t_c (s) of an elastic Hertz impact.
