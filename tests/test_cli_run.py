@@ -357,3 +357,51 @@ def test_the_default_run_resolves_its_impacts_without_a_warning():
         assert steps_per_contact_at(cfg, v, cfg.time_step()) == pytest.approx(
             2.9432 * delta / v / cfg.time_step(), rel=1e-4)
     assert steps_per_contact_at(cfg, 1.3, cfg.time_step()) > 2 * MIN_STEPS_PER_CONTACT
+
+
+PRESCRIBED_5 = ["--model", "prescribed", "--cavities", "1", "--per-cavity", "5",
+                "--duration", "0.01", "--no-progress"]
+
+
+def test_a_given_dt_gets_step_advice_not_impact_speed_advice(tmp_path, cache, capsys):
+    """With --dt given, numerics.impact_speed changes nothing: the advice is a smaller dt,
+    one that resolves the measured impact by MIN_STEPS_PER_CONTACT steps."""
+    from refdem.run.observers import MIN_STEPS_PER_CONTACT
+    assert main(["run", *PRESCRIBED_5, "--dt", "4e-5", "--force-dt",
+                 "--out", str(tmp_path / "dt")]) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if "WARNING: fewer than" in ln)
+    assert "impact_speed" not in line
+    steps = float(re.search(r"resolved by ([0-9.]+) steps of dt", line).group(1))
+    advised = float(re.search(r"lower numerics.dt to ([0-9.e+-]+) s \(--dt\)", line).group(1))
+    assert advised == pytest.approx(4e-5 * steps / MIN_STEPS_PER_CONTACT, rel=0.02)
+    # the configuration line names the field as the configuration does (friction, not mu)
+    assert "particle-particle K = 1e+07 N/m^1.5, alpha = 0.077, friction = 0.52" in out
+
+
+def test_a_run_that_is_not_steady_qualifies_its_ratio_and_prescribed_has_none(tmp_path, cache,
+                                                                             capsys):
+    reduced = [a if a != "prescribed" else "reduced" for a in PRESCRIBED_5]   # the same bed
+    assert main(["run", *reduced, "--out", str(tmp_path / "r")]) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if "/ without grains" in ln)
+    assert line.endswith("(the run is NOT steady: its rms is a transient's, the other two are "
+                         "steady states; run longer or use --duration auto)")
+    assert main(["run", *PRESCRIBED_5, "--out", str(tmp_path / "p")]) == 0
+    assert "/ without grains" not in capsys.readouterr().out      # x = u is imposed there
+
+
+def test_null_for_a_number_is_named_as_null_not_nan(tmp_path, capsys):
+    assert main(["run", *PRESCRIBED_5, "--set", "excitation.frequency=null",
+                 "--out", str(tmp_path / "n")]) == 2
+    err = capsys.readouterr().err
+    assert "Excitation.frequency = None is not allowed: must be a real number" in err
+    assert "nan" not in err
+
+
+def test_a_corrupt_partial_file_note_reads_as_one_sentence(tmp_path, cache, capsys):
+    out_dir = tmp_path / "c"
+    out_dir.mkdir()
+    (out_dir / "run.partial.npz").write_bytes(b"PK\x03\x04 not really a zip archive")
+    assert main(["run", *PRESCRIBED_5, "--out", str(out_dir)]) == 0
+    note = next(ln for ln in capsys.readouterr().err.splitlines() if "run.partial.npz" in ln)
+    assert note.endswith(": removed it, starting afresh") and "delete it" not in note, note

@@ -187,8 +187,8 @@ def format_config(config) -> str:
         f"{config.total_particles * part.mass:.4g} kg); realised mass ratio lambda = "
         f"{config.mass_ratio:.4f} ({requested})",
         f"  contacts         particle-particle K = {pp.stiffness:g} N/m^1.5, alpha = {pp.alpha:g}, "
-        f"mu = {pp.friction:g}; particle-wall K = {pw.stiffness:g} N/m^1.5, alpha = {pw.alpha:g}, "
-        f"mu = {pw.friction:g}",
+        f"friction = {pp.friction:g}; particle-wall K = {pw.stiffness:g} N/m^1.5, "
+        f"alpha = {pw.alpha:g}, friction = {pw.friction:g}",
         f"                   no_attraction = {con.no_attraction}, damping mass = {con.damping_mass}, "
         f"cylinder stiffness = {con.cylinder_stiffness}",
         f"  model            {model_txt}",
@@ -281,8 +281,9 @@ def format_result(result) -> str:
     lines.append(f"  largest overlap {100 * result.max_overlap:.3g} % of r, as from an impact at "
                  f"{v_est:.3g} m/s (the time-step rule assumed {v_rule:g} m/s; that impact is "
                  f"resolved by {steps:.3g} steps of dt"
-                 + (f"; WARNING: fewer than {MIN_STEPS_PER_CONTACT} steps per contact: raise "
-                    f"numerics.impact_speed to {v_est:.3g}" if steps < MIN_STEPS_PER_CONTACT else "")
+                 + (f"; WARNING: fewer than {MIN_STEPS_PER_CONTACT} steps per contact: "
+                    + _finer_step_advice(cfg, v_est, steps, result.dt)
+                    if steps < MIN_STEPS_PER_CONTACT else "")
                  + ")")
     lines += [
         "primary system alone (linear steady state of M x'' + c(x' - u') + k(x - u) = 0):",
@@ -291,9 +292,12 @@ def format_result(result) -> str:
         f"  grains as rigid added mass (+{grains:.4g} kg)  rms x = {_mm(rigid['rms_x'])}, "
         f"rms x - u = {_mm(rigid['rms_relative'])}",
     ]
-    if np.isfinite(result.rms_x) and alone["rms_x"] > 0:
+    if cfg.numerics.model != "prescribed" and np.isfinite(result.rms_x) and alone["rms_x"] > 0:
+        caveat = ("" if result.settled is not False else
+                  " (the run is NOT steady: its rms is a transient's, the other two are steady "
+                  "states; run longer or use --duration auto)")
         lines.append(f"  rms x with the damper / without grains = {result.rms_x / alone['rms_x']:.3g}, "
-                     f"/ rigid added mass = {result.rms_x / rigid['rms_x']:.3g}")
+                     f"/ rigid added mass = {result.rms_x / rigid['rms_x']:.3g}{caveat}")
     led = result.ledger
     mult = cfg.cavities.count if cfg.numerics.model == "reduced" else 1
     grain_note = f", grain terms times N_U = {mult}" if mult > 1 else ""
@@ -364,7 +368,8 @@ def _partial_note(partial: Path, config, restart: bool, backend) -> str | None:
         meta = ck.read_meta(partial)
     except ck.CheckpointFileError as exc:
         partial.unlink(missing_ok=True)
-        return f"note: {exc}: removed, starting afresh"
+        why = str(exc).removesuffix("; delete it to start the run afresh")
+        return f"note: {why}: removed it, starting afresh"
     if restart:
         partial.unlink(missing_ok=True)
         return f"note: --restart: the interrupted run in {partial} was discarded"
@@ -382,6 +387,16 @@ def _partial_note(partial: Path, config, restart: bool, backend) -> str | None:
         return (f"note: the interrupted run in {partial} cannot be continued "
                 f"({'; '.join(ck.differences(meta, ident))}): removed, starting afresh")
     return None   # this run's: simulate continues it
+
+
+def _finer_step_advice(cfg, v_est, steps, dt) -> str:
+    """How to resolve an impact at ``v_est`` (m/s) by MIN_STEPS_PER_CONTACT steps: with
+    numerics.dt given, a smaller dt (the steps per contact scale as 1/dt; impact_speed
+    does nothing then); else a faster impact speed for the time-step rule."""
+    from refdem.run.observers import MIN_STEPS_PER_CONTACT
+    if cfg.numerics.dt is not None:
+        return f"lower numerics.dt to {dt * steps / MIN_STEPS_PER_CONTACT:.3g} s (--dt)"
+    return f"raise numerics.impact_speed to {v_est:.3g}"
 
 
 def cmd_run(args) -> int:

@@ -66,17 +66,18 @@ def _not_number(name: str, value, what: str = "a real number"):
 
 
 def _refused_kind(value) -> bool:
-    """True for values that numpy would convert to a number but are not one: a bool
+    """True for values that numpy would convert to a number but are not one: None
+    (numpy makes it NaN: ``--set excitation.frequency=null`` read as "= nan"), a bool
     (Python or numpy), a str or bytes (``"1e-5"`` is text, not 1e-5), or an array or
     list holding any of those."""
-    if isinstance(value, (bool, np.bool_, str, bytes)):
+    if value is None or isinstance(value, (bool, np.bool_, str, bytes)):
         return True
     if isinstance(value, (list, tuple, np.ndarray)):
         arr = np.asarray(value, dtype=object) if not isinstance(value, np.ndarray) else value
         if arr.dtype.kind in "bUSV":
             return True
         if arr.dtype.kind == "O":
-            return any(isinstance(v, (bool, np.bool_, str, bytes, list, tuple))
+            return any(v is None or isinstance(v, (bool, np.bool_, str, bytes, list, tuple))
                        for v in arr.ravel())
     return False
 
