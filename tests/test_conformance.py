@@ -13,7 +13,8 @@ from refdem.cli.main import main
 from refdem.backends.conformance import GOLDEN_DIR, all_cases, check, load_golden, passed, regenerate, report
 from refdem.model.forces import compute_forces
 
-from refdem.backends.loop import BROKEN, LoopBackend
+from refdem.backends.loop import LoopBackend
+from tests.planted import LOOP_ERRORS, planted_loop
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -59,9 +60,11 @@ def test_plain_loop_implementation_passes():
     assert max(r.error for r in rows) < 1e-11
 
 
-@pytest.mark.parametrize("broken", sorted(b for b in BROKEN if b is not None))
+@pytest.mark.parametrize("broken", sorted(LOOP_ERRORS))
 def test_deliberately_broken_implementations_are_rejected(broken):
-    rows = check(LoopBackend(broken))
+    # the loop backend with an error planted in a copy of its source or of the law's
+    # (tests/planted.py): the law's errors are those of the fast backend's law too
+    rows = check(planted_loop(broken))
     assert not passed(rows)
     failed = failing_cases(rows)
     for case in BROKEN_CASES[broken]:
@@ -71,8 +74,8 @@ def test_deliberately_broken_implementations_are_rejected(broken):
 def test_broken_variants_pass_where_their_bug_cannot_show():
     # mu = 0: no friction, so a wrong friction or torque sign is invisible; the full
     # model has no multiplier (N_U appears only in the reduced model)
-    assert "forces_bed_mu0" not in failing_cases(check(LoopBackend("friction_sign")))
-    assert "forces_full_2x2" not in failing_cases(check(LoopBackend("missing_multiplier")))
+    assert "forces_bed_mu0" not in failing_cases(check(planted_loop("friction_sign")))
+    assert "forces_full_2x2" not in failing_cases(check(planted_loop("missing_multiplier")))
 
 
 BROKEN_CASES = {"friction_sign": ["forces_bed_table1", "trajectory_bed_200"],
@@ -84,8 +87,8 @@ BROKEN_CASES = {"friction_sign": ["forces_bed_table1", "trajectory_bed_200"],
                                   "forces_grazing_sticking_free"]}
 
 
-def test_every_broken_switch_has_expected_failures():
-    assert set(BROKEN) - {None} == set(BROKEN_CASES)
+def test_every_planted_error_has_expected_failures():
+    assert set(LOOP_ERRORS) == set(BROKEN_CASES)
 
 
 class Float32Inputs:
@@ -112,11 +115,11 @@ def test_float32_column_accepts_single_precision_and_float64_column_does_not():
     assert not passed(check(Float32Inputs(), precision="float64"))
 
 
-@pytest.mark.parametrize("broken", [b for b in BROKEN if b is not None])
+@pytest.mark.parametrize("broken", LOOP_ERRORS)
 def test_broken_variants_fail_the_float32_column_too(broken):
     # the float32 column is loose enough for single precision, not for a wrong force
     # (per-particle errors: gravity applied twice is an error of m g on every free grain)
-    assert not passed(check(LoopBackend(broken), precision="float32"))
+    assert not passed(check(planted_loop(broken), precision="float32"))
 
 
 class Mutating:
@@ -215,8 +218,8 @@ def test_cli_conformance(tmp_path, capsys):
     assert data["passed"] and len(data["rows"]) > 15
     # a broken backend: exit status 1 and FAIL lines
     mod = tmp_path / "broken_backend.py"
-    mod.write_text("import sys\nsys.path.insert(0, %r)\nfrom refdem.backends.loop import LoopBackend\n"
-                   "backend = LoopBackend('missing_multiplier')\n" % str(REPO))
+    mod.write_text("import sys\nsys.path.insert(0, %r)\nfrom tests.planted import planted_loop\n"
+                   "backend = planted_loop('missing_multiplier')\n" % str(REPO))
     assert main(["conformance", "--backend", f"{mod}:backend", "--cases", "forces_bed_table1"]) == 1
     assert "FAIL" in capsys.readouterr().out
     assert main(["conformance", "--backend", "no_such_module_xyz:B"]) == 2

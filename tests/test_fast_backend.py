@@ -27,6 +27,7 @@ from refdem.model.neighbors import VerletList, brute_force_pairs  # noqa: E402
 from refdem.run.backend import resolve_backend  # noqa: E402
 from refdem.run.simulate import simulate, simulate_batch  # noqa: E402
 from refdem.run.sweep import point_id  # noqa: E402
+from tests.planted import FAST_ERRORS, planted_fast  # noqa: E402
 from tests.simhelpers import small_config  # noqa: E402
 
 
@@ -40,11 +41,41 @@ def test_kit_passes_in_float64():
     assert forces < 1e-14 and steps < 1e-10, (forces, steps)
 
 
-@pytest.mark.parametrize("mutation", kernels.MUTATIONS[1:])
+@pytest.mark.parametrize("mutation", FAST_ERRORS)
 def test_kit_catches_each_planted_error(mutation):
-    rows = check(FastBackend(mutation))
+    # the error planted in a copy of the kernels' (or the law's) source, all eight in one
+    # copy compiled once per process (tests/planted.py)
+    backend = planted_fast(mutation)
+    assert backend.name == f"refdem-numba-broken-{mutation}"
+    rows = check(backend)
     failed = {r.case for r in rows if not r.passed}
     assert failed, f"the kit passed the fast backend with {mutation}"
+    assert failed == set(PLANTED_FAILURES[mutation]), (mutation, sorted(failed))
+
+
+FORCES_WITH_FRICTION = ["forces_bed_e1_stiff100", "forces_bed_flat_fixed_slip_particle_mass",
+                        "forces_bed_mu2_e001_no_attraction", "forces_bed_predicted_velocities",
+                        "forces_bed_table1", "forces_full_2x2", "forces_grazing_sticking_free"]
+STEPS = ["step_bed_1", "step_full_2x2_1", "trajectory_bed_200", "trajectory_full_2x2_100",
+         "trajectory_prescribed_rebuilds_400"]
+#: The cases that fail with each planted error (docs/backends.md, "Planted errors").
+PLANTED_FAILURES = {
+    "friction_sign": FORCES_WITH_FRICTION + STEPS,
+    "missing_multiplier": ["forces_bed_e1_stiff100", "forces_bed_mu0",
+                           "forces_bed_mu2_e001_no_attraction", "forces_bed_predicted_velocities",
+                           "forces_bed_table1", "forces_grazing_sticking_free", "step_bed_1",
+                           "trajectory_bed_200"],
+    "missing_damping_quarter_power": (sorted(set(FORCES_WITH_FRICTION) - {"forces_bed_e1_stiff100"})
+                                      + ["forces_bed_mu0", "impact_floor_5ms", "impact_pair_1ms",
+                                         "impact_pair_approach_1ms", "impact_side_wall_1ms"]
+                                      + STEPS),
+    "torque_sign": FORCES_WITH_FRICTION + STEPS,
+    "gravity_twice": FORCES_WITH_FRICTION + ["forces_bed_mu0"] + STEPS,
+    "half_step_velocity": ["impact_floor_5ms", "impact_pair_1ms", "impact_pair_approach_1ms",
+                           "impact_side_wall_1ms"] + STEPS,
+    "no_rebuild": ["impact_pair_approach_1ms"],
+    "ledger_rectangle": STEPS,
+}
 
 
 def test_names_resolve():
@@ -52,8 +83,8 @@ def test_names_resolve():
     assert resolve_backend("reference") is None and resolve_backend(None) is None
     with pytest.raises(ValueError, match="fast"):
         resolve_backend("numbaa")
-    with pytest.raises(ValueError, match="broken"):
-        FastBackend("no_such_error")
+    with pytest.raises(ValueError, match="no_such_error"):
+        planted_fast("no_such_error")
 
 
 class StepOnly:

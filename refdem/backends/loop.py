@@ -4,10 +4,16 @@ Written from the paper's equations (4)-(8), (12), (13) and docs/theory.md,
 not from refdem.model.forces: one contact at a time with Python floats and the
 math module, no NumPy vectorisation. It is shipped for students (the laws
 one contact at a time are easier to read than their vectorised form) and to
-show that the conformance kit accepts a correct independent implementation;
-its switches (``broken=...``, :data:`BROKEN`) make it deliberately wrong, to
-show that the kit rejects wrong ones. ``refdem conformance --backend
-refdem.backends.loop:LoopBackend`` runs it (slowly: Python loops).
+show that the conformance kit accepts a correct implementation written
+another way. The laws of one contact (Eqs. 4, 5, 13 with the kinematics of
+Eq. 6) are those of :func:`refdem.backends.scalar_law.contact`, the very
+Python function that the fast backend compiles: the kit run on this backend
+checks that law interpreted, ``refdem conformance --backend fast`` checks it
+compiled. This module adds the geometry (Eqs. 6-8) and the sums (Eqs. 3, 12).
+``refdem conformance --backend refdem.backends.loop:LoopBackend`` runs it
+(slowly: Python loops). It has no deliberate-error switch: the tests plant
+errors in a patched copy of its source (tests/planted.py) to show that the kit
+rejects wrong backends.
 
 It is a backend, so it takes what the protocol hands it: its constants
 (Hertz and Tsuji coefficients, side-wall stiffness, tangential masses, slip
@@ -22,10 +28,8 @@ import math
 
 import numpy as np
 
+from refdem.backends import scalar_law
 from refdem.model.forces import Forces
-
-BROKEN = (None, "friction_sign", "missing_multiplier", "missing_damping_quarter_power",
-          "torque_sign", "gravity_twice")
 
 
 def _sub(a, b):
@@ -44,45 +48,20 @@ def _dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
 class LoopBackend:
     """compute_forces with one Python loop over particle pairs and one over particles (walls)."""
 
-    def __init__(self, broken=None):
-        if broken not in BROKEN:
-            raise ValueError(f"broken = {broken!r} is not allowed: must be one of {BROKEN}")
-        self.broken = broken
-        self.name = "python-loops" + (f"-broken-{broken}" if broken else "")
+    name = "python-loops"
 
     def _contact(self, overlap, normal, v_rel, spin, k, c, mu, m_t, scene):
-        """Eqs. (4), (5), (13) for one contact: force on i, n x f_t, damping and friction powers."""
-        v_c = _add(v_rel, _cross(spin, normal))
-        rate = _dot(v_c, normal)
-        v_t = _sub(v_c, _scale(rate, normal))
-        f_el = k * overlap ** 1.5
-        quarter = 1.0 if self.broken == "missing_damping_quarter_power" else overlap ** 0.25
-        f_damp = c * quarter * rate
-        if scene.no_attraction and f_el + f_damp < 0.0:
-            f_damp = -f_el
-        f_n = f_el + f_damp
-        f_pos = max(f_n, 0.0)
-        f_t = (0.0, 0.0, 0.0)
-        if mu > 0.0:
-            slip = scene.slip_speed if scene.slip_speed is not None else \
-                scene.slip_ramp_factor * mu * f_pos * scene.dt / m_t
-            speed = math.sqrt(_dot(v_t, v_t))
-            denom = max(speed, slip)
-            if denom > 0.0:
-                sign = 1.0 if self.broken == "friction_sign" else -1.0
-                f_t = _scale(sign * mu * f_pos / denom, v_t)
-        force = _add(_scale(-f_n, normal), f_t)
-        n_x_ft = _cross(normal, f_t)
-        if self.broken == "torque_sign":
-            n_x_ft = _scale(-1.0, n_x_ft)
-        return force, n_x_ft, f_damp * rate, -_dot(f_t, v_t), 0.4 * k * overlap ** 2.5
+        """The laws of one contact, Eqs. (4), (5), (13) (refdem.backends.scalar_law.contact):
+        the force on i, n x f_t, the damping and friction powers and the elastic energy."""
+        slip = -1.0 if scene.slip_speed is None else float(scene.slip_speed)
+        frictionless = scene.mu_pp == 0.0 and scene.mu_pw == 0.0
+        f0, f1, f2, t0, t1, t2, p_damp, p_fric, energy = scalar_law.contact(
+            overlap, *normal, *v_rel, *spin, k, c, mu, m_t, scene.dt, slip,
+            float(scene.slip_ramp_factor), frictionless, bool(scene.no_attraction))
+        return (f0, f1, f2), (t0, t1, t2), p_damp, p_fric, energy
 
     def compute_forces(self, state, scene, pairs, vel=None, omega=None, v_primary=None):
         vel = (state.vel if vel is None else vel).tolist()
@@ -151,16 +130,14 @@ class LoopBackend:
                                                   scene.m_t_pw, scene)
                 add(force, i, f)
                 add(torque, i, _scale(r, nxf))
-                mult = 1.0 if self.broken == "missing_multiplier" else float(scene.multiplier[s])
-                primary[s] -= f[0] * mult
+                primary[s] -= f[0] * float(scene.multiplier[s])
                 p_damp_pw[s] += pd
                 p_fric_pw[s] += pf
                 energy[s] += e
                 max_ov = max(max_ov, overlap)
                 n_contacts += 1
-        g_times = 2.0 if self.broken == "gravity_twice" else 1.0
         for i in range(n):
-            force[i][1] -= g_times * scene.m * scene.gravity
+            force[i][1] -= scene.m * scene.gravity
         arr = np.asarray
         return Forces(force=arr(force, float).reshape(n, 3), torque=arr(torque, float).reshape(n, 3),
                       primary_force=arr(primary, float), power_damping_pp=arr(p_damp_pp, float),

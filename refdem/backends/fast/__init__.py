@@ -38,30 +38,41 @@ except ImportError as exc:   # pragma: no cover - depends on the installation
 from refdem.backends.fast import kernels
 from refdem.model.forces import Forces
 from refdem.model.integrate import Chunk
-from refdem.model.state import ContactKind
 
 __all__ = ["FastBackend", "FAST", "compile_report", "warm_up"]
 
 
 class _Packed:
-    """The scene's constants as the kernels' arrays (kernels module docstring)."""
+    """The scene's constants as the kernels' arrays, row by named row (kernels module docstring)."""
 
-    def __init__(self, scene, mutation=0):
+    def __init__(self, scene):
+        k = kernels
         self.scene = scene
-        self.kind_table = np.ascontiguousarray(np.stack([scene.type_k, scene.type_c, scene.type_mu,
-                                                         scene.type_m_t, scene.type_r_j]), float)
-        assert ContactKind.PAIR == 0 and ContactKind.FLAT_WALL == 1 and ContactKind.SIDE_WALL == 2
-        self.group_table = np.ascontiguousarray(np.stack([scene.cavity_radius, scene.lid_height]),
-                                                float)
-        self.system_table = np.ascontiguousarray(np.stack([
-            scene.primary_mass, scene.primary_damping, scene.primary_stiffness, scene.amplitude,
-            scene.drive_angular_frequency, np.asarray(scene.sin_phase, float),
-            np.asarray(scene.multiplier, float)]), float)
-        self.scalars = np.array([scene.r, scene.m, scene.inertia, scene.gravity, scene.dt,
-                                 -1.0 if scene.slip_speed is None else float(scene.slip_speed),
-                                 float(scene.slip_ramp_factor)])
-        self.flags = np.array([scene.mu_pp == 0.0 and scene.mu_pw == 0.0, bool(scene.no_attraction),
-                               bool(scene.prescribed), mutation], np.int64)
+        kind = np.empty((k.N_KT, len(scene.type_k)))
+        kind[k.KT_K], kind[k.KT_C], kind[k.KT_MU] = scene.type_k, scene.type_c, scene.type_mu
+        kind[k.KT_M_T], kind[k.KT_R_J] = scene.type_m_t, scene.type_r_j
+        self.kind_table = kind
+        group = np.empty((k.N_GR, len(scene.cavity_radius)))
+        group[k.GR_RADIUS], group[k.GR_LID] = scene.cavity_radius, scene.lid_height
+        self.group_table = group
+        system = np.empty((k.N_SY, len(scene.primary_mass)))
+        system[k.SY_M], system[k.SY_C] = scene.primary_mass, scene.primary_damping
+        system[k.SY_K], system[k.SY_AMP] = scene.primary_stiffness, scene.amplitude
+        system[k.SY_W] = scene.drive_angular_frequency
+        system[k.SY_SIN] = np.asarray(scene.sin_phase, float)
+        system[k.SY_MULT] = np.asarray(scene.multiplier, float)
+        self.system_table = system
+        scalars = np.empty(k.N_SC)
+        scalars[k.SC_R], scalars[k.SC_M], scalars[k.SC_I] = scene.r, scene.m, scene.inertia
+        scalars[k.SC_G], scalars[k.SC_DT] = scene.gravity, scene.dt
+        scalars[k.SC_SLIP] = -1.0 if scene.slip_speed is None else float(scene.slip_speed)
+        scalars[k.SC_RAMP] = float(scene.slip_ramp_factor)
+        self.scalars = scalars
+        flags = np.empty(k.N_FL, np.int64)
+        flags[k.FL_FRICTIONLESS] = scene.mu_pp == 0.0 and scene.mu_pw == 0.0
+        flags[k.FL_NO_ATTRACTION] = bool(scene.no_attraction)
+        flags[k.FL_PRESCRIBED] = bool(scene.prescribed)
+        self.flags = flags
         self.n_groups = scene.n_groups
 
 
@@ -77,8 +88,8 @@ def _forces_object(force, torque, fs, max_overlap, n_contacts) -> Forces:
 
 
 def _fs_of(forces, S):
-    """The kernels' (6, S) per-system array of a Forces."""
-    fs = np.empty((6, S))
+    """The kernels' (N_FS, S) per-system array of a Forces."""
+    fs = np.empty((kernels.N_FS, S))
     k = kernels
     fs[k.FS_PRIMARY] = forces.primary_force
     fs[k.FS_DAMP_PP] = forces.power_damping_pp
@@ -95,29 +106,18 @@ def _f64(a, shape=None):
 
 
 class FastBackend:
-    """The Numba backend: compute_forces, init/step and advance (module docstring).
+    """The Numba backend: compute_forces, init/step and advance (module docstring)."""
 
-    ``broken`` plants one of the deliberate errors of
-    :data:`refdem.backends.fast.kernels.MUTATIONS` in the compiled kernels
-    (a switch read inside them), to show that the conformance kit rejects it;
-    None (default) is the correct backend.
-    """
-
+    name = "refdem-numba"
     precision = "float64"
     integrator = "velocity_verlet"
 
-    def __init__(self, broken=None):
-        if broken not in kernels.MUTATIONS:
-            raise ValueError(f"broken = {broken!r} is not allowed: must be one of "
-                             f"{kernels.MUTATIONS}")
-        self.broken = broken
-        self._mutation = kernels.MUTATIONS.index(broken)
-        self.name = "refdem-numba" + (f"-broken-{broken}" if broken else "")
+    def __init__(self):
         self._packed = None
 
     def _pack(self, scene) -> _Packed:
         if self._packed is None or self._packed.scene is not scene:
-            self._packed = _Packed(scene, self._mutation)
+            self._packed = _Packed(scene)
         return self._packed
 
     # -- the protocol ------------------------------------------------------------
@@ -126,7 +126,7 @@ class FastBackend:
         pk = self._pack(scene)
         n, S = state.n_particles, state.n_systems
         pairs = np.ascontiguousarray(np.asarray(pairs, np.int64).reshape(-1, 2))
-        force, torque, fs = np.empty((n, 3)), np.empty((n, 3)), np.empty((6, S))
+        force, torque, fs = np.empty((n, 3)), np.empty((n, 3)), np.empty((kernels.N_FS, S))
         max_ov, count = kernels.forces(
             _f64(state.pos, (n, 3)), _f64(state.vel if vel is None else vel, (n, 3)),
             _f64(state.omega if omega is None else omega, (n, 3)), _f64(state.x, (S,)),
@@ -164,7 +164,7 @@ class FastBackend:
         else:
             ref = _f64(ref)
         pairs = np.ascontiguousarray(neighbors.pairs, np.int64).reshape(-1, 2)
-        work, last_powers = np.zeros((6, S)), np.empty((6, S))
+        work, last_powers = np.zeros((kernels.N_PW, S)), np.empty((kernels.N_PW, S))
         steps, t, pairs, n_pairs, builds, peak, max_ov, count, contact_steps, status = kernels.run_steps(
             int(n_steps), float(state.t), pos, vel, omega, x, v, system, group, force, torque, fs,
             pairs, len(pairs), ref, neighbors.cutoff + neighbors.skin, 0.5 * neighbors.skin,
@@ -183,7 +183,7 @@ class FastBackend:
                      int(contact_steps))
 
     def __repr__(self):
-        return f"FastBackend({self.broken!r})" if self.broken else "FastBackend()"
+        return "FastBackend()"
 
 
 FAST = FastBackend()

@@ -3,10 +3,12 @@
 The same equations as the reference (refdem.model), written one contact and
 one particle at a time, so that Numba compiles them to plain loops:
 
-* :func:`contact` the laws of one contact: Eq. (4) (normal force, Tsuji
+* :data:`contact` the laws of one contact: Eq. (4) (normal force, Tsuji
   damping, optional clamp), Eq. (5) (regularised Coulomb friction with the
   implicit slip speed of refdem.model.contact.laws.stable_slip_speed) and
-  Eq. (13) (torques), with the contact kinematics of Eq. (6);
+  Eq. (13) (torques), with the contact kinematics of Eq. (6): the shared
+  scalar law refdem.backends.scalar_law.contact, compiled and inlined (the
+  loop backend, refdem.backends.loop, runs the same Python function);
 * :func:`forces` every contact of a batch: particle pairs from a candidate
   list (Eq. 6), the side wall (Eq. 8), floor and lid (Eq. 7), the sums per
   particle (Eq. 12), gravity (Eq. 1), the x-force of the grains on each
@@ -20,17 +22,34 @@ one particle at a time, so that Numba compiles them to plain loops:
   refdem.model.energy.powers, stopping early at the first step whose
   largest overlap exceeds a limit.
 
-Packed inputs (see refdem.backends.fast.FastBackend._pack): ``kind_table``
-(5, K): k, c, mu, m_t, r_j per contact kind (refdem.model.state.ContactKind:
-0 pair, 1 floor/lid, 2 + g side wall of cavity g); ``group_table`` (2, G):
-cavity radius, lid height; ``system_table`` (7, S): M, c, k, amplitude,
-drive angular frequency, sin phase (1.0/0.0), multiplier; ``scalars``:
-r, m, I, gravity, dt, slip speed (< 0: the implicit one), the implicit ramp's
-factor (ContactModel.slip_ramp_factor); ``flags``:
-frictionless, no_attraction, prescribed (0/1).
+Packed inputs (built by refdem.backends.fast._Packed; each row or entry has a
+name below, so no kernel indexes a table by a bare number):
 
-Per-system outputs ``fs`` (6, S): primary force, damping power pp, pw,
-friction power pp, pw, contact energy (rows FS_*).
+* ``kind_table`` (N_KT, K): rows KT_K, KT_C, KT_MU, KT_M_T, KT_R_J (k_n,
+  c_n, mu, m_t, r_j) per contact kind, columns refdem.model.state.ContactKind:
+  KIND_PAIR, KIND_FLAT_WALL (floor and lid), KIND_SIDE_WALL + g (the side
+  wall of cavity g);
+* ``group_table`` (N_GR, G): rows GR_RADIUS (cavity radius R), GR_LID (lid
+  height H), per group (cavity);
+* ``system_table`` (N_SY, S): rows SY_M, SY_C, SY_K (primary mass, damping,
+  stiffness), SY_AMP, SY_W (support amplitude, drive angular frequency),
+  SY_SIN (sin phase: 1.0, cos: 0.0), SY_MULT (the multiplier N_U);
+* ``scalars`` (N_SC,): SC_R, SC_M, SC_I (particle radius, mass, inertia),
+  SC_G (gravity), SC_DT (time step), SC_SLIP (slip speed; < 0: the implicit
+  one), SC_RAMP (the implicit ramp's factor, ContactModel.slip_ramp_factor);
+* ``flags`` (N_FL,) int 0/1: FL_FRICTIONLESS, FL_NO_ATTRACTION,
+  FL_PRESCRIBED.
+
+Outputs: ``fs`` (N_FS, S) per system: rows FS_PRIMARY (primary force),
+FS_DAMP_PP, FS_DAMP_PW (damping power pp, pw), FS_FRIC_PP, FS_FRIC_PW
+(friction power pp, pw), FS_ENERGY (contact energy); the ledger's powers
+(:func:`powers`' ``out``, :func:`run_steps`' ``work`` and ``last_powers``)
+(N_PW, S): rows PW_SUPPORT, PW_DASHPOT, PW_DAMP_PP, PW_DAMP_PW, PW_FRIC_PP,
+PW_FRIC_PW, the order of refdem.model.energy.LEDGER_TERMS.
+
+The kernels hold no deliberate-error switch: the conformance kit's tests plant
+their errors in a patched copy of this module's (and the law's) source
+(tests/planted.py).
 """
 
 from __future__ import annotations
@@ -40,88 +59,45 @@ import math
 import numpy as np
 from numba import njit
 
-# rows of fs (per-system force results)
-FS_PRIMARY, FS_DAMP_PP, FS_DAMP_PW, FS_FRIC_PP, FS_FRIC_PW, FS_ENERGY = range(6)
+from refdem.backends import scalar_law
+from refdem.model.state import ContactKind
+
+# rows of kind_table (the contact constants of each kind)
+KT_K, KT_C, KT_MU, KT_M_T, KT_R_J = range(5)
+N_KT = 5
+# columns of kind_table: refdem.model.state.ContactKind (the side wall of group g: KIND_SIDE_WALL + g)
+KIND_PAIR = int(ContactKind.PAIR)
+KIND_FLAT_WALL = int(ContactKind.FLAT_WALL)
+KIND_SIDE_WALL = int(ContactKind.SIDE_WALL)
+# rows of group_table (per group: cavity)
+GR_RADIUS, GR_LID = range(2)
+N_GR = 2
 # rows of system_table
 SY_M, SY_C, SY_K, SY_AMP, SY_W, SY_SIN, SY_MULT = range(7)
+N_SY = 7
 # entries of scalars
 SC_R, SC_M, SC_I, SC_G, SC_DT, SC_SLIP, SC_RAMP = range(7)
-# flags
-FL_FRICTIONLESS, FL_NO_ATTRACTION, FL_PRESCRIBED, FL_MUTATION = range(4)
-#: Deliberate errors that flags[FL_MUTATION] plants in the kernels (index = value; 0 none),
-#: so that a test can show the conformance kit catching each (tests/test_fast_backend.py).
-MUTATIONS = (None, "friction_sign", "missing_multiplier", "missing_damping_quarter_power",
-             "torque_sign", "gravity_twice", "half_step_velocity", "no_rebuild",
-             "ledger_rectangle")
+N_SC = 7
+# entries of flags
+FL_FRICTIONLESS, FL_NO_ATTRACTION, FL_PRESCRIBED = range(3)
+N_FL = 3
+# rows of fs (per-system force results)
+FS_PRIMARY, FS_DAMP_PP, FS_DAMP_PW, FS_FRIC_PP, FS_FRIC_PW, FS_ENERGY = range(6)
+N_FS = 6
+# rows of the ledger's powers (powers' out, run_steps' work and last_powers), in the order of
+# refdem.model.energy.LEDGER_TERMS: support work, dashpot, damping pp, pw, friction pp, pw
+PW_SUPPORT, PW_DASHPOT, PW_DAMP_PP, PW_DAMP_PW, PW_FRIC_PP, PW_FRIC_PW = range(6)
+N_PW = 6
 # status of run_steps
 STATUS_DONE, STATUS_OVERLAP, STATUS_BAD_POSITION = 0, 1, 2
 
 CACHE = True
 
 
-@njit(cache=CACHE, inline="always", error_model="numpy")
-def contact(overlap, n0, n1, n2, vr0, vr1, vr2, s0, s1, s2, k, c, mu, m_t,
-            dt, slip_speed, ramp_factor, frictionless, no_attraction, mutation):
-    """The laws of one contact (Eqs. 4, 5, 13) with its kinematics (Eq. 6).
-
-    overlap (m) > 0; n the unit normal from i to its partner; vr the velocity
-    of i's centre relative to the partner's (m/s); s = r_i w_i + r_j w_j
-    (m/s; ignored when frictionless). Returns the force on i (f0, f1, f2; N),
-    n x f_t (t0, t1, t2; N, the torque on i is r_i times it, on the partner
-    r_j times it, Eq. 13), the damping power, the friction power (W) and the
-    elastic energy (J). ``mutation``: flags[FL_MUTATION] (0: none).
-    """
-    if frictionless:
-        rate = vr0 * n0 + vr1 * n1 + vr2 * n2
-        vt0 = vt1 = vt2 = 0.0
-    else:
-        # v_c = v_rel + s x n
-        vc0 = vr0 + (s1 * n2 - s2 * n1)
-        vc1 = vr1 + (s2 * n0 - s0 * n2)
-        vc2 = vr2 + (s0 * n1 - s1 * n0)
-        rate = vc0 * n0 + vc1 * n1 + vc2 * n2
-        vt0 = vc0 - rate * n0
-        vt1 = vc1 - rate * n1
-        vt2 = vc2 - rate * n2
-    delta = overlap if overlap > 0.0 else 0.0
-    sq = math.sqrt(delta)
-    f_e = k * delta * sq
-    f_d = c * math.sqrt(sq) * rate
-    if mutation == 3:
-        f_d = c * rate
-    if no_attraction and f_d < -f_e:
-        f_d = -f_e
-    f_n = f_e + f_d
-    f0 = -f_n * n0
-    f1 = -f_n * n1
-    f2 = -f_n * n2
-    ft0 = ft1 = ft2 = 0.0
-    p_fric = 0.0
-    if not frictionless:
-        f_pos = f_n if f_n > 0.0 else 0.0
-        if slip_speed < 0.0:
-            slip = ramp_factor * mu * f_pos * dt / m_t
-        else:
-            slip = slip_speed
-        speed = math.sqrt(vt0 * vt0 + vt1 * vt1 + vt2 * vt2)
-        denom = speed if speed > slip else slip
-        scale = mu * f_pos / denom if denom > 0.0 else 0.0
-        if mutation == 1:
-            scale = -scale
-        ft0 = -scale * vt0
-        ft1 = -scale * vt1
-        ft2 = -scale * vt2
-        f0 += ft0
-        f1 += ft1
-        f2 += ft2
-        p_fric = -(ft0 * vt0 + ft1 * vt1 + ft2 * vt2)
-    # n x f_t
-    t0 = n1 * ft2 - n2 * ft1
-    t1 = n2 * ft0 - n0 * ft2
-    t2 = n0 * ft1 - n1 * ft0
-    if mutation == 4:
-        t0, t1, t2 = -t0, -t1, -t2
-    return f0, f1, f2, t0, t1, t2, f_d * rate, p_fric, 0.4 * k * delta * delta * sq
+#: The laws of one contact, Eqs. (4), (5), (13) with the kinematics of Eq. (6): the shared
+#: scalar source refdem.backends.scalar_law.contact compiled (the loop backend calls the
+#: same Python function), inlined into :func:`forces`.
+contact = njit(cache=CACHE, inline="always", error_model="numpy")(scalar_law.contact)
 
 
 @njit(cache=CACHE, error_model="numpy")
@@ -131,7 +107,7 @@ def forces(pos, vel, omega, x, v_primary, system, group, pairs, n_pairs,
 
     pos, vel, omega (N, 3); x, v_primary (S,) the primary displacement and
     the velocity used for the walls; pairs (>= n_pairs, 2) candidates
-    (i < j). Overwrites force, torque (N, 3) and fs (6, S). Returns
+    (i < j). Overwrites force, torque (N, 3) and fs (N_FS, S). Returns
     (largest overlap / r, number of contacts).
     """
     n = pos.shape[0]
@@ -142,18 +118,17 @@ def forces(pos, vel, omega, x, v_primary, system, group, pairs, n_pairs,
     ramp_factor = scalars[SC_RAMP]
     frictionless = flags[FL_FRICTIONLESS] != 0
     no_attraction = flags[FL_NO_ATTRACTION] != 0
-    mutation = flags[FL_MUTATION]
     force[:, :] = 0.0
     torque[:, :] = 0.0
     fs[:, :] = 0.0
     cut2 = (2.0 * r) ** 2
     max_ov = 0.0
     count = 0
-    k_pp = kind_table[0, 0]
-    c_pp = kind_table[1, 0]
-    mu_pp = kind_table[2, 0]
-    mt_pp = kind_table[3, 0]
-    rj_pp = kind_table[4, 0]
+    k_pp = kind_table[KT_K, KIND_PAIR]
+    c_pp = kind_table[KT_C, KIND_PAIR]
+    mu_pp = kind_table[KT_MU, KIND_PAIR]
+    mt_pp = kind_table[KT_M_T, KIND_PAIR]
+    rj_pp = kind_table[KT_R_J, KIND_PAIR]
     for p in range(n_pairs):
         i = pairs[p, 0]
         j = pairs[p, 1]
@@ -177,7 +152,7 @@ def forces(pos, vel, omega, x, v_primary, system, group, pairs, n_pairs,
             vel[i, 0] - vel[j, 0], vel[i, 1] - vel[j, 1], vel[i, 2] - vel[j, 2],
             r * (omega[i, 0] + omega[j, 0]), r * (omega[i, 1] + omega[j, 1]),
             r * (omega[i, 2] + omega[j, 2]),
-            k_pp, c_pp, mu_pp, mt_pp, dt, slip_speed, ramp_factor, frictionless, no_attraction, mutation)
+            k_pp, c_pp, mu_pp, mt_pp, dt, slip_speed, ramp_factor, frictionless, no_attraction)
         force[i, 0] += f0
         force[i, 1] += f1
         force[i, 2] += f2
@@ -198,13 +173,13 @@ def forces(pos, vel, omega, x, v_primary, system, group, pairs, n_pairs,
         if overlap > max_ov:
             max_ov = overlap
         count += 1
-    mu_w = kind_table[2, 1]
-    mt_w = kind_table[3, 1]
+    mu_w = kind_table[KT_MU, KIND_FLAT_WALL]     # mu and m_t: one for every wall
+    mt_w = kind_table[KT_M_T, KIND_FLAT_WALL]
     for i in range(n):
         g = group[i]
         s = system[i]
-        R = group_table[0, g]
-        H = group_table[1, g]
+        R = group_table[GR_RADIUS, g]
+        H = group_table[GR_LID, g]
         vw = v_primary[s]
         vr0 = vel[i, 0] - vw
         vr1 = vel[i, 1]
@@ -218,7 +193,7 @@ def forces(pos, vel, omega, x, v_primary, system, group, pairs, n_pairs,
         y = pos[i, 1]
         for wall in range(3):       # side wall (Eq. 8), floor and lid (Eq. 7)
             overlap = 0.0
-            n0, n1, n2, kk = 0.0, 0.0, 0.0, 1
+            n0, n1, n2, kk = 0.0, 0.0, 0.0, KIND_FLAT_WALL
             if wall == 0:
                 rho2 = dx * dx + dz * dz
                 if rho2 > (R - r) ** 2:
@@ -230,7 +205,7 @@ def forces(pos, vel, omega, x, v_primary, system, group, pairs, n_pairs,
                         inv = 1.0 / rho
                         n0 = dx * inv
                         n2 = dz * inv
-                    kk = 2 + g
+                    kk = KIND_SIDE_WALL + g
             elif wall == 1:
                 if y < r:
                     overlap = r - y
@@ -241,19 +216,16 @@ def forces(pos, vel, omega, x, v_primary, system, group, pairs, n_pairs,
             if not overlap > 0.0:
                 continue
             res = contact(overlap, n0, n1, n2, vr0, vr1, vr2, s0, s1, s2,
-                          kind_table[0, kk], kind_table[1, kk], mu_w, mt_w, dt, slip_speed,
-                          ramp_factor, frictionless, no_attraction, mutation)
+                          kind_table[KT_K, kk], kind_table[KT_C, kk], mu_w, mt_w, dt, slip_speed,
+                          ramp_factor, frictionless, no_attraction)
             fx_wall += _wall_sum(i, s, r, res, force, torque, fs)
             if overlap > max_ov:
                 max_ov = overlap
             count += 1
         fs[FS_PRIMARY, s] += fx_wall
         force[i, 1] -= m * scalars[SC_G]
-        if mutation == 5:
-            force[i, 1] -= m * scalars[SC_G]
     for s in range(fs.shape[1]):
-        mult = 1.0 if mutation == 2 else system_table[SY_MULT, s]
-        fs[FS_PRIMARY, s] = -fs[FS_PRIMARY, s] * mult
+        fs[FS_PRIMARY, s] = -fs[FS_PRIMARY, s] * system_table[SY_MULT, s]
     return max_ov / r, count
 
 
@@ -298,21 +270,21 @@ def primary_acc(system_table, fs, s, t, x, v, prescribed):
 
 @njit(cache=CACHE, error_model="numpy")
 def powers(system_table, fs, t, x, v, prescribed, out):
-    """The ledger's powers (refdem.model.energy.powers) into out (6, S), W."""
+    """The ledger's powers (refdem.model.energy.powers) into out (N_PW, S) (rows PW_*), W."""
     for s in range(x.shape[0]):
         u, du = support(system_table, s, t)
         mult = system_table[SY_MULT, s]
         if prescribed:
-            out[0, s] = -fs[FS_PRIMARY, s] * v[s]
-            out[1, s] = 0.0
+            out[PW_SUPPORT, s] = -fs[FS_PRIMARY, s] * v[s]
+            out[PW_DASHPOT, s] = 0.0
         else:
             c = system_table[SY_C, s]
-            out[0, s] = -du * (system_table[SY_K, s] * (x[s] - u) + c * (v[s] - du))
-            out[1, s] = c * (v[s] - du) ** 2
-        out[2, s] = mult * fs[FS_DAMP_PP, s]
-        out[3, s] = mult * fs[FS_DAMP_PW, s]
-        out[4, s] = mult * fs[FS_FRIC_PP, s]
-        out[5, s] = mult * fs[FS_FRIC_PW, s]
+            out[PW_SUPPORT, s] = -du * (system_table[SY_K, s] * (x[s] - u) + c * (v[s] - du))
+            out[PW_DASHPOT, s] = c * (v[s] - du) ** 2
+        out[PW_DAMP_PP, s] = mult * fs[FS_DAMP_PP, s]
+        out[PW_DAMP_PW, s] = mult * fs[FS_DAMP_PW, s]
+        out[PW_FRIC_PP, s] = mult * fs[FS_FRIC_PP, s]
+        out[PW_FRIC_PW, s] = mult * fs[FS_FRIC_PW, s]
 
 
 @njit(cache=CACHE, error_model="numpy")
@@ -447,8 +419,8 @@ def run_steps(n_steps, t, pos, vel, omega, x, v, system, group, force, torque, f
     (at the predicted velocities). The neighbour list (pairs, n_pairs, ref
     the positions of its build) is checked after every move and rebuilt
     when a particle moved more than half the skin (refdem.model.neighbors).
-    ``work`` (6, S) accumulates the trapezoidal integrals of the ledger's
-    powers, ``last_powers`` (6, S) leaves as the powers of the last step
+    ``work`` (N_PW, S) accumulates the trapezoidal integrals of the ledger's
+    powers, ``last_powers`` (N_PW, S) leaves as the powers of the last step
     (it is recomputed from the start state on entry).
 
     Returns (steps, t, pairs, n_pairs, builds, peak_overlap, max_overlap,
@@ -464,7 +436,6 @@ def run_steps(n_steps, t, pos, vel, omega, x, v, system, group, force, torque, f
     inertia = scalars[SC_I]
     dt = scalars[SC_DT]
     prescribed = flags[FL_PRESCRIBED] != 0
-    mutation = flags[FL_MUTATION]
     half = 0.5 * dt
     half_skin2 = half_skin * half_skin
     rel = np.empty((n, 3))
@@ -473,7 +444,7 @@ def run_steps(n_steps, t, pos, vel, omega, x, v, system, group, force, torque, f
     v_h = np.empty(S)
     v_p = np.empty(S)
     A = np.empty(S)
-    p_now = np.empty((6, S))
+    p_now = np.empty((N_PW, S))
     powers(system_table, fs, t, x, v, prescribed, last_powers)
     builds = 0
     peak = 0.0
@@ -496,8 +467,8 @@ def run_steps(n_steps, t, pos, vel, omega, x, v, system, group, force, torque, f
                 vel[i, a] = vh
                 omega[i, a] = oh
                 pos[i, a] = pos[i, a] + dt * vh
-                vel_p[i, a] = vh + half * acc if mutation != 6 else vh
-                om_p[i, a] = oh + half * alpha if mutation != 6 else oh
+                vel_p[i, a] = vh + half * acc
+                om_p[i, a] = oh + half * alpha
         for s in range(S):
             if prescribed:
                 u, du = support(system_table, s, t_new)
@@ -519,7 +490,7 @@ def run_steps(n_steps, t, pos, vel, omega, x, v, system, group, force, torque, f
             if d0 * d0 + d1 * d1 + d2 * d2 > half_skin2:
                 moved = True
                 break
-        if moved and mutation != 7:
+        if moved:
             if not positions_ok(rel, half_spacing):
                 status = STATUS_BAD_POSITION
                 break
@@ -540,12 +511,9 @@ def run_steps(n_steps, t, pos, vel, omega, x, v, system, group, force, torque, f
             else:
                 v[s] = v_h[s] + half * primary_acc(system_table, fs, s, t, x[s], v_p[s], False)
         powers(system_table, fs, t, x, v, prescribed, p_now)
-        for q in range(6):
+        for q in range(N_PW):
             for s in range(S):
-                if mutation == 8:
-                    work[q, s] += dt * p_now[q, s]
-                else:
-                    work[q, s] += 0.5 * dt * (last_powers[q, s] + p_now[q, s])
+                work[q, s] += 0.5 * dt * (last_powers[q, s] + p_now[q, s])
                 last_powers[q, s] = p_now[q, s]
         steps += 1
         contact_steps += n_contacts
