@@ -17,7 +17,7 @@ delta^(3/2) as delta * sqrt(delta), delta^(1/4) as sqrt(sqrt(delta)), in that
 order of operations; edit it and the fast backend's numbers change. (Numba's
 disk cache keys the kernels on their own file, not on this one: after an
 edit here, delete refdem/backends/fast/__pycache__, or the compiled kernels
-keep the old law.)
+keep the old law; tests/test_scalar_law.py fails until then.)
 
 The independent reference of the conformance kit's golden data
 (refdem.backends.conformance.independent) does not use this module: its job
