@@ -1,9 +1,9 @@
 """Backends with planted errors, built from outside the shipped code.
 
-The shipped backends hold no deliberate-error switch (tests/test_planted.py
+The shipped backends hold no deliberate-error switch (tests/test_scalar_law.py
 checks it). To show that the conformance kit rejects a wrong backend, the
-tests build one here, as the physics mutation suite builds its mutants
-(tests/maintenance, refdem bench mutants): the source text of a shipped module
+tests build one here, as the physics mutation suite (``refdem bench
+mutants``) builds its mutants: the source text of a shipped module
 is copied, one line of it is replaced by its broken version (the line must
 occur exactly once, else :class:`StalePlantedError` says the list is stale),
 the copy is written to a temporary directory and imported as a fresh module
@@ -25,8 +25,9 @@ mutation run's copy plants its errors in its own sources).
   So Numba compiles the copy once (about 15 s of CPU) for all eight errors,
   instead of once per error, and caches it on disk: the copies are written to
   a directory of the system's temporary directory named by a hash of their
-  texts (``refdem-planted-<hash>``, written once and never rewritten, so that
-  Numba's cache, keyed on the file's time stamp, stays valid), so a later test
+  texts and the user (``refdem-planted-<hash>-<uid>``, mode 0700; a file is
+  written once and not rewritten while its text is right, so that Numba's
+  cache, keyed on the file's time stamp, stays valid), so a later test
   process with the same sources loads the compiled copy in about a second,
   and a changed source gets a new directory.
 """
@@ -37,9 +38,9 @@ import atexit
 import functools
 import hashlib
 import importlib.util
-import os
 import inspect
 import itertools
+import os
 import re
 import shutil
 import sys
@@ -173,19 +174,32 @@ _COUNTER = itertools.count()
 
 
 def _directory() -> Path:
+    """The process's own temporary directory (removed at exit)."""
     if not _DIR:
-        _DIR.append(Path(tempfile.mkdtemp(prefix="refdem-planted-")))
+        _DIR.append(Path(tempfile.mkdtemp(prefix="refdem-planted-process-")))
         atexit.register(shutil.rmtree, _DIR[0], True)
     return _DIR[0]
 
 
+def _cache_directory(digest) -> Path:
+    """``refdem-planted-<digest>-<uid>`` in the system's temporary directory, this user's
+    only (else the process's own directory: no cache)."""
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    directory = Path(tempfile.gettempdir()) / f"refdem-planted-{digest}-{uid}"
+    directory.mkdir(mode=0o700, exist_ok=True)
+    st = directory.stat()
+    if hasattr(os, "getuid") and (st.st_uid != uid or st.st_mode & 0o022):
+        return _directory()
+    return directory
+
+
 def _load(stem, text, directory=None, name=None):
     """Import ``text`` as a fresh module ``name`` (default ``_planted_<stem>_<n>``) from
-    ``directory`` (default the process's temporary directory); a file already there is
-    kept as it is (it has the same text: the directory is named by a hash of it)."""
+    ``directory`` (default the process's temporary directory); a file already there with
+    this text is kept as it is (its time stamp keys Numba's cache)."""
     name = name or f"_planted_{stem}_{next(_COUNTER)}"
     path = (directory or _directory()) / f"{name}.py"
-    if not path.exists():
+    if not (path.exists() and path.read_text(encoding="utf-8") == text):
         partial = path.with_suffix(f".{os.getpid()}.tmp")
         partial.write_text(text, encoding="utf-8")
         os.replace(partial, path)
@@ -233,8 +247,7 @@ def _fast_modules():
                count=2)
     fast_text = source_path("fast").read_text(encoding="utf-8")
     digest = hashlib.sha256("\0".join((law_text, k, fast_text)).encode()).hexdigest()[:16]
-    directory = Path(tempfile.gettempdir()) / f"refdem-planted-{digest}"
-    directory.mkdir(exist_ok=True)
+    directory = _cache_directory(digest)
     names = {part: f"_planted_{part}_{digest}" for part in ("law", "kernels", "fast")}
     k = _plumb(k, "kernels", LAW_IMPORT, f"import {names['law']} as scalar_law\n")
     fast_text = _plumb(fast_text, "fast", "from refdem.backends.fast import kernels\n",
