@@ -10,6 +10,7 @@ import math
 
 import pytest
 
+from refdem.studies import harness
 from refdem.studies import speed as bench
 
 
@@ -108,7 +109,7 @@ def test_phase_times_attribute_own_times_by_module_and_name(tmp_path):
         return str(tmp_path / f"{module}.py")
     modules = {Path(code(m)).resolve(): m for m in
                ("refdem.model.forces", "refdem.model.integrate", "refdem.model.neighbors",
-                "refdem.studies.speed")}
+                "refdem.studies.harness")}
     adv = (code("refdem.model.integrate"), 1, "advance")
     cf = (code("refdem.model.forces"), 2, "compute_forces")
     wc = (code("refdem.model.forces"), 3, "wall_contacts")
@@ -116,7 +117,7 @@ def test_phase_times_attribute_own_times_by_module_and_name(tmp_path):
     np_take = ("/numpy/_core/fromnumeric.py", 5, "take")             # NumPy's, under it
     builtin = ("~", 0, "<method 'take' of 'numpy.ndarray' objects>")
     update = (code("refdem.model.neighbors"), 6, "update")           # co_name of VerletList.update
-    tally = (code("refdem.studies.speed"), 7, "count")              # the harness's observer
+    tally = (code("refdem.studies.harness"), 7, "count")            # the harness's observer
     # func: (primitive calls, calls, own s, cumulative s, {caller: (calls, prim., own s, cum. s)})
     stats = {
         adv: (1, 1, 1.0, 20.0, {}),
@@ -153,7 +154,7 @@ def test_shared_study_helpers(tmp_path, capsys):
 
     # options given (not None) override the defaults or the quick ones; keys without an option stay
     args = argparse.Namespace(quick=True, steps=7, batch=None)
-    s = bench.merge_settings(args, {"batch": 20, "steps": 500, "other": 1},
+    s = harness.merge_settings(args, {"batch": 20, "steps": 500, "other": 1},
                              {"batch": 4, "steps": 100, "other": 2})
     assert s == {"batch": 4, "steps": 7, "other": 2}
 
@@ -167,17 +168,17 @@ def test_shared_study_helpers(tmp_path, capsys):
         def timed(self, steps):
             order.append((self.name, steps))
     messages = []
-    bench.time_interleaved([Fake("a"), Fake("b")], 2, 5, messages.append,
+    harness.time_interleaved([Fake("a"), Fake("b")], 2, 5, messages.append,
                            after_round=lambda: order.append("|"))
     assert order == [("a", 5), ("b", 5), "|", ("a", 5), ("b", 5), "|"]
     assert messages == ["timing block 1/2 (5 steps of every run)",
                         "timing block 2/2 (5 steps of every run)"]
 
-    rates = bench.block_rates([0.2, 0.1, 0.4], 10, 50, 0.5)
+    rates = harness.block_rates([0.2, 0.1, 0.4], 10, 50, 0.5)
     assert rates["time_per_step_s"] == pytest.approx({"median": 0.02, "min": 0.01, "max": 0.04})
     assert rates["particle_steps_per_s"] == pytest.approx(50 * 10 / 0.2)
     assert rates["particle_steps_per_s_per_core"] == rates["particle_steps_per_s"]  # < 1 core: as 1
-    assert bench.block_rates([1.0], 1, 1, 2.0)["particle_steps_per_s_per_core"] == 0.5
+    assert harness.block_rates([1.0], 1, 1, 2.0)["particle_steps_per_s_per_core"] == 0.5
 
     # the tail of main(): exit 2 on ValueError, 1 on RuntimeError, else report and JSON
     parser = argparse.ArgumentParser(prog="refdem bench demo")
@@ -187,17 +188,17 @@ def test_shared_study_helpers(tmp_path, capsys):
         def run(args):
             raise exc
         return run
-    assert bench.study_main(parser, [], fail(ValueError("--x = 0 is out of range")), str) == 2
+    assert harness.study_main(parser, [], fail(ValueError("--x = 0 is out of range")), str) == 2
     assert capsys.readouterr().err == "refdem bench demo: error: --x = 0 is out of range\n"
-    assert bench.study_main(parser, [], fail(RuntimeError("blew up")), str) == 1
+    assert harness.study_main(parser, [], fail(RuntimeError("blew up")), str) == 1
     assert "refdem bench demo: error: blew up" in capsys.readouterr().err
     out = tmp_path / "sub" / "r.json"
     seen = []
-    assert bench.study_main(parser, ["--output", str(out)], lambda args: {"a": 1},
-                            lambda r: f"report {r['a']}", after=lambda a, r: seen.append(r)) == 0
+    assert harness.study_main(parser, ["--output", str(out)], lambda args: {"a": 1},
+                              lambda r: f"report {r['a']}", after=lambda a, r: seen.append(r)) == 0
     assert capsys.readouterr().out == "report 1\n"
     assert json.loads(out.read_text()) == {"a": 1} and seen == [{"a": 1}]
     out.unlink()
-    assert bench.study_main(parser, ["--output", str(out)], lambda args: {"a": 1}, str,
-                            write_output=False) == 0
+    assert harness.study_main(parser, ["--output", str(out)], lambda args: {"a": 1}, str,
+                              write_output=False) == 0
     assert not out.exists()

@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from refdem.studies import harness
 from refdem.studies import precision as bp
 from refdem.model.integrate import INTEGRATORS
 
@@ -79,7 +80,7 @@ def test_impact_restitution_refuses_bad_phases(phases):
 def test_the_slip_ramp_factor_option_reaches_every_cell_and_is_checked():
     """--slip-ramp-factor B (the factor Gear needs: docs/performance.md) sets the contacts
     of every configuration of the study; the model's default without it; B <= 1 refused."""
-    parser = bp.build_parser()
+    parser = harness.study_parser(bp)
     s = bp.settings_from(parser.parse_args(["--quick", "--slip-ramp-factor", "12"]))
     for integrator in INTEGRATORS:
         assert bp.damper_config(s, 0.01, integrator, 10).contacts.slip_ramp_factor == 12.0

@@ -11,7 +11,8 @@ import math
 
 import pytest
 
-from refdem.studies import speed as bench
+from refdem.cli.bench import cmd_bench
+from refdem.studies import harness
 from refdem.studies import shortcuts as bench_shortcuts
 from refdem.model.contact import cylinder_stiffness_factor
 
@@ -23,7 +24,7 @@ def result(tmp_path_factory):
     mp = pytest.MonkeyPatch()
     mp.setenv("REFDEM_CACHE", str(cache))
     try:
-        assert bench.main(["shortcuts", "--quick", "--output", str(out)]) == 0
+        assert cmd_bench(["shortcuts", "--quick", "--output", str(out)]) == 0
     finally:
         mp.undo()
     return json.loads(out.read_text())
@@ -95,7 +96,7 @@ def test_flat_wall_shortcut_uses_eq_10_and_keeps_the_time_step(result):
 ])
 def test_bad_settings_raise_value_error_naming_the_option_and_value(args, name, value):
     with pytest.raises(ValueError, match=rf"^{name} = {value} is out of range"):
-        bench_shortcuts._settings(bench_shortcuts.build_parser().parse_args(args))
+        bench_shortcuts.settings_from(harness.study_parser(bench_shortcuts).parse_args(args))
 
 
 def test_a_window_shorter_than_one_step_is_refused_before_any_packing(capsys):

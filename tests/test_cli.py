@@ -92,8 +92,9 @@ def test_run_help_states_no_stale_numbers(capsys):
     assert "envelope rule" not in out          # the old window rule (before run-until-steady)
     assert "stationarity test" in text and "--duration auto" in text and "numerics.transient" in out
     assert "MSER" in text and "|z| < 2" in text
-    # the times are the measured ones (refdem bench times; tests/test_times.py checks the values)
-    assert "refdem bench times" in text and "docs/performance.md" in text
+    # the times are the measured ones (tests/maintenance/times.py; tests/test_times.py checks
+    # the values)
+    assert "tests/maintenance/times.py" in text and "docs/performance.md" in text
 
 
 @pytest.mark.parametrize("command, default", [

@@ -1,4 +1,4 @@
-"""``refdem run`` (the main job), ``refdem bench`` forwarding and refdem.figures.plotting.
+"""``refdem run`` (the main job), ``refdem bench`` (its studies' subcommands) and refdem.figures.plotting.
 
 Every simulation here is tiny (8 grains in one cavity, 0.02 s of shaking,
 a coarse time step of t_c/10) and the settled packing is cached in a
@@ -8,8 +8,8 @@ directory shared by the module, so each test takes seconds.
 import json
 import math
 import re
+import subprocess
 import sys
-import types
 
 import numpy as np
 import pytest
@@ -213,19 +213,61 @@ def test_table_subcommand_unchanged(capsys):
     assert "particle-particle" in out and "1.026928" in out
 
 
-def test_bench_forwards_its_arguments(monkeypatch):
+def test_bench_parses_its_arguments_and_runs_the_study_named(monkeypatch):
+    """``refdem bench [options]`` is the speed study (refdem.studies.registry.DEFAULT),
+    ``refdem bench STUDY [options]`` that study: parsed by one argparse parser with a
+    subcommand per registered study, then run by refdem.studies.harness."""
+    from refdem.studies import precision, speed
     calls = []
-    fake = types.ModuleType("refdem.studies.speed")
-    fake.main = lambda argv: calls.append(argv) or 0
-    monkeypatch.setitem(sys.modules, "refdem.studies.speed", fake)
+    monkeypatch.setattr(speed, "run", lambda args: calls.append(("speed", args.quick, args.cases))
+                        or {})
+    monkeypatch.setattr(speed, "report", lambda result: "")
+    monkeypatch.setattr(precision, "run", lambda args: calls.append(("precision", args.quick))
+                        or {})
+    monkeypatch.setattr(precision, "report", lambda result: "")
+    monkeypatch.setattr(precision, "after", lambda args, result: None)
     assert main(["bench", "--quick", "--cases", "q32"]) == 0
-    assert calls == [["--quick", "--cases", "q32"]]
+    assert main(["bench", "speed", "--quick", "--cases", "q32"]) == 0
+    assert main(["bench", "precision", "--quick"]) == 0
+    assert calls == [("speed", True, ["q32"]), ("speed", True, ["q32"]), ("precision", True)]
+
+
+def test_bench_refuses_an_unknown_study_and_options_before_the_study(capsys):
+    assert main(["bench", "nosuch"]) == 2
+    assert "invalid choice: 'nosuch'" in capsys.readouterr().err
+    assert main(["bench", "--quick", "precision"]) == 2
+    assert "options before the study name 'precision'" in capsys.readouterr().err
+
+
+def test_bench_help_lists_every_registered_study(capsys):
+    from refdem.studies import registry
+    assert main(["bench", "--help"]) == 0
+    out = capsys.readouterr().out
+    for study in registry.STUDIES:
+        assert f"    {study.name} " in out, study.name
+    assert "--cases" in out                       # the default study's options
+    assert main(["bench", "precision", "--help"]) == 0
+    assert "usage: refdem bench precision" in capsys.readouterr().out
 
 
 def test_bench_missing_is_a_clear_error(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "refdem.studies.speed", None)  # import fails as if absent
     assert main(["bench"]) == 1
     assert "refdem.studies.speed" in capsys.readouterr().err
+
+
+def test_help_imports_no_study():
+    """``refdem --help``, ``refdem run --help`` and building the parser import no module of
+    refdem.studies (the times ``refdem run --help`` quotes are package data: refdem.cli.times)."""
+    code = ("import sys, contextlib, io\n"
+            "from refdem.cli.main import build_parser, main\n"
+            "build_parser()\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    assert main(['--help']) == 0 and main(['run', '--help']) == 0\n"
+            "print(sorted(m for m in sys.modules if m.startswith('refdem.studies')))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"
 
 
 # --- the primary-alone reference of refdem.figures.plotting --------------------------

@@ -272,10 +272,10 @@ def test_exported_scene_without_friction_follows_refdem(tmp_path, monkeypatch):
 def test_bench_lammps_quick(tmp_path, monkeypatch, capsys):
     """``refdem bench lammps --quick`` runs both codes and writes well-formed JSON (no speed assertion)."""
     import json
-    from refdem.studies import speed as bench
+    from refdem.cli.bench import cmd_bench
     monkeypatch.setenv("REFDEM_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "lammps.json"
-    assert bench.main(["lammps", "--quick", "--output", str(out)]) == 0
+    assert cmd_bench(["lammps", "--quick", "--output", str(out)]) == 0
     data = json.loads(out.read_text())
     assert data["format"] == "refdem-bench-lammps-1"
     assert [(r["code"], r["systems"]) for r in data["runs"]] == [

@@ -1,4 +1,4 @@
-"""The physics mutation suite (refdem bench mutants, refdem/studies/mutants.py): the list is
+"""The physics mutation suite (python -m tests.maintenance.mutants, tests/maintenance/mutants.py): the list is
 maintained, and (slow) a side-wall stiffness mutant and an N_U mutant are killed by physics."""
 
 import json
@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from refdem.studies import mutants
-from refdem.studies.mutants import (GOLDEN_CHECK, MUTANTS, Mutant, StaleMutantError, by_id,
+from tests.maintenance import mutants
+from tests.maintenance.mutants import (GOLDEN_CHECK, MUTANTS, Mutant, StaleMutantError, by_id,
                                     check_mutant, is_golden_regression, killed_by_physics)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -80,9 +80,7 @@ def test_selection_and_listing(capsys):
     assert mutants.selection(m, "targeted", None) == list(m.kill_tests) + [GOLDEN_CHECK]
     assert mutants.selection(m, "files", None) == list(mutants.DEFAULT_TEST_FILES)
     assert mutants.selection(m, "targeted", ["tests/test_laws.py"]) == ["tests/test_laws.py"]
-    from refdem.studies import speed
-    assert speed.STUDIES["mutants"][0] == "mutants"
-    assert speed.main(["mutants", "--list"]) == 0
+    assert mutants.main(["--list"]) == 0
     out = capsys.readouterr().out
     assert f"{len(MUTANTS)} physics mutants" in out and "side-wall-flat" in out
 
@@ -196,9 +194,9 @@ def test_an_interrupted_run_saves_each_mutant_and_continues_where_it_stopped(mon
     """study(save=...) saves the result after every mutant; a second study given that result
     runs only the mutants it lacks and keeps the rows done; another commit, uncommitted
     changes or other settings are refused (their rows would be another code's)."""
-    from refdem.studies import speed
+    from refdem.studies import harness
     git = {"commit": "abc1234", "dirty": False, "modified_refdem_files": []}
-    monkeypatch.setattr(speed, "git_info", lambda: dict(git))
+    monkeypatch.setattr(harness, "git_info", lambda: dict(git))
     ran = []
 
     def fake_run(m, ids, timeout, root=None, baseline_failures=()):
@@ -253,21 +251,19 @@ def test_an_interrupted_run_saves_each_mutant_and_continues_where_it_stopped(mon
 
 
 def test_an_output_file_of_something_else_is_refused_not_overwritten(tmp_path, capsys):
-    from refdem.studies import speed
     out = tmp_path / "other.json"
     out.write_text("not a result", encoding="utf-8")
-    assert speed.main(["mutants", "--mutants", "friction-sign", "--output", str(out)]) == 2
+    assert mutants.main(["--mutants", "friction-sign", "--output", str(out)]) == 2
     assert "is not a result of this command" in capsys.readouterr().err
     assert out.read_text(encoding="utf-8") == "not a result"
 
 
 def test_a_listing_does_not_overwrite_a_runs_results(tmp_path, capsys):
-    from refdem.studies import speed
     out = tmp_path / "run.json"
     out.write_text(json.dumps({"format": "refdem-bench-mutants-1", "listing": False,
                                "rows": []}), encoding="utf-8")
     before = out.read_text(encoding="utf-8")
-    assert speed.main(["mutants", "--list", "--output", str(out)]) == 2
+    assert mutants.main(["--list", "--output", str(out)]) == 2
     assert "which --list would overwrite" in capsys.readouterr().err
     assert out.read_text(encoding="utf-8") == before
 
@@ -279,7 +275,6 @@ def test_two_runs_with_one_output_file_cannot_overwrite_each_other(tmp_path, cap
     import subprocess
     import sys
 
-    from refdem.studies import speed
     out = tmp_path / "results.json"
     holder = subprocess.Popen(
         [sys.executable, "-c",
@@ -289,24 +284,24 @@ def test_two_runs_with_one_output_file_cannot_overwrite_each_other(tmp_path, cap
          str(tmp_path)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
     try:
         assert holder.stdout.readline().strip() == "held"
-        assert speed.main(["mutants", "--list", "--output", str(out)]) == 1
+        assert mutants.main(["--list", "--output", str(out)]) == 1
         err = capsys.readouterr().err
         assert f"{out} is in use by another refdem process (refdem bench mutants (the first)" in err
         assert "use another --output" in err and not out.exists()
     finally:
         holder.communicate("")
-    assert speed.main(["mutants", "--list", "--output", str(out)]) == 0
+    assert mutants.main(["--list", "--output", str(out)]) == 0
     assert json.loads(out.read_text(encoding="utf-8"))["listing"] is True
 
 
 def test_a_final_write_that_fails_still_shows_the_report(tmp_path, monkeypatch, capsys):
-    from refdem.studies import speed
+    from refdem.studies import harness
 
     def full_disk(path, data):
         raise OSError(28, "No space left on device")
-    monkeypatch.setattr(speed, "write_json", full_disk)
+    monkeypatch.setattr(harness, "write_json", full_disk)
     out = tmp_path / "listing.json"
-    assert speed.main(["mutants", "--list", "--output", str(out)]) == 1
+    assert mutants.main(["--list", "--output", str(out)]) == 1
     captured = capsys.readouterr()
     assert "friction-sign" in captured.out                 # the report, before the error
     assert f"could not write the results to {out}" in captured.err

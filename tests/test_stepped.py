@@ -10,7 +10,7 @@ import pytest
 
 from refdem.model.state import State, scene_from_configs
 from refdem.run.simulate import simulate
-from refdem.studies import stepped
+from refdem.studies import harness, stepped
 
 from .simhelpers import small_config
 
@@ -119,7 +119,7 @@ def small_study(tmp_path_factory, cache_dir):
     root = tmp_path_factory.mktemp("stepped")
     out = root / "runs"
     try:
-        settings = stepped.settings_from(stepped.build_parser().parse_args(
+        settings = stepped.settings_from(harness.study_parser(stepped).parse_args(
             SMALL + ["--out", str(out)]))
         result = stepped.study(settings, lambda msg: None, progress=False)
     finally:
@@ -161,7 +161,7 @@ def test_a_resumed_chain_gives_the_numbers_of_an_uninterrupted_one(small_study, 
     shutil.copytree(out, again)
     for p in stepped.Store(again, "").paths("up", 8.0):    # interrupted before its last link:
         p.unlink()                                          # it continues from a saved state
-    settings = stepped.settings_from(stepped.build_parser().parse_args(
+    settings = stepped.settings_from(harness.study_parser(stepped).parse_args(
         SMALL + ["--out", str(again)]))
     resumed = stepped.study(settings, lambda msg: None, progress=False)
     assert resumed["runs_made"] == {"rest": 0, "up": 1, "down": 0}
@@ -176,7 +176,7 @@ def test_runs_of_other_settings_are_refused(small_study, tmp_path, cache_dir, mo
     monkeypatch.setenv("REFDEM_CACHE", str(cache_dir))
     again = tmp_path / "runs"
     shutil.copytree(out, again)
-    settings = stepped.settings_from(stepped.build_parser().parse_args(
+    settings = stepped.settings_from(harness.study_parser(stepped).parse_args(
         SMALL + ["--out", str(again), "--rms-target", "0.02"]))
     with pytest.raises(ValueError, match="other settings"):
         stepped.study(settings, lambda msg: None, progress=False)
@@ -190,8 +190,8 @@ def test_bad_frequencies_are_refused(capsys):
 
 
 def test_the_study_is_registered():
-    from refdem.studies import speed
-    assert speed.STUDIES["stepped"][0] == "stepped"
+    from refdem.studies import registry
+    assert registry.by_name("stepped").module == "refdem.studies.stepped"
 
 
 @pytest.mark.slow

@@ -1,8 +1,9 @@
 """The times a user reads are measured, and every place that quotes them agrees.
 
-refdem/studies/times.json holds what ``refdem bench times --write`` measured; README.md's
-and docs/performance.md's tables are generated from it (between markers), and
-``refdem run --help`` formats its times from it. These tests check the generated blocks
+refdem/cli/times.json (package data) holds what ``python -m tests.maintenance.times --write``
+measured; README.md's and docs/performance.md's tables are generated from it (between
+markers), and ``refdem run --help`` formats its times from it (refdem.cli.times, which
+imports no benchmark). These tests check the generated blocks
 against the file (a hand edit of a time, or a re-measurement not written back, fails),
 the help texts, the rounding rule, and the study itself on its one cheap task
 (``refdem table`` in a fresh process: a few seconds).
@@ -17,7 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from refdem.studies import times
+from refdem.cli import times as quoting
+from tests.maintenance import times
 
 DATA = times.read_times()
 ROOT = Path(__file__).resolve().parents[1]   # the checkout (refdem may be installed elsewhere)
@@ -27,16 +29,25 @@ ROOT = Path(__file__).resolve().parents[1]   # the checkout (refdem may be insta
 def test_the_docs_quote_the_measured_times(path):
     block = times.checkout_docs(ROOT)[path]
     assert times.current_block(path.read_text(), path.name) == block(DATA), (
-        f"{path.name}'s times differ from refdem/studies/times.json: run "
-        "`refdem bench times --write` (or restore the generated block)")
+        f"{path.name}'s times differ from refdem/cli/times.json: run "
+        "`python -m tests.maintenance.times --write` (or restore the generated block)")
 
 
 def test_every_task_is_measured_at_a_commit_on_a_named_machine():
-    assert set(DATA["tasks"]) == set(times.TASKS), "refdem bench times --write for the missing tasks"
+    assert set(DATA["tasks"]) == set(times.TASKS), ("python -m tests.maintenance.times --write "
+                                                    "for the missing tasks")
     for key, t in DATA["tasks"].items():
         assert t["seconds"] > 0 and t["command"] == times.TASKS[key][0]
         assert len(t["commit"]) >= 7 and t["time"][:4].isdigit()
     assert DATA["machine"]["nproc"] >= 1
+
+
+def test_the_package_data_is_the_checkouts_file_and_names_the_tools_tasks():
+    """refdem.cli.times reads the package data (importlib.resources): in a checkout, the file
+    the tool writes; its task keys are the tool's, in the tool's order."""
+    assert quoting.read_times() == DATA
+    assert quoting.TASKS == tuple(times.TASKS)
+    assert times.human is quoting.human
 
 
 def test_run_help_quotes_the_measured_times():
@@ -44,10 +55,10 @@ def test_run_help_quotes_the_measured_times():
                           text=True, check=True).stdout
     flat = " ".join(text.split())
     for key in ("run_cold", "run", "run_fast", "quick_cold", "quick"):
-        assert times.quoted(key) in flat
+        assert quoting.quoted(key) in flat
     assert "not measured" not in flat
-    assert times.times_measured_on() in flat
-    assert times.slower_on().strip() in flat   # the slowest earlier measurement, where there is one
+    assert quoting.times_measured_on() in flat
+    assert quoting.slower_on().strip() in flat   # the slowest earlier measurement, if there is one
 
 
 @pytest.mark.parametrize("seconds, quoted", [
@@ -83,7 +94,7 @@ def test_the_study_times_a_command_and_refuses_to_write_on_a_loaded_machine(
     result = times.measure(["table"], timeout=300, progress=False)
     t = result["tasks"]["table"]
     assert 0 < t["seconds"] < 300 and t["command"] == "refdem table"
-    with pytest.raises(ValueError, match="not tasks of refdem bench times"):
+    with pytest.raises(ValueError, match="not tasks of tests.maintenance.times"):
         times.measure(["tables"])
 
     target = tmp_path / "times.json"
@@ -154,10 +165,10 @@ def test_write_keeps_the_replaced_measurement_and_the_readme_compares_with_it(tm
     assert "Printed a warning: `refdem run`." in times.readme_block(merged)
     stored = tmp_path / "times.json"
     stored.write_text(json.dumps(merged))
-    assert times.slower_on(stored) == (" An earlier measurement on as many CPUs took up to 2.1 "
+    assert quoting.slower_on(stored) == (" An earlier measurement on as many CPUs took up to 2.1 "
                                        "times as long (commit aaa1111, 2026-12-18).")
     stored.write_text(json.dumps(dict(merged, earlier=[])))
-    assert times.slower_on(stored) == ""
+    assert quoting.slower_on(stored) == ""
     merged["tasks"]["run"]["warnings"] = []
     assert "None of them printed a warning." in times.readme_block(merged)
     # a retake the same day on the same CPU is not history: nothing is added
@@ -190,7 +201,7 @@ def test_no_earlier_measurement_on_as_many_cpus_means_no_comparison():
 
 def test_no_measured_command_printed_a_warning():
     """Issue 15: a first run must not warn. The committed measurement keeps each command's
-    warning lines (``refdem bench times`` records them since 9e3bcbe): the default run, cold
+    warning lines (the tool, ``refdem bench times`` then, records them since 9e3bcbe): the default run, cold
     and cached, the quick run and the tutorial printed none."""
     for key, t in DATA["tasks"].items():
         assert "warnings" in t, f"{key} was measured before the study kept warnings: re-measure"
@@ -215,7 +226,7 @@ def test_a_warm_task_is_warmed_up_untimed_and_the_others_are_not(tmp_path, monke
     for key, (args, _) in zip(("quick", "run", "run_fast"), calls):
         out = args[args.index("--out") + 1]        # a fresh temporary directory
         assert args[:3] == [sys.executable, "-m", "refdem"]
-        assert args[3:] == [a.format(out=out) for a in times.TASKS[key][1]] + [
+        assert args[2:] == [a.format(out=out) for a in times.TASKS[key][1]] + [
             "--duration", str(times.WARM_UP_DURATION)]
     assert {cache for _, cache in calls} == {str(tmp_path / "warm")}   # the warm tasks' cache
 

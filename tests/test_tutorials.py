@@ -5,7 +5,7 @@ Each notebook ends with a cell of ``assert`` checks, so running it is a test of
 both the tutorial and the refdem functions it uses.
 
 The notebooks are committed with their outputs (plots visible when browsing the
-repository), written by ``refdem bench notebooks`` (refdem.studies.notebooks).
+repository), written by ``python -m tests.maintenance.notebooks`` (tests/maintenance/notebooks.py).
 The kernel is pinned by the same code (``notebooks.kernel_environment``): the
 Python running pytest, with the same ``refdem``, whether refdem is installed or
 imported from the source tree; a probe cell appended in memory checks it. The
@@ -38,14 +38,14 @@ import nbclient  # noqa: F401  (imported, not skipped: a missing one fails)
 import nbformat
 import pytest
 
-from refdem.studies import notebooks
+from tests.maintenance import notebooks
 
 TUTORIALS = pathlib.Path(__file__).resolve().parent.parent / "tutorials"
 NOTEBOOKS = sorted(TUTORIALS.glob("*.ipynb"))
 #: s per cell; REFDEM_NOTEBOOK_TIMEOUT raises it on a loaded machine (tutorial 4's first sweep
 #: takes about a minute alone on 2 cores, 255-325 s at nice 19 beside a long figure computation)
 CELL_TIMEOUT = float(os.environ.get("REFDEM_NOTEBOOK_TIMEOUT", notebooks.CELL_TIMEOUT))
-REWRITE = "re-run `refdem bench notebooks NAME` and commit the notebook"
+REWRITE = "re-run `python -m tests.maintenance.notebooks NAME` and commit the notebook"
 
 
 @pytest.fixture
@@ -91,7 +91,7 @@ def test_the_kernel_starts_without_a_warning(kernel_env, capfd):
     """ipykernel >= 7.3 warns on stderr ("Kernel is running over TCP without encryption")
     at every start unless the kernel manager gives it CurveZMQ keys; the notebooks' runner
     asks for them where ipykernel and pyzmq can (notebooks.kernel_encryption): a student
-    running `refdem bench notebooks` sees no warning about a setting that is not theirs."""
+    running `python -m tests.maintenance.notebooks` sees no warning about a setting that is not theirs."""
     nb = nbformat.v4.new_notebook()
     nb.cells.append(nbformat.v4.new_code_cell("print(6 * 7)"))
     capfd.readouterr()

@@ -8,7 +8,7 @@ module of refdem.cli:
 ``refdem sweep``          refdem.cli.sweep: frequency and parameter sweeps
 ``refdem figure``         refdem.cli.figure: the paper's figures
 ``refdem table``          refdem.cli.table: the contact table of the Table 1 materials
-``refdem bench``          refdem.cli.bench: forwards to refdem.studies.speed.main(argv)
+``refdem bench``          refdem.cli.bench: the studies of refdem.studies.registry
 ``refdem conformance``    refdem.cli.conformance: a backend against the golden cases
 ``refdem export-lammps``  refdem.cli.export_lammps: the LAMMPS input of a scene
 

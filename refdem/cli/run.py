@@ -28,7 +28,7 @@ import numpy as np
 
 from refdem import __version__
 from refdem.cli.backend_args import add_backend_arg, backend_from_args
-from refdem.studies.times import quoted_times, slower_on, times_measured_on
+from refdem.cli.times import quoted_times, slower_on, times_measured_on
 from refdem.cli.config_args import (QUICK, SHORTCUTS, ConfigError, add_config_args,
                                     add_dump_config_arg, bed_not_prepared, build_config,
                                     cache_warning, dest, directory_name, dump_config,
@@ -45,7 +45,7 @@ grains of d = 6 mm per cavity), Table 1 contact laws, reduced model (one cavity
 simulated, its force on the primary times 5), 3 s of shaking. It takes {run_cold}
 the first time (settling included), {run} with the packing cached, {run_fast} with
 --backend fast; --quick is a smoke test of {quick_cold} ({quick} cached). Times
-measured by `refdem bench times` ({where}; docs/performance.md).{slower}
+measured by tests/maintenance/times.py ({where}; docs/performance.md).{slower}
 
 The grains are first settled under gravity (settled packings are cached in
 $REFDEM_CACHE or ~/.cache/refdem), then the support is shaken. A progress bar
@@ -115,15 +115,15 @@ settling of the grains; its message says why and what to change), 2 bad
 input, 130 interrupted."""
 DESCRIPTION = DESCRIPTION.format(**quoted_times(), where=times_measured_on(),
                                  slower=slower_on())
-# the paragraph with the measured times (the one naming `refdem bench times`), filled again:
+# the paragraph with the measured times (the one naming tests/maintenance/times.py), filled again:
 # their lengths vary with the measurement; a date is never split at its hyphens
 DESCRIPTION = "\n\n".join(
     textwrap.fill(" ".join(par.split()), width=79, break_on_hyphens=False,
-                  break_long_words=False) if "`refdem bench times`" in par else par
+                  break_long_words=False) if "tests/maintenance/times.py" in par else par
     for par in DESCRIPTION.split("\n\n"))
 
 QUICK_HELP = ("a short smoke test: 40 grains per cavity (lambda about 0.02) and 0.3 s of "
-              "shaking ({quick_cold} with settling, {quick} cached; refdem bench times); the "
+              "shaking ({quick_cold} with settling, {quick} cached; tests/maintenance/times.py); the "
               "primary system is still in its transient, so the rms is not the paper's; other "
               "options override it").format(**quoted_times())
 

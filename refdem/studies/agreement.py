@@ -29,14 +29,15 @@ filling) checks the pipeline, not the agreement.
 
 from __future__ import annotations
 
-import argparse
 import math
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from refdem.studies.speed import machine_info, source_info, study_main
+from refdem.studies import harness
+from refdem.studies.harness import machine_info, merge_settings, source_info
 
 DEFAULTS = dict(backend="fast", frequencies=[7.0, 8.3, 9.6], seeds=[0, 1, 2, 3], duration=None,
                 per_cavity=None, workers=None, out="refdem-agreement")
@@ -48,14 +49,13 @@ DECORRELATED = 1e-6
 
 def configs(settings):
     """The points: (changes, DamperConfig) for every frequency and seed."""
-    from refdem.model.presets import saeki2005
     kw = {}
     if settings["duration"] is not None:
         kw["duration"] = float(settings["duration"])
     if settings["per_cavity"] is not None:
         kw["per_cavity"] = int(settings["per_cavity"])
     return [({"excitation.frequency": float(f), "numerics.seed": int(s)},
-             saeki2005(frequency=float(f), seed=int(s), **kw))
+             harness.damper_config(frequency=float(f), seed=int(s), **kw))
             for f in settings["frequencies"] for s in settings["seeds"]]
 
 
@@ -165,9 +165,12 @@ def report(result) -> str:
     return "\n".join(lines)
 
 
-def build_parser():
-    p = argparse.ArgumentParser(prog="refdem bench agreement",
-                                description=__doc__.split("\n\n")[0].strip())
+#: The parser's description (refdem.studies.harness.study_parser).
+DESCRIPTION = __doc__.split("\n\n")[0].strip()
+
+
+def add_arguments(p) -> None:
+    """The options of ``refdem bench agreement``."""
     p.add_argument("--backend", help="the backend compared with the reference (default fast)")
     p.add_argument("--frequencies", type=float, nargs="+", metavar="F",
                    help=f"Hz (default {' '.join(map(str, DEFAULTS['frequencies']))})")
@@ -181,11 +184,9 @@ def build_parser():
     p.add_argument("--output", metavar="FILE.json", help="write the results as JSON")
     p.add_argument("--quick", action="store_true", help="a smoke test: " + ", ".join(
         f"{k} {v}" for k, v in QUICK.items() if k in ("seeds", "duration", "per_cavity")))
-    return p
 
 
 def settings_from(args) -> dict:
-    from refdem.studies.speed import merge_settings
     s = merge_settings(args, DEFAULTS, QUICK)
     if len(s["seeds"]) < 2:
         raise ValueError(f"--seeds {s['seeds']}: need at least 2 seeds for a between-seed error")
@@ -194,7 +195,16 @@ def settings_from(args) -> dict:
     return s
 
 
+def run(args) -> dict:
+    """The study of the parsed options (:func:`study`)."""
+    return study(settings_from(args), harness.log_stderr)
+
+
 def main(argv=None) -> int:
-    from refdem.studies.speed import log_stderr
-    return study_main(build_parser(), argv, lambda args: study(settings_from(args), log_stderr),
-                      report)
+    """Entry point of ``python -m refdem.studies.agreement`` (``refdem bench agreement``):
+    refdem.studies.harness.main."""
+    return harness.main(sys.modules[__name__], argv)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

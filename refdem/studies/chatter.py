@@ -49,13 +49,14 @@ Command line: ``refdem bench chatter [--factors B ...] [--steps N] [--shake-time
 
 from __future__ import annotations
 
-import argparse
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from refdem.studies.speed import machine_info, source_info, study_main
+from refdem.studies import harness
+from refdem.studies.harness import machine_info, merge_settings, source_info
 
 DEFAULTS = dict(factors=[2.0, 3.0, 4.0, 8.0], steps=2000, shake_time=8.0, frequency=7.8,
                 radius=0.03, backend="fast", seed=0, out="refdem-chatter", case="default",
@@ -73,16 +74,11 @@ ACTIVE_FRACTION = 0.05
 def case_config(settings):
     """The study's DamperConfig (its contacts' ramp factor is the default's; the
     measurement sets each factor of --factors)."""
-    from refdem.model.presets import saeki2005
     kw = dict(frequency=float(settings["frequency"]), duration=float(settings["shake_time"]),
-              seed=int(settings["seed"]))
-    if settings["case"] == "quick":
-        from refdem.model.presets import table1_contact_model
-        return saeki2005(n_cavities=3, per_cavity=16, radius=float(settings["radius"]),
-                         steps_per_contact=5, impact_speed=2.0,
-                         contacts=table1_contact_model().scaled(0.1), **kw)
-    return saeki2005(n_cavities=3, mass_ratio=0.098, radius=float(settings["radius"]), height=0.03,
-                     **kw)
+              seed=int(settings["seed"]), radius=float(settings["radius"]))
+    if settings["case"] == "quick":   # the small soft bed, in a cavity of --radius
+        return harness.damper_config("soft16", **kw)
+    return harness.damper_config(n_cavities=3, mass_ratio=0.098, height=0.03, **kw)
 
 
 def with_ramp(config, factor):
@@ -337,9 +333,12 @@ def report(result) -> str:
     return "\n".join(lines)
 
 
-def build_parser():
-    p = argparse.ArgumentParser(prog="refdem bench chatter",
-                                description=__doc__.split("\n\n")[0].strip())
+#: The parser's description (refdem.studies.harness.study_parser).
+DESCRIPTION = __doc__.split("\n\n")[0].strip()
+
+
+def add_arguments(p) -> None:
+    """The options of ``refdem bench chatter``."""
     p.add_argument("--factors", type=float, nargs="+", metavar="B",
                    help="ramp factors (contacts.slip_ramp_factor, > 1; default "
                         f"{' '.join(f'{b:g}' for b in DEFAULTS['factors'])})")
@@ -362,11 +361,9 @@ def build_parser():
                         "the discrete friction work is velocity Verlet's identity (NaN under "
                         "another), the residual and the chattering grains are every one's")
     p.add_argument("--quick", action="store_true", help="a small soft bed, seconds")
-    return p
 
 
 def settings_from(args) -> dict:
-    from refdem.studies.speed import merge_settings
     s = merge_settings(args, DEFAULTS, QUICK)
     s["factors"] = [float(b) for b in s["factors"]]
     for b in s["factors"]:
@@ -381,7 +378,16 @@ def settings_from(args) -> dict:
     return s
 
 
+def run(args) -> dict:
+    """The study of the parsed options (:func:`study`)."""
+    return study(settings_from(args), harness.log_stderr)
+
+
 def main(argv=None) -> int:
-    from refdem.studies.speed import log_stderr
-    return study_main(build_parser(), argv, lambda args: study(settings_from(args), log_stderr),
-                      report)
+    """Entry point of ``python -m refdem.studies.chatter`` (``refdem bench chatter``):
+    refdem.studies.harness.main."""
+    return harness.main(sys.modules[__name__], argv)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

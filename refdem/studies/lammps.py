@@ -43,7 +43,6 @@ only the order of magnitude has to agree).
 
 from __future__ import annotations
 
-import argparse
 import os
 import shutil
 import subprocess
@@ -63,20 +62,21 @@ MARKER = "REFDEM_BLOCK_DONE"
 
 
 def prescribed_configs(case: str, systems: int):
-    """The DamperConfigs of a refdem.studies.speed case in the prescribed model, one per frequency."""
-    from refdem.studies.speed import batch_frequencies, case_config
-    return [case_config(case, float(f)).replace(**{"numerics.model": "prescribed"})
+    """The DamperConfigs of a case of refdem.studies.harness (refdem bench's) in the prescribed
+    model, one per frequency of a batch."""
+    from refdem.studies.harness import batch_frequencies, damper_config
+    return [damper_config(case, frequency=float(f)).replace(**{"numerics.model": "prescribed"})
             for f in batch_frequencies(systems)]
 
 
 # ---------------------------------------------------------------------------
-# refdem side (refdem.studies.speed.Run, set up from the prescribed initial state)
+# refdem side (refdem.studies.harness.Run, set up from the prescribed initial state)
 # ---------------------------------------------------------------------------
 
 def build_refdem_run(case: str, configs, state, scene, backend="reference"):
-    """A refdem.studies.speed.Run of these configs from ``state`` (as simulate_batch sets it
+    """A refdem.studies.harness.Run of these configs from ``state`` (as simulate_batch sets it
     up), stepped by ``backend``."""
-    from refdem.studies.speed import Run
+    from refdem.studies.harness import Run
     return Run.of(case, configs, state, scene, backend)
 
 
@@ -165,7 +165,7 @@ class LammpsRun:
                 "cpu_fraction": (loops[-1]["cpu_percent"] or 100.0) / 100.0, "thermo": thermo}
 
     def timed(self, steps: int) -> None:
-        """One timed block (refdem.studies.speed.time_interleaved): LAMMPS's loop time (s), CPU
+        """One timed block (refdem.studies.harness.time_interleaved): LAMMPS's loop time (s), CPU
         fraction and last thermo row appended to block_wall, block_cpu_fraction, final_thermo."""
         res = self.advance(steps)
         self.block_wall.append(res["seconds"])
@@ -198,8 +198,8 @@ def _last_thermo(text: str) -> dict | None:
 
 
 def lammps_summary(run: LammpsRun, steps: int) -> dict:
-    """Machine-readable results of a LAMMPS run, with the keys of refdem.studies.speed.summarise's."""
-    from refdem.studies.speed import block_rates
+    """Machine-readable results of a LAMMPS run, with the keys of refdem.studies.harness.summarise's."""
+    from refdem.studies.harness import block_rates
     cpu_per_wall = float(np.median(np.array(run.block_cpu_fraction)))
     rates = block_rates(run.block_wall, steps, run.particles, cpu_per_wall)
     throughput = rates["particle_steps_per_s"]
@@ -235,7 +235,8 @@ def impact_check(mp, workdir, binary, speeds=(0.1, 1.0)) -> list[dict]:
 
 
 def study(settings: dict, binary: str, workdir: Path, log) -> dict:
-    from refdem.studies.speed import machine_info, source_info, summarise, time_interleaved
+    from refdem.studies.harness import (machine_info, source_info, summarise, time_interleaved,
+                                        warm_up_backends)
     from refdem.interop.lammps import (data_file, input_script, lammps_info, mapping, mapping_table,
                          prescribed_initial_state)
     source = source_info()
@@ -243,7 +244,6 @@ def study(settings: dict, binary: str, workdir: Path, log) -> dict:
     info = lammps_info(binary)
     if not info["granular"]:
         raise RuntimeError(f"{binary} lacks the GRANULAR package (pair granular, wall/gran/region)")
-    from refdem.studies.speed import warm_up_backends
     case = settings["case"]
     backends = settings.get("backends") or ["reference"]
     compile_info = warm_up_backends(backends, log)
@@ -365,7 +365,7 @@ def ratios_of(ref: list[dict], lam: list[dict]) -> dict:
 
 
 def results_table(runs: list[dict]) -> str:
-    from refdem.studies.speed import _fmt_rate as _rate
+    from refdem.studies.harness import format_rate as _rate
     head = ("| code | systems | particles | ms/step median | min | max | particle-steps/s "
             "| CPU/wall | per core | per CPU-s |")
     lines = [head, "|" + "---|" * 10]
@@ -391,7 +391,7 @@ def impact_table(rows: list[dict]) -> str:
 
 
 def report(result: dict) -> str:
-    from refdem.studies.speed import machine_text, source_text
+    from refdem.studies.harness import machine_text, source_text
     m, g, s, L = result["machine"], result["git"], result["settings"], result["lammps"]
     rat = result["ratios"]
     out = [f"refdem bench lammps: case {s['case']}, {s['repeats']} blocks of {s['steps']} steps "
@@ -489,12 +489,14 @@ def friction_reference_check(ms=22, log=print) -> list[dict]:
     return out
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from refdem.studies.speed import add_timing_options
-    p = argparse.ArgumentParser(prog="refdem bench lammps",
-                                description="refdem against LAMMPS (GRANULAR, Hertz + Tsuji) on the "
-                                            "same prescribed-motion scene, side by side.")
-    from refdem.studies.speed import add_backends_option
+#: The parser's description (refdem.studies.harness.study_parser).
+DESCRIPTION = ("refdem against LAMMPS (GRANULAR, Hertz + Tsuji) on the same prescribed-motion "
+               "scene, side by side.")
+
+
+def add_arguments(p) -> None:
+    """The options of ``refdem bench lammps``."""
+    from refdem.studies.harness import add_backends_option, add_timing_options
     p.add_argument("--case", help="a refdem bench case (default 320; --quick: q32)")
     add_timing_options(p, DEFAULTS, QUICK)
     add_backends_option(p)
@@ -503,18 +505,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workdir", metavar="DIR",
                    help="keep the LAMMPS inputs and logs here (default: a temporary directory)")
     p.add_argument("--output", metavar="FILE.json", help="write every number as JSON")
-    return p
 
 
 def settings_from(args) -> dict:
     """Settings from the options, checked as ``refdem bench`` checks its own."""
-    from refdem.studies.speed import _settings
-    return _settings(args, DEFAULTS, QUICK)
+    from refdem.studies.harness import checked_settings
+    return checked_settings(args, DEFAULTS, QUICK)
 
 
-def _run(args) -> dict:
+def run(args) -> dict:
     """Settings, LAMMPS binary and working directory of the options; then :func:`study`."""
-    from refdem.studies.speed import log_stderr
+    from refdem.studies.harness import log_stderr
     from refdem.interop.lammps import find_lammps
     settings = settings_from(args)
     prescribed_configs(settings["case"], 1)
@@ -531,9 +532,10 @@ def _run(args) -> dict:
 
 
 def main(argv=None) -> int:
-    """Entry point of ``refdem bench lammps``; returns the exit status."""
-    from refdem.studies.speed import study_main
-    return study_main(build_parser(), argv, _run, report)
+    """Entry point of ``python -m refdem.studies.lammps`` (``refdem bench lammps``):
+    refdem.studies.harness.main; returns the exit status."""
+    from refdem.studies import harness
+    return harness.main(sys.modules[__name__], argv)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -56,7 +56,6 @@ stiffness) and precision_dt.png (error against steps per contact).
 
 from __future__ import annotations
 
-import argparse
 import functools
 import json
 import math
@@ -70,7 +69,8 @@ from refdem.model._validate import check_int
 from refdem.model.integrate import INTEGRATORS
 from refdem.run.results import strict_json
 from refdem.run.files import atomic_write_text
-from refdem.studies.speed import log_stderr as _log
+from refdem.studies import harness
+from refdem.studies.harness import log_stderr as _log
 
 #: Integrators in the order of the tables and plots: the model's own, in its order.
 INTEGRATOR_NAMES = tuple(INTEGRATORS)
@@ -130,16 +130,16 @@ def damper_config(s: dict, scale: float, integrator="velocity_verlet", spc=50, s
                   duration=None, transient=None):
     """The study's small damper at one stiffness, integrator and steps per contact (with
     ``s["slip_ramp_factor"]``, when the settings have one, as contacts.slip_ramp_factor)."""
-    from refdem.model.presets import saeki2005
     duration = s["duration"] if duration is None else duration
     transient = s["transient"] if transient is None else transient
     contacts = scaled_contacts(scale)
     if s.get("slip_ramp_factor") is not None:
         contacts = contacts.with_(slip_ramp_factor=float(s["slip_ramp_factor"]))
-    return saeki2005(n_cavities=s["n_cavities"], per_cavity=s["per_cavity"], radius=s["radius"],
-                     height=s["height"], frequency=s["frequency"], contacts=contacts,
-                     integrator=integrator, steps_per_contact=float(spc), seed=seed,
-                     duration=duration, transient=transient)
+    return harness.damper_config(n_cavities=s["n_cavities"], per_cavity=s["per_cavity"],
+                                 radius=s["radius"], height=s["height"], frequency=s["frequency"],
+                                 contacts=contacts, integrator=integrator,
+                                 steps_per_contact=float(spc), seed=seed, duration=duration,
+                                 transient=transient)
 
 
 def contact_time_of(config) -> float:
@@ -245,7 +245,7 @@ def settled_beds(s: dict, scale: float, seeds):
 
 def shaken_bed(s: dict, scale: float, bed):
     """The seed-0 bed after warm_duration s of shaking (velocity Verlet, default dt)."""
-    from refdem.studies.speed import Stepper
+    from refdem.studies.harness import Stepper
     from refdem.model.state import scene_from_configs
     cfg = damper_config(s, scale, spc=s["warm_steps_per_contact"])
     dt = cfg.time_step()
@@ -325,7 +325,7 @@ def reference_cell(s: dict, scale: float, beds) -> dict:
 def timing_cell(s: dict, scale: float, shaken) -> dict:
     """Wall time per step of every integrator, interleaved blocks (see TIMING_BLOCKS), and
     the force evaluations one step makes (counted, untimed)."""
-    from refdem.studies.speed import Stepper, step_times, time_interleaved
+    from refdem.studies.harness import Stepper, step_times, time_interleaved
     from refdem.model.forces import compute_forces
     from refdem.model.integrate import Stepping, advance
     from refdem.model.state import scene_from_configs
@@ -415,7 +415,7 @@ def key(kind, scale, integrator=None, spc=None):
 
 def run_study(s: dict, output=None, log=_log) -> dict:
     """Run (or resume) the grid; returns the results dict (also written to ``output``)."""
-    from refdem.studies.speed import machine_info, source_info
+    from refdem.studies.harness import machine_info, source_info
     meta = {"machine": machine_info(), "git": source_info(),
             "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     store = Store(output, s, meta)
@@ -706,10 +706,15 @@ def plot(data: dict, out_dir) -> list[Path]:
     return paths
 
 
-def build_parser():
-    p = argparse.ArgumentParser(prog="refdem bench precision",
-                                description="Speed against error: integrator x time step x stiffness "
-                                            "(restitution, energy residual, steady rms, wall time).")
+#: The parser's description (refdem.studies.harness.study_parser).
+DESCRIPTION = ("Speed against error: integrator x time step x stiffness (restitution, energy "
+               "residual, steady rms, wall time).")
+#: The study writes its --output file itself, after every cell (refdem.studies.harness).
+WRITES_OUTPUT = False
+
+
+def add_arguments(p) -> None:
+    """The options of ``refdem bench precision``."""
     p.add_argument("--quick", action="store_true",
                    help="K/100 only, 4 time steps, 12 grains, 0.08 s runs, 2 seeds (under a minute)")
     p.add_argument("--output", metavar="F.json", help="results JSON (written after every cell; "
@@ -719,7 +724,6 @@ def build_parser():
                    help="contacts.slip_ramp_factor of every cell (default: the model's, 4); "
                         "Gear's friction ramp chatters in packed beds unless B > X_max / 0.3 "
                         "(docs/theory.md, \"The other integrators\")")
-    return p
 
 
 def settings_from(args) -> dict:
@@ -733,17 +737,22 @@ def settings_from(args) -> dict:
     return s
 
 
-def main(argv=None) -> int:
-    """Entry point of ``refdem bench precision`` (its JSON is written by the study as it goes)."""
-    from refdem.studies.speed import study_main
+def run(args) -> dict:
+    """The study of the parsed options (:func:`run_study`; its JSON written as it goes)."""
+    return run_study(settings_from(args), args.output)
 
-    def plots(args, data):
-        if args.plots:
-            for path in plot(data, args.plots):
-                _log(f"wrote {path}")
-    return study_main(build_parser(), argv,
-                      lambda args: run_study(settings_from(args), args.output),
-                      report, write_output=False, after=plots)
+
+def after(args, data) -> None:
+    """``--plots DIR``: the figures of the result (:func:`plot`)."""
+    if args.plots:
+        for path in plot(data, args.plots):
+            _log(f"wrote {path}")
+
+
+def main(argv=None) -> int:
+    """Entry point of ``python -m refdem.studies.precision`` (``refdem bench precision``):
+    refdem.studies.harness.main."""
+    return harness.main(sys.modules[__name__], argv)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -75,7 +75,6 @@ R = 0.015 m, 10 steps per contact, a few hundred steps).
 
 from __future__ import annotations
 
-import argparse
 import functools
 import math
 import sys
@@ -89,8 +88,10 @@ from refdem.model._validate import check_int, check_range
 from refdem.model.forces import WallContacts, compute_forces, take, wall_contacts
 from refdem.model.integrate import Observer
 from refdem.model.state import ContactKind, side_wall_kind
-from refdem.studies.speed import (Stepper, case_config, log_stderr, machine_info, machine_text, merge_settings,
-                    source_info, source_text, study_main, time_interleaved)
+from refdem.studies import harness
+from refdem.studies.harness import (Stepper, damper_config, log_stderr, machine_info, machine_text,
+                                    merge_settings, settle_reporter, source_info, source_text,
+                                    time_interleaved)
 
 #: Friction coefficient standing in for mu = 0 with the friction path run.
 TINY_MU = 1e-30
@@ -104,12 +105,10 @@ QUICK = dict(case="quick", amplitude=0.005, frequency=8.3, warmup_periods=None,
 def study_config(case: str, frequency: float, amplitude: float, **contact_changes):
     """The DamperConfig of the study: ``case`` (bench case name, or "quick") in the prescribed
     model at (frequency, amplitude), contacts changed by ``contact_changes``."""
-    from refdem.model.presets import saeki2005
-    if case == "quick":
-        cfg = saeki2005(n_cavities=2, per_cavity=32, radius=0.015, frequency=frequency,
-                        steps_per_contact=10.0)
+    if case == "quick":   # the tiny case of refdem bench (q32) in 2 cavities
+        cfg = damper_config("q32", n_cavities=2, frequency=frequency)
     else:
-        cfg = case_config(case, frequency)
+        cfg = damper_config(case, frequency=frequency)
     cfg = cfg.replace(**{"numerics.model": "prescribed", "excitation.amplitude": amplitude})
     if contact_changes:
         cfg = cfg.replace(contacts=cfg.contacts.with_(**contact_changes))
@@ -126,7 +125,7 @@ def with_friction(cfg, mu):
 
 @dataclass(kw_only=True)
 class Runner(Stepper):
-    """A refdem.studies.speed.Stepper with per-system statistics.
+    """A refdem.studies.harness.Stepper with per-system statistics.
 
     ``force_factor``: the statistics use primary_force x this (N_U: the reduced
     model's force on the primary, Eq. 3); ``sums``: the statistics' running sums
@@ -138,7 +137,7 @@ class Runner(Stepper):
     sums: dict = field(default_factory=dict)
 
     def advance(self, n_steps, stats=False):
-        """n_steps steps, as refdem.studies.speed.Stepper.advance (returns wall s, CPU s, contacts,
+        """n_steps steps, as refdem.studies.harness.Stepper.advance (returns wall s, CPU s, contacts,
         rebuilds). With ``stats``, an observer accumulates per system sum F^2 (N^2) and
         sum -F v (W) of the force F = primary_force x force_factor, and of the
         system-mean force (the full model's when force_factor = N_U = systems). Raises
@@ -176,9 +175,8 @@ class Runner(Stepper):
 
 def packings(cfg, dt, count, log):
     """Settled packings of cavities 0..count-1 of ``cfg`` (cached by refdem.run.packing)."""
-    from refdem.studies.speed import _settle_reporter
     from refdem.run.packing import settled_packing
-    report = _settle_reporter(log)
+    report = settle_reporter(log)
     return [settled_packing(cfg, cavity_index=k, dt=dt, progress=report) for k in range(count)]
 
 
@@ -569,10 +567,13 @@ def report(result: dict) -> str:
         "", table(result)])
 
 
-def build_parser():
-    p = argparse.ArgumentParser(prog="refdem bench shortcuts",
-                                description="Speed gain and error of each 'model only what a scene "
-                                            "needs' shortcut (see the module docstring).")
+#: The parser's description (refdem.studies.harness.study_parser).
+DESCRIPTION = ("Speed gain and error of each 'model only what a scene needs' shortcut (see the "
+               "module docstring).")
+
+
+def add_arguments(p) -> None:
+    """The options of ``refdem bench shortcuts``."""
     p.add_argument("--quick", action="store_true", help="tiny: 2 cavities of 32 grains, a few hundred steps")
     p.add_argument("--case", help="bench case (192, 320, N) with >= 2 cavities; default 192")
     p.add_argument("--amplitude", type=float, help="cavity motion amplitude A (m); default 0.010")
@@ -582,10 +583,9 @@ def build_parser():
     p.add_argument("--block", type=int, help="steps per timed block (default 500)")
     p.add_argument("--repeats", type=int, help="timed blocks per variant (default 5)")
     p.add_argument("--output", metavar="FILE.json", help="write the results as JSON")
-    return p
 
 
-def _settings(args) -> dict:
+def settings_from(args) -> dict:
     """The study's settings: the options over DEFAULTS (or QUICK), checked. A period count
     given as an option replaces the quick settings' step count of the same stretch."""
     s = merge_settings(args, DEFAULTS, QUICK)
@@ -603,9 +603,15 @@ def _settings(args) -> dict:
     return s
 
 
+def run(args) -> dict:
+    """The study of the parsed options (:func:`study`)."""
+    return study(settings_from(args))
+
+
 def main(argv=None) -> int:
-    """Entry point of ``refdem bench shortcuts``."""
-    return study_main(build_parser(), argv, lambda args: study(_settings(args)), report)
+    """Entry point of ``python -m refdem.studies.shortcuts`` (``refdem bench shortcuts``):
+    refdem.studies.harness.main."""
+    return harness.main(sys.modules[__name__], argv)
 
 
 if __name__ == "__main__":  # pragma: no cover

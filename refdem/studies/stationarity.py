@@ -34,11 +34,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from refdem.studies.speed import machine_info, source_info, study_main
+from refdem.studies import harness
+from refdem.studies.harness import machine_info, source_info
 
 #: The long-run cases: name -> saeki2005 keywords. Near resonance (the peaks of Figs. 8,
 #: 12 and 13, the issue's 8.0 Hz point), on its flanks and away from it.
@@ -63,9 +65,8 @@ QUICK_CASE = dict(n_cavities=5, per_cavity=32, radius=0.015, frequency=8.3,
 
 def case_config(name, seed, duration):
     """The DamperConfig of a case (:data:`CASES`, or "q32") and seed, run for ``duration`` s."""
-    from refdem.model.presets import saeki2005
     kw = dict(QUICK_CASE) if name == "q32" else dict(CASES[name])
-    return saeki2005(**kw, seed=int(seed), duration=float(duration))
+    return harness.damper_config(**kw, seed=int(seed), duration=float(duration))
 
 
 def series_path(out, name, seed) -> Path:
@@ -262,10 +263,13 @@ def report(result) -> str:
     return "\n".join(lines)
 
 
-def parser():
-    p = argparse.ArgumentParser(prog="refdem bench stationarity",
-                                description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+#: The parser's description and its layout (refdem.studies.harness.study_parser).
+DESCRIPTION = __doc__.split("\n\n")[0]
+FORMATTER = argparse.RawDescriptionHelpFormatter
+
+
+def add_arguments(p) -> None:
+    """The options of ``refdem bench stationarity``."""
     p.add_argument("--out", metavar="DIR", help=f"long runs' directory (default {DEFAULTS['out']})")
     p.add_argument("--duration", type=float, help="length of each long run (s, default 16)")
     p.add_argument("--seeds", type=int, nargs="+", help="packing seeds (default 0 1)")
@@ -277,7 +281,6 @@ def parser():
                    help="analyse the runs in DIR/series, run nothing")
     p.add_argument("--quick", action="store_true", help="a smoke test: a 32-grain bed, 1.2 s")
     p.add_argument("--output", metavar="FILE.json", help="write the analysis as JSON")
-    return p
 
 
 def run(args):
@@ -295,8 +298,10 @@ def run(args):
 
 
 def main(argv=None) -> int:
-    return study_main(parser(), argv, run, report)
+    """Entry point of ``python -m refdem.studies.stationarity`` (``refdem bench
+    stationarity``): refdem.studies.harness.main."""
+    return harness.main(sys.modules[__name__], argv)
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -64,16 +64,17 @@ the pipeline, not the numbers.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from refdem.run.analysis import SEED_SCATTER
-from refdem.studies.speed import machine_info, source_info, source_text, study_main
+from refdem.studies import harness
+from refdem.studies.harness import machine_info, merge_settings, source_info, source_text
 
 DEFAULTS = dict(backend="fast", frequencies=[7.4, 7.6, 7.8, 8.0, 8.2], max_duration=12.0,
                 rms_target=0.01, seed=0, out="refdem-stepped", case="default")
@@ -170,15 +171,12 @@ def load_state(path):
 
 def case_config(settings, frequency):
     """The DamperConfig of one run of the study's case at ``frequency`` (Hz)."""
-    from refdem.model.presets import saeki2005
     kw = dict(frequency=float(frequency), duration="auto",
               max_duration=float(settings["max_duration"]),
               rms_target=float(settings["rms_target"]), seed=int(settings["seed"]))
-    if settings["case"] == "quick":
-        from refdem.model.presets import table1_contact_model
-        return saeki2005(n_cavities=3, per_cavity=16, radius=0.012, steps_per_contact=5,
-                         impact_speed=2.0, contacts=table1_contact_model().scaled(0.1), **kw)
-    return saeki2005(n_cavities=3, mass_ratio=0.098, radius=0.03, height=0.03, **kw)
+    if settings["case"] == "quick":   # the small soft bed
+        return harness.damper_config("soft16", **kw)
+    return harness.damper_config(n_cavities=3, mass_ratio=0.098, radius=0.03, height=0.03, **kw)
 
 
 def _name(f) -> str:
@@ -426,9 +424,12 @@ def report(result) -> str:
     return "\n".join(lines)
 
 
-def build_parser():
-    p = argparse.ArgumentParser(prog="refdem bench stepped",
-                                description=__doc__.split("\n\n")[0].strip())
+#: The parser's description (refdem.studies.harness.study_parser).
+DESCRIPTION = __doc__.split("\n\n")[0].strip()
+
+
+def add_arguments(p) -> None:
+    """The options of ``refdem bench stepped``."""
     p.add_argument("--backend", help="who integrates the shaking (default fast; reference)")
     p.add_argument("--frequencies", type=float, nargs="+", metavar="F",
                    help=f"Hz, in increasing order (default "
@@ -443,11 +444,9 @@ def build_parser():
     p.add_argument("--quick", action="store_true",
                    help="a smoke test: 16 grains per 12 mm cavity, soft contacts, 3 frequencies, "
                         f"{QUICK['max_duration']:g} s at most per run")
-    return p
 
 
 def settings_from(args) -> dict:
-    from refdem.studies.speed import merge_settings
     s = merge_settings(args, DEFAULTS, QUICK)
     s["frequencies"] = [float(f) for f in s["frequencies"]]
     if len(s["frequencies"]) < 2:
@@ -458,7 +457,16 @@ def settings_from(args) -> dict:
     return s
 
 
+def run(args) -> dict:
+    """The study of the parsed options (:func:`study`)."""
+    return study(settings_from(args), harness.log_stderr)
+
+
 def main(argv=None) -> int:
-    from refdem.studies.speed import log_stderr
-    return study_main(build_parser(), argv, lambda args: study(settings_from(args), log_stderr),
-                      report)
+    """Entry point of ``python -m refdem.studies.stepped`` (``refdem bench stepped``):
+    refdem.studies.harness.main."""
+    return harness.main(sys.modules[__name__], argv)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

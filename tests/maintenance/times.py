@@ -1,15 +1,17 @@
-"""The times a user reads, measured: ``refdem bench times``.
+"""The times a user reads, measured: a maintainers' tool, run in a checkout.
 
 README.md, ``refdem run --help`` and docs/performance.md quote how long the user-facing
 commands take. Those numbers must be true on the machine they name, so they are measured
-by this study and written in one place, ``refdem/studies/times.json`` (package data): the
-CLI's help texts read it, and tests/test_times.py checks that README.md and
-docs/performance.md quote the same rounded values (:func:`human`). Re-measure with::
+by this tool and written in one place, ``refdem/cli/times.json`` (package data): the
+CLI's help texts read it (refdem.cli.times, which imports no benchmark), and
+tests/test_times.py checks that README.md and docs/performance.md quote the same rounded
+values (refdem.cli.times.human). Re-measure, from the checkout's root, with::
 
-    refdem bench times --write            # 23 min at 9e3bcbe on a quiet 2-core machine (32 min at 4de8812)
+    python -m tests.maintenance.times --write   # 23 min at 9e3bcbe on a quiet 2-core machine (32 min at 4de8812)
 
-Each task runs as a fresh process (``python -m refdem ...``, what a user types), its wall
-time measured from outside; the "cold" tasks run with an empty packing cache
+(``refdem bench times --write`` before the tool moved out of the package: the same work.)
+Each task runs as a fresh process (``python -m refdem ...``, what a user types, from the
+checkout's root), its wall time measured from outside; the "cold" tasks run with an empty packing cache
 ($REFDEM_CACHE pointed at a new directory: settling included), the others with the cache
 the cold task filled. The machine's load average before and after each task is recorded:
 a number measured beside another computation is not the machine's time, and the report
@@ -27,50 +29,43 @@ import tempfile
 import time
 from pathlib import Path
 
+from refdem.cli import times as quoting
+from refdem.cli.times import earlier_on, human, slowest_earlier, times_measured_on_data
 from refdem.run.files import atomic_write_text
 
+#: The checkout: refdem/ the package, tests/maintenance/ this tool.
+ROOT = Path(__file__).resolve().parents[2]
 #: Where the measured times live (package data, read by the CLI's help texts).
-TIMES_FILE = Path(__file__).resolve().with_suffix(".json")
+TIMES_FILE = ROOT / "refdem" / "cli" / "times.json"
 
-#: The tasks: key -> (what a user runs, argv after ``python -m refdem``, cache: "cold"
-#: (empty packing cache) or "warm", what the time includes). ``{out}`` is a fresh
-#: directory. Ordered so that each warm task finds the bed its cold task settled.
+#: The tasks: key -> (what a user runs, argv after ``python -m`` (run from the checkout's
+#: root), cache: "cold" (empty packing cache) or "warm", what the time includes). ``{out}``
+#: is a fresh directory. Ordered so that each warm task finds the bed its cold task settled.
+#: (tutorial_01 was ``refdem bench notebooks 01 --check`` before the notebook runner moved
+#: to tests/maintenance: the same work under its new name.)
 TASKS = {
-    "table": ("refdem table", ["table"], "warm", "the paper's Table 1 and derived constants"),
-    "tutorial_01": ("refdem bench notebooks 01 --check", ["bench", "notebooks", "01", "--check"], "warm",
+    "table": ("refdem table", ["refdem", "table"], "warm",
+              "the paper's Table 1 and derived constants"),
+    "tutorial_01": ("python -m tests.maintenance.notebooks 01 --check",
+                    ["tests.maintenance.notebooks", "01", "--check"], "warm",
                     "tutorials/01_contact_and_restitution.ipynb executed in a fresh kernel "
-                    "(refdem bench notebooks 01 --check; needs the notebooks or test extra)"),
-    "quick_cold": ("refdem run --quick", ["run", "--quick", "--out", "{out}"], "cold",
+                    "(python -m tests.maintenance.notebooks 01 --check in a checkout; needs the "
+                    "notebooks or test extra)"),
+    "quick_cold": ("refdem run --quick", ["refdem", "run", "--quick", "--out", "{out}"], "cold",
                    "first time: settling 5 x 40 grains, then 0.3 s of shaking"),
-    "quick": ("refdem run --quick", ["run", "--quick", "--out", "{out}"], "warm",
+    "quick": ("refdem run --quick", ["refdem", "run", "--quick", "--out", "{out}"], "warm",
               "with the packing cached"),
-    "run_cold": ("refdem run", ["run", "--out", "{out}"], "cold",
+    "run_cold": ("refdem run", ["refdem", "run", "--out", "{out}"], "cold",
                  "first time: settling 5 x 192 grains, then 3 s of shaking (reference backend)"),
-    "run": ("refdem run", ["run", "--out", "{out}"], "warm", "with the packing cached"),
-    "run_fast": ("refdem run --backend fast", ["run", "--backend", "fast", "--out", "{out}"],
+    "run": ("refdem run", ["refdem", "run", "--out", "{out}"], "warm", "with the packing cached"),
+    "run_fast": ("refdem run --backend fast",
+                 ["refdem", "run", "--backend", "fast", "--out", "{out}"],
                  "warm", "packing cached, Numba's kernels cached by an earlier run"),
 }
 
 
 #: How many earlier measurements times.json keeps (``"earlier"``, newest first).
 EARLIER_KEPT = 4
-#: The README compares with earlier measurements only on tasks at least this long: below it
-#: a process's start-up and the machine's noise dominate the ratio.
-COMPARED_FROM = 10.0
-#: An earlier measurement is quoted as slower only when one of its tasks took at least this
-#: many times as long (below it: the noise of one machine between runs).
-SLOWER_FROM = 1.1
-
-
-def human(seconds: float) -> str:
-    """A measured time as the docs quote it: "N s" below 100 s (two significant figures),
-    else "N min" (whole minutes below 20 min, else to 5 min)."""
-    if not seconds >= 0:
-        raise ValueError(f"seconds = {seconds!r}: a time must be >= 0")
-    if seconds < 100:
-        return f"{float(f'{seconds:.2g}'):g} s"
-    minutes = seconds / 60
-    return f"{round(minutes)} min" if minutes < 20 else f"{5 * round(minutes / 5)} min"
 
 
 def load_average() -> float | None:
@@ -93,12 +88,14 @@ def wait_for_quiet(limit: float, max_wait: float = 180.0, poll: float = 5.0) -> 
     return load
 
 
-def _refdem(argv, out: str, cache_dir: Path, cache: str, timeout: float, extra=()):
-    """``python -m refdem ARGV EXTRA`` (``{out}`` in ARGV filled in) in a fresh process, with
-    the packing cache ``cache_dir/cache``; its CompletedProcess (stdout, stderr captured)."""
+def _python_m(argv, out: str, cache_dir: Path, cache: str, timeout: float, extra=()):
+    """``python -m ARGV EXTRA`` (``{out}`` in ARGV filled in) in a fresh process in the
+    checkout's root, with the packing cache ``cache_dir/cache``; its CompletedProcess
+    (stdout, stderr captured)."""
     env = dict(os.environ, REFDEM_CACHE=str(cache_dir / cache))
-    args = [sys.executable, "-m", "refdem", *(a.format(out=out) for a in argv), *extra]
-    return subprocess.run(args, env=env, capture_output=True, text=True, timeout=timeout)
+    args = [sys.executable, "-m", *(a.format(out=out) for a in argv), *extra]
+    return subprocess.run(args, env=env, cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
 
 
 def _failed(what: str, proc) -> RuntimeError:
@@ -114,7 +111,7 @@ def run_task(key: str, cache_dir: Path, timeout: float) -> dict:
     with tempfile.TemporaryDirectory(prefix=f"refdem-times-{key}-") as out:
         load0 = load_average()
         t0 = time.perf_counter()
-        proc = _refdem(argv, out, cache_dir, cache, timeout)
+        proc = _python_m(argv, out, cache_dir, cache, timeout)
         wall = time.perf_counter() - t0
         shaking, response = None, None
         run_file = Path(out) / "run.npz"
@@ -152,10 +149,10 @@ def warm_up(key: str, cache_dir: Path, timeout: float) -> None:
     fast backend's kernels are in Numba's cache (its quoted time is that of a later run,
     which loads them; the first use compiles for 10-30 s more). Other tasks need none."""
     command, argv, cache, _ = TASKS[key]
-    if cache != "warm" or argv[0] != "run":
+    if cache != "warm" or argv[:2] != ["refdem", "run"]:
         return
     with tempfile.TemporaryDirectory(prefix="refdem-times-warm-up-") as out:
-        proc = _refdem(argv, out, cache_dir, cache, timeout,
+        proc = _python_m(argv, out, cache_dir, cache, timeout,
                        extra=("--duration", str(WARM_UP_DURATION)))
     if proc.returncode != 0:
         raise _failed(f"the warm-up of {command} (task {key})", proc)
@@ -163,10 +160,11 @@ def warm_up(key: str, cache_dir: Path, timeout: float) -> None:
 
 def measure(keys, timeout: float = 3600.0, progress=True) -> dict:
     """Run the tasks ``keys`` (in :data:`TASKS` order) and return the study's result."""
-    from refdem.studies.speed import git_info, machine_info
+    from refdem.studies.harness import git_info, machine_info
     unknown = sorted(set(keys) - set(TASKS))
     if unknown:
-        raise ValueError(f"tasks = {unknown}: not tasks of refdem bench times (one of {list(TASKS)})")
+        raise ValueError(f"tasks = {unknown}: not tasks of tests.maintenance.times (one of "
+                         f"{list(TASKS)})")
     tasks = []
     git = git_info()   # the source measured: taken before, checked after
     with tempfile.TemporaryDirectory(prefix="refdem-times-cache-") as cache:
@@ -196,50 +194,14 @@ def measure(keys, timeout: float = 3600.0, progress=True) -> dict:
 
 
 def read_times(path: Path | None = None) -> dict:
-    """The committed measurement (:data:`TIMES_FILE`); {} if there is none."""
-    try:   # TIMES_FILE looked up at the call (a test redirects it)
-        return json.loads(Path(path if path is not None else TIMES_FILE).read_text())
-    except (OSError, ValueError):
-        return {}
-
-
-def _quote(data: dict, key: str, default: str) -> str:
-    task = data.get("tasks", {}).get(key)
-    return human(task["seconds"]) if task else default
-
-
-def quoted(key: str, default: str = "(not measured)", path: Path | None = None) -> str:
-    """The committed time of task ``key`` as the docs quote it (:func:`human`)."""
-    return _quote(read_times(path), key, default)
-
-
-def quoted_times(path: Path | None = None) -> dict:
-    """{task key: its committed time as quoted} for every task of :data:`TASKS` (the help
-    texts format themselves with it; the file is read once)."""
-    data = read_times(path)
-    return {key: _quote(data, key, "(not measured)") for key in TASKS}
-
-
-def times_measured_on(path: Path | None = None) -> str:
-    """Where and when the committed times were measured: "commit C, N CPUs, DATE"."""
-    data = read_times(path)
-    return times_measured_on_data(data) if data.get("tasks") else "not measured yet"
-
-
-def slower_on(path: Path | None = None) -> str:
-    """What the help texts add to the committed times: how much longer the slowest earlier
-    measurement on as many CPUs took (:func:`slowest_earlier`), or "" if there is none."""
-    other = slowest_earlier(read_times(path))
-    if other is None:
-        return ""
-    earlier, _, high = other
-    return (f" An earlier measurement on as many CPUs took up to {high:.1f} times as long "
-            f"({earlier_on(earlier)}).")
+    """The committed measurement (:data:`TIMES_FILE`, the checkout's); {} if there is none."""
+    # TIMES_FILE looked up at the call (a test redirects it)
+    return quoting.read_times(Path(path if path is not None else TIMES_FILE))
 
 
 def report(result: dict) -> str:
-    from refdem.studies.speed import machine_text, source_text
-    lines = [f"refdem bench times: {result['time']}", source_text(result["git"]),
+    from refdem.studies.harness import machine_text, source_text
+    lines = [f"tests.maintenance.times: {result['time']}", source_text(result["git"]),
              machine_text(result["machine"])]
     if result["loaded"]:
         lines.append("WARNING: the machine was loaded (1-minute load average above half its "
@@ -268,7 +230,7 @@ def markdown(result: dict) -> str:
     """docs/performance.md's table of the times a user reads (each row with its commit and
     the machine's load average before and after the task)."""
     m = result["machine"]
-    lines = [f"Measured by `refdem bench times --write` on {m['nproc']} CPUs ({m['cpu_model']}), "
+    lines = [f"Measured by `python -m tests.maintenance.times --write` on {m['nproc']} CPUs ({m['cpu_model']}), "
              f"Python {m['python']}; load: the 1-minute load average before and after the task "
              "(a loaded machine: above half its CPUs before).", "",
              "| command | packing cache | wall time | quoted | of which shaking | load | commit, date | what |",
@@ -285,11 +247,12 @@ def markdown(result: dict) -> str:
 
 #: The generated blocks: README.md's short table and docs/performance.md's full one sit
 #: between these markers; ``--write`` rewrites them, tests/test_times.py checks them.
-BLOCK_BEGIN = "<!-- refdem bench times: generated from refdem/studies/times.json -->"
-BLOCK_END = "<!-- end of refdem bench times -->"
+BLOCK_BEGIN = "<!-- tests/maintenance/times.py: generated from refdem/cli/times.json -->"
+BLOCK_END = "<!-- end of tests/maintenance/times.py -->"
 #: README's rows: (what, in Markdown; the cold task; the warm task).
 README_ROWS = (("`refdem table`", None, "table"),
-               ("tutorial 01 (`refdem bench notebooks 01 --check`)", None, "tutorial_01"),
+               ("tutorial 01 (`python -m tests.maintenance.notebooks 01 --check`)", None,
+                "tutorial_01"),
                ("`refdem run --quick`", "quick_cold", "quick"),
                ("`refdem run`", "run_cold", "run"),
                ("`refdem run --backend fast`", None, "run_fast"))
@@ -305,7 +268,8 @@ def readme_block(data: dict) -> str:
     lines = ["| command | first time (grains settled) | packing cached |", "|---|---|---|"]
     lines += [f"| {label} | {cell(cold)} | {cell(warm)} |" for label, cold, warm in README_ROWS]
     if tasks:
-        lines += ["", f"Measured by `refdem bench times --write` ({times_measured_on_data(data)}; "
+        lines += ["", f"Measured by `python -m tests.maintenance.times --write` "
+                      f"({times_measured_on_data(data)}; "
                       "docs/performance.md has the table with the load of the machine)."]
         if all("warnings" in t for t in tasks.values()):   # recorded since the study kept them
             warned = [f"`{t['command']}`" for t in tasks.values() if t["warnings"]]
@@ -321,34 +285,6 @@ def readme_block(data: dict) -> str:
                           + ": machines of one kind differ, and so does the code between "
                             "commits, so allow for that.")
     return "\n".join(lines) + "\n"
-
-
-def _ratios(earlier: dict, tasks: dict) -> list[float]:
-    return [earlier["tasks"][k] / tasks[k]["seconds"] for k in earlier["tasks"]
-            if k in tasks and tasks[k]["seconds"] >= COMPARED_FROM]
-
-
-def slowest_earlier(data: dict):
-    """The earlier measurement (``data["earlier"]``) on as many CPUs whose tasks took longest
-    against the current ones, as (earlier, least ratio, largest ratio) over the tasks of at
-    least :data:`COMPARED_FROM` s; measurements on a loaded machine are not compared (their
-    times are not a machine's). None if there is none, or if none took :data:`SLOWER_FROM`
-    times as long on any task (the current measurement is then about the slowest seen, and
-    the docs need no caveat)."""
-    tasks = data.get("tasks", {})
-    nproc = data.get("machine", {}).get("nproc")
-    best = None
-    for earlier in data.get("earlier", []):
-        ratios = _ratios(earlier, tasks)
-        if (earlier.get("nproc") == nproc and not earlier.get("loaded") and ratios
-                and (best is None or max(ratios) > best[2])):
-            best = (earlier, min(ratios), max(ratios))
-    return best if best is not None and best[2] >= SLOWER_FROM else None
-
-
-def earlier_on(earlier: dict) -> str:
-    return f"commit {earlier['commit']}, {earlier['time'][:10]}" + (
-        ", a loaded machine" if earlier.get("loaded") else "")
 
 
 def merge(old: dict, result: dict) -> dict:
@@ -383,12 +319,6 @@ def merge(old: dict, result: dict) -> dict:
                 loaded=any(t.get("loaded") for t in tasks.values()), earlier=earlier)
 
 
-def times_measured_on_data(data: dict) -> str:
-    commits = sorted({t["commit"] for t in data["tasks"].values()})
-    return (f"commit {', '.join(commits)}, {data['machine']['nproc']} CPUs, "
-            f"{data['time'][:10]}" + (", a loaded machine" if data.get("loaded") else ""))
-
-
 def replace_block(text: str, block: str, name: str = "the file") -> str:
     """``text`` with what stands between BLOCK_BEGIN and BLOCK_END replaced by ``block``."""
     try:
@@ -409,22 +339,22 @@ def current_block(text: str, name: str = "the file") -> str:
 
 def checkout_docs(root=None) -> dict:
     """{path: block generator} of the files that quote the times, in the checkout ``root``
-    (default: the one this module is in, refdem/studies/times.py)."""
-    root = Path(root) if root is not None else TIMES_FILE.parents[2]
+    (default: the one this tool is in, :data:`ROOT`)."""
+    root = Path(root) if root is not None else ROOT
     return {root / "README.md": readme_block, root / "docs" / "performance.md": markdown}
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="refdem bench times",
+        prog="python -m tests.maintenance.times",
         description="Measure the times README.md, refdem run --help and docs/performance.md "
                     "quote (each command in a fresh process; cold: an empty packing cache). "
-                    "--write stores them in refdem/studies/times.json, which the help texts read "
-                    "and tests/test_times.py checks the docs against.")
+                    "--write stores them in refdem/cli/times.json, which the help texts read "
+                    "and tests/test_times.py checks the docs against. Run it in a checkout.")
     p.add_argument("tasks", nargs="*", metavar="TASK",
                    help=f"only these tasks (default all: {', '.join(TASKS)})")
     p.add_argument("--write", action="store_true",
-                   help="write the result to refdem/studies/times.json (refused on a loaded machine "
+                   help="write the result to refdem/cli/times.json (refused on a loaded machine "
                         "unless --allow-loaded)")
     p.add_argument("--allow-loaded", action="store_true",
                    help="with --write: store times measured on a loaded machine (marked loaded)")
@@ -435,7 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from refdem.studies.speed import study_main
+    """``python -m tests.maintenance.times [TASK ...] [--write] ...``; the exit status."""
+    from refdem.studies.harness import study_main
     parser = build_parser()
 
     def run(args):

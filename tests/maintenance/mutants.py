@@ -1,4 +1,7 @@
-"""``refdem bench mutants``: a maintained list of physics mutants, each killed by a physics test.
+"""The physics mutation suite: a maintained list of physics mutants, each killed by a physics test.
+
+A maintainers' tool, run in a checkout: ``python -m tests.maintenance.mutants`` (``refdem
+bench mutants`` before it moved out of the package).
 
 Issue 16, item 2. Each :class:`Mutant` is one realistic error in the physics of
 refdem/ (a sign, an exponent, a factor, a convention: the friction and torque
@@ -51,7 +54,7 @@ Which tests run (``--suite``):
 A baseline run of the same selection on the unmutated copy comes first
 (``--no-baseline`` skips it); a test that fails there is not counted as a kill.
 
-Command line: ``refdem bench mutants [--mutants ID ...] [--list] [--suite
+Command line: ``python -m tests.maintenance.mutants [--mutants ID ...] [--list] [--suite
 targeted|files] [--tests ID ...] [--timeout S] [--no-baseline] [--output
 FILE.json]``. The exit status is 0 when every mutant run is killed by
 physics, 1 otherwise. With ``--output`` the result is saved after the baseline
@@ -76,7 +79,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-#: The repository: refdem/ is the package, tests/ its tests.
+#: The checkout: refdem/ is the package, tests/ its tests (tests/maintenance/ this tool).
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -595,20 +598,20 @@ def run_mutant(mutant, ids, timeout, root=ROOT, baseline_failures=()) -> dict:
 
 
 def _clean(git) -> bool:
-    """Whether the checkout ``git`` (refdem.studies.speed.git_info) is a commit with no
+    """Whether the checkout ``git`` (refdem.studies.harness.git_info) is a commit with no
     uncommitted change: only then can a saved row be known to be of this code."""
     return git.get("commit") is not None and git.get("dirty") is False
 
 
 def not_resumable(previous, settings, git):
     """Why ``previous`` (an earlier --output of this command) may not be continued by a run
-    of ``settings`` on the code ``git`` (refdem.studies.speed.git_info), or None when it
+    of ``settings`` on the code ``git`` (refdem.studies.harness.git_info), or None when it
     may: it must have this command's format, the same settings and the same commit, with
     no uncommitted change in either (a mutant's result is only valid for the code it
     mutated)."""
     if not isinstance(previous, dict) or previous.get("format") != "refdem-bench-mutants-1" \
             or previous.get("listing"):
-        return "it is not a result of refdem bench mutants"
+        return "it is not a result of tests.maintenance.mutants"
     if previous.get("settings") != settings:
         return f"it was run with other settings ({previous.get('settings')})"
     if not _clean(git):
@@ -627,7 +630,7 @@ def study(settings, log, save=None, previous=None) -> dict:
     at most the mutant it was running; ``previous``, a saved result that
     :func:`not_resumable` accepts, is continued: its baseline and rows are kept and only the
     mutants it lacks run."""
-    from refdem.studies.speed import git_info
+    from refdem.studies.harness import git_info
     mutants = by_id(settings["mutants"])
     for m in mutants:
         check_mutant(m)                 # a stale list fails before anything runs
@@ -703,13 +706,13 @@ def _short(test_id):
 
 def report(result) -> str:
     if result["listing"]:
-        lines = [f"{len(result['mutants'])} physics mutants (refdem bench mutants --list)", ""]
+        lines = [f"{len(result['mutants'])} physics mutants (python -m tests.maintenance.mutants --list)", ""]
         for m in result["mutants"]:
             lines.append(f"{m['id']} (refdem/{m['path']}): {m['breaks']}")
             lines.append(f"    killed by: {', '.join(m['kill_tests'])}")
         return "\n".join(lines)
     rows = result["rows"]
-    lines = [f"refdem bench mutants: {len(rows)} physics mutants, suite "
+    lines = [f"tests.maintenance.mutants: {len(rows)} physics mutants, suite "
              f"{result['settings']['suite'] if not result['settings']['tests'] else 'as given'}",
              ""]
     b = result["baseline"]
@@ -748,13 +751,13 @@ def report(result) -> str:
                                                          if not r["killed_by_physics"])),
               f"CPU time of the mutant runs: {result['cpu_s']:.0f} s"
               + (f" (+ {b['cpu_s']:.0f} s baseline)" if b is not None else "")]
-    from refdem.studies.speed import source_text
+    from refdem.studies.harness import source_text
     lines.append(source_text(result["git"]))
     return "\n".join(lines)
 
 
 def build_parser():
-    p = argparse.ArgumentParser(prog="refdem bench mutants",
+    p = argparse.ArgumentParser(prog="python -m tests.maintenance.mutants",
                                 description=__doc__.split("\n\n")[0].strip())
     p.add_argument("--mutants", nargs="+", metavar="ID", help="run only these (default: all)")
     p.add_argument("--list", action="store_true", help="list the mutants and their kill tests")
@@ -775,7 +778,9 @@ def build_parser():
 
 
 def main(argv=None) -> int:
-    from refdem.studies.speed import log_stderr, study_main, write_json
+    """``python -m tests.maintenance.mutants ...``; the exit status (1 also when a mutant
+    run was not killed by physics)."""
+    from refdem.studies.harness import log_stderr, study_main, write_json
     box = {}
 
     def run(args):
@@ -786,7 +791,7 @@ def main(argv=None) -> int:
         from refdem.run.files import DirectoryLock
         out = Path(args.output)
         real = out.resolve()   # a symlink's lock is its target's
-        with DirectoryLock(real.parent, f"refdem bench mutants --output {out}",
+        with DirectoryLock(real.parent, f"tests.maintenance.mutants --output {out}",
                            name=f".{real.name}.lock", target=out, option="--output"):
             result = run_locked(args, out)
             try:

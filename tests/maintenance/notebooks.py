@@ -1,10 +1,11 @@
-"""``refdem bench notebooks``: run the tutorials (tutorials/*.ipynb) and commit them with outputs.
+"""Run the tutorials (tutorials/*.ipynb) and commit them with outputs: a maintainers' tool.
 
 A student browsing the repository should see the plots without installing
 anything, so the notebooks are committed with their outputs. This module is the
 one way those outputs are made and checked:
 
-* ``refdem bench notebooks`` (or ``python -m refdem.studies.notebooks``) executes
+* ``python -m tests.maintenance.notebooks``, in a checkout (``refdem bench notebooks``
+  before it moved out of the package), executes
   every tutorial with nbclient, tutorials/ as working directory, and writes it
   back in place with its outputs; ``NAME ...`` runs only those (``01``,
   ``01_contact_and_restitution`` or the file name);
@@ -392,7 +393,7 @@ def committed_problems(nb) -> list[str]:
     counts = [c.get("execution_count") for c in code]
     if counts != list(range(1, len(code) + 1)):
         problems.append(f"execution counts {counts}: not one run from the top "
-                        "(run `refdem bench notebooks`)")
+                        "(run `python -m tests.maintenance.notebooks`)")
     for k, cell in enumerate(code):
         errors = [o for o in cell.outputs if o.get("output_type") == "error"]
         if errors:
@@ -400,7 +401,7 @@ def committed_problems(nb) -> list[str]:
                             f"{errors[0].get('ename')}: {ANSI_ESCAPE.sub('', errors[0].get('evalue', ''))}")
     if not is_clean(nb):
         problems.append("volatile metadata (execution timings, the interpreter's version) or split "
-                        "streams: written by another tool than refdem.studies.notebooks")
+                        "streams: written by another tool than tests.maintenance.notebooks")
     return problems
 
 
@@ -498,7 +499,7 @@ def report(rows, check: bool) -> str:
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="refdem bench notebooks",
+        prog="python -m tests.maintenance.notebooks",
         description="Execute the tutorials (tutorials/*.ipynb) with nbclient, tutorials/ as working "
                     "directory, the kernel pinned to this interpreter and this refdem, and write "
                     "each back with its outputs (plots as PNG), without volatile metadata. "
@@ -524,6 +525,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """``python -m tests.maintenance.notebooks [NOTEBOOK ...] [--check] ...``; the exit status."""
     p = parser()
     args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
