@@ -202,3 +202,89 @@ def test_shared_study_helpers(tmp_path, capsys):
     assert harness.study_main(parser, ["--output", str(out)], lambda args: {"a": 1}, str,
                               write_output=False) == 0
     assert not out.exists()
+
+
+# --- the registry, the harness and the one main ----------------------------------------
+
+def _study_modules():
+    from pathlib import Path
+    import refdem.studies
+    return sorted(Path(refdem.studies.__file__).parent.glob("*.py"))
+
+
+def test_no_study_imports_another_modules_private_names():
+    """No module of refdem/studies imports an underscore name from another one (the harness
+    holds what they share, under public names), and none but speed's own entry point
+    imports from speed.py (its benchmark is no harness)."""
+    import ast
+    problems = []
+    for path in _study_modules():
+        here = f"refdem.studies.{path.stem}"
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(node, ast.ImportFrom) or node.module is None:
+                continue
+            module = node.module
+            names = [a.name for a in node.names]
+            if module == "refdem.studies":          # from refdem.studies import speed, ...
+                if "speed" in names and here != "refdem.studies.speed":
+                    problems.append(f"{path.name}:{node.lineno} imports refdem.studies.speed")
+                continue
+            if not module.startswith("refdem.studies.") or module == here:
+                continue
+            private = [n for n in names if n.startswith("_")]
+            if private:
+                problems.append(f"{path.name}:{node.lineno} imports {private} from {module}")
+            if module == "refdem.studies.speed":
+                problems.append(f"{path.name}:{node.lineno} imports {names} from speed.py")
+    assert not problems, "\n".join(problems)
+
+
+def test_the_registry_imports_no_study_and_names_every_study_module():
+    """The registry lists its modules as text (``refdem --help`` imports none of them); every
+    module of refdem/studies but the package's own (harness, registry, __init__) is a
+    registered study, and each gives what the harness's main runs."""
+    import subprocess
+    import sys
+
+    from refdem.studies import registry
+    code = ("import sys, refdem.studies.registry\n"
+            "print(sorted(m for m in sys.modules if m.startswith('refdem.studies.')))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "['refdem.studies.registry']"
+    modules = {f"refdem.studies.{p.stem}" for p in _study_modules()} - {
+        "refdem.studies.__init__", "refdem.studies.harness", "refdem.studies.registry"}
+    assert {s.module for s in registry.STUDIES} == modules
+    assert len(set(registry.names())) == len(registry.STUDIES) and registry.DEFAULT == "speed"
+    for study in registry.STUDIES:
+        module = study.load()
+        for name in ("DESCRIPTION", "add_arguments", "run", "report", "main"):
+            assert hasattr(module, name), f"{study.module} has no {name}"
+        assert harness.study_parser(module).prog == f"refdem bench {study.name}"
+    with pytest.raises(KeyError, match="no study 'nope'"):
+        registry.by_name("nope")
+
+
+def test_the_architecture_lists_every_registered_study():
+    """docs/architecture.md's section on refdem/studies names every study of the registry."""
+    from pathlib import Path
+
+    from refdem.studies import registry
+    text = (Path(__file__).resolve().parents[1] / "docs" / "architecture.md").read_text(
+        encoding="utf-8")
+    section = text.split("### refdem/studies", 1)[1].split("\n### ", 1)[0]
+    missing = [s.name for s in registry.STUDIES if f"`{s.name}`" not in section]
+    assert not missing, f"docs/architecture.md's refdem/studies section does not list {missing}"
+
+
+def test_the_scene_builder_names_its_cases_and_refuses_others():
+    cfg = harness.damper_config("q32", frequency=7.0)
+    assert cfg.particles_per_cavity == 32 and cfg.cavities.count == 1
+    assert cfg.excitation.frequency == 7.0 and cfg.numerics.steps_per_contact == 10.0
+    assert harness.damper_config("192").particles_per_cavity == 192
+    assert harness.damper_config("48").particles_per_cavity == 48
+    soft = harness.damper_config("soft16", radius=0.02)
+    assert soft.cavities.radius == 0.02 and soft.particles_per_cavity == 16
+    assert soft.contacts == harness.damper_config(contact_scale=0.1).contacts
+    with pytest.raises(ValueError, match="unknown case 'big'"):
+        harness.damper_config("big")
