@@ -829,3 +829,7 @@ def main(argv=None) -> int:
             and not result["all_killed_by_physics"]:
         return 1
     return code
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

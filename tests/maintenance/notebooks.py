@@ -545,5 +545,5 @@ def main(argv=None) -> int:
     return 1 if any(r["error"] or r["problems"] for r in rows) else 0
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
