@@ -45,9 +45,13 @@ def test_every_task_is_measured_at_a_commit_on_a_named_machine():
 def test_the_package_data_is_the_checkouts_file_and_names_the_tools_tasks():
     """refdem.cli.times reads the package data (importlib.resources): in a checkout, the file
     the tool writes; its task keys are the tool's, in the tool's order."""
+    import tomllib
     assert quoting.read_times() == DATA
     assert quoting.TASKS == tuple(times.TASKS)
     assert times.human is quoting.human
+    package_data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "package-data"]
+    assert "times.json" in package_data["refdem.cli"]   # the wheel ships the times it quotes
 
 
 def test_run_help_quotes_the_measured_times():
