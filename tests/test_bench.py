@@ -10,6 +10,7 @@ import math
 
 import pytest
 
+from refdem.studies import harness
 from refdem.studies import speed as bench
 
 
@@ -108,7 +109,7 @@ def test_phase_times_attribute_own_times_by_module_and_name(tmp_path):
         return str(tmp_path / f"{module}.py")
     modules = {Path(code(m)).resolve(): m for m in
                ("refdem.model.forces", "refdem.model.integrate", "refdem.model.neighbors",
-                "refdem.studies.speed")}
+                "refdem.studies.harness")}
     adv = (code("refdem.model.integrate"), 1, "advance")
     cf = (code("refdem.model.forces"), 2, "compute_forces")
     wc = (code("refdem.model.forces"), 3, "wall_contacts")
@@ -116,7 +117,7 @@ def test_phase_times_attribute_own_times_by_module_and_name(tmp_path):
     np_take = ("/numpy/_core/fromnumeric.py", 5, "take")             # NumPy's, under it
     builtin = ("~", 0, "<method 'take' of 'numpy.ndarray' objects>")
     update = (code("refdem.model.neighbors"), 6, "update")           # co_name of VerletList.update
-    tally = (code("refdem.studies.speed"), 7, "count")              # the harness's observer
+    tally = (code("refdem.studies.harness"), 7, "count")            # the harness's observer
     # func: (primitive calls, calls, own s, cumulative s, {caller: (calls, prim., own s, cum. s)})
     stats = {
         adv: (1, 1, 1.0, 20.0, {}),
@@ -153,7 +154,7 @@ def test_shared_study_helpers(tmp_path, capsys):
 
     # options given (not None) override the defaults or the quick ones; keys without an option stay
     args = argparse.Namespace(quick=True, steps=7, batch=None)
-    s = bench.merge_settings(args, {"batch": 20, "steps": 500, "other": 1},
+    s = harness.merge_settings(args, {"batch": 20, "steps": 500, "other": 1},
                              {"batch": 4, "steps": 100, "other": 2})
     assert s == {"batch": 4, "steps": 7, "other": 2}
 
@@ -167,17 +168,17 @@ def test_shared_study_helpers(tmp_path, capsys):
         def timed(self, steps):
             order.append((self.name, steps))
     messages = []
-    bench.time_interleaved([Fake("a"), Fake("b")], 2, 5, messages.append,
+    harness.time_interleaved([Fake("a"), Fake("b")], 2, 5, messages.append,
                            after_round=lambda: order.append("|"))
     assert order == [("a", 5), ("b", 5), "|", ("a", 5), ("b", 5), "|"]
     assert messages == ["timing block 1/2 (5 steps of every run)",
                         "timing block 2/2 (5 steps of every run)"]
 
-    rates = bench.block_rates([0.2, 0.1, 0.4], 10, 50, 0.5)
+    rates = harness.block_rates([0.2, 0.1, 0.4], 10, 50, 0.5)
     assert rates["time_per_step_s"] == pytest.approx({"median": 0.02, "min": 0.01, "max": 0.04})
     assert rates["particle_steps_per_s"] == pytest.approx(50 * 10 / 0.2)
     assert rates["particle_steps_per_s_per_core"] == rates["particle_steps_per_s"]  # < 1 core: as 1
-    assert bench.block_rates([1.0], 1, 1, 2.0)["particle_steps_per_s_per_core"] == 0.5
+    assert harness.block_rates([1.0], 1, 1, 2.0)["particle_steps_per_s_per_core"] == 0.5
 
     # the tail of main(): exit 2 on ValueError, 1 on RuntimeError, else report and JSON
     parser = argparse.ArgumentParser(prog="refdem bench demo")
@@ -187,17 +188,103 @@ def test_shared_study_helpers(tmp_path, capsys):
         def run(args):
             raise exc
         return run
-    assert bench.study_main(parser, [], fail(ValueError("--x = 0 is out of range")), str) == 2
+    assert harness.study_main(parser, [], fail(ValueError("--x = 0 is out of range")), str) == 2
     assert capsys.readouterr().err == "refdem bench demo: error: --x = 0 is out of range\n"
-    assert bench.study_main(parser, [], fail(RuntimeError("blew up")), str) == 1
+    assert harness.study_main(parser, [], fail(RuntimeError("blew up")), str) == 1
     assert "refdem bench demo: error: blew up" in capsys.readouterr().err
     out = tmp_path / "sub" / "r.json"
     seen = []
-    assert bench.study_main(parser, ["--output", str(out)], lambda args: {"a": 1},
-                            lambda r: f"report {r['a']}", after=lambda a, r: seen.append(r)) == 0
+    assert harness.study_main(parser, ["--output", str(out)], lambda args: {"a": 1},
+                              lambda r: f"report {r['a']}", after=lambda a, r: seen.append(r)) == 0
     assert capsys.readouterr().out == "report 1\n"
     assert json.loads(out.read_text()) == {"a": 1} and seen == [{"a": 1}]
     out.unlink()
-    assert bench.study_main(parser, ["--output", str(out)], lambda args: {"a": 1}, str,
-                            write_output=False) == 0
+    assert harness.study_main(parser, ["--output", str(out)], lambda args: {"a": 1}, str,
+                              write_output=False) == 0
     assert not out.exists()
+
+
+# --- the registry, the harness and the one main ----------------------------------------
+
+def _study_modules():
+    from pathlib import Path
+    import refdem.studies
+    return sorted(Path(refdem.studies.__file__).parent.glob("*.py"))
+
+
+def test_no_study_imports_another_modules_private_names():
+    """No module of refdem/studies imports an underscore name from another one (the harness
+    holds what they share, under public names), and none but speed's own entry point
+    imports from speed.py (its benchmark is no harness)."""
+    import ast
+    problems = []
+    for path in _study_modules():
+        here = f"refdem.studies.{path.stem}"
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(node, ast.ImportFrom) or node.module is None:
+                continue
+            module = node.module
+            names = [a.name for a in node.names]
+            if module == "refdem.studies":          # from refdem.studies import speed, ...
+                if "speed" in names and here != "refdem.studies.speed":
+                    problems.append(f"{path.name}:{node.lineno} imports refdem.studies.speed")
+                continue
+            if not module.startswith("refdem.studies.") or module == here:
+                continue
+            private = [n for n in names if n.startswith("_")]
+            if private:
+                problems.append(f"{path.name}:{node.lineno} imports {private} from {module}")
+            if module == "refdem.studies.speed":
+                problems.append(f"{path.name}:{node.lineno} imports {names} from speed.py")
+    assert not problems, "\n".join(problems)
+
+
+def test_the_registry_imports_no_study_and_names_every_study_module():
+    """The registry lists its modules as text (``refdem --help`` imports none of them); every
+    module of refdem/studies but the package's own (harness, registry, __init__) is a
+    registered study, and each gives what the harness's main runs."""
+    import subprocess
+    import sys
+
+    from refdem.studies import registry
+    code = ("import sys, refdem.studies.registry\n"
+            "print(sorted(m for m in sys.modules if m.startswith('refdem.studies.')))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "['refdem.studies.registry']"
+    modules = {f"refdem.studies.{p.stem}" for p in _study_modules()} - {
+        "refdem.studies.__init__", "refdem.studies.harness", "refdem.studies.registry"}
+    assert {s.module for s in registry.STUDIES} == modules
+    assert len(set(registry.names())) == len(registry.STUDIES) and registry.DEFAULT == "speed"
+    for study in registry.STUDIES:
+        module = study.load()
+        for name in ("DESCRIPTION", "add_arguments", "run", "report", "main"):
+            assert hasattr(module, name), f"{study.module} has no {name}"
+        assert harness.study_parser(module).prog == f"refdem bench {study.name}"
+    with pytest.raises(KeyError, match="no study 'nope'"):
+        registry.by_name("nope")
+
+
+def test_the_architecture_lists_every_registered_study():
+    """docs/architecture.md's section on refdem/studies names every study of the registry."""
+    from pathlib import Path
+
+    from refdem.studies import registry
+    text = (Path(__file__).resolve().parents[1] / "docs" / "architecture.md").read_text(
+        encoding="utf-8")
+    section = text.split("### refdem/studies", 1)[1].split("\n### ", 1)[0]
+    missing = [s.name for s in registry.STUDIES if f"`{s.name}`" not in section]
+    assert not missing, f"docs/architecture.md's refdem/studies section does not list {missing}"
+
+
+def test_the_scene_builder_names_its_cases_and_refuses_others():
+    cfg = harness.damper_config("q32", frequency=7.0)
+    assert cfg.particles_per_cavity == 32 and cfg.cavities.count == 1
+    assert cfg.excitation.frequency == 7.0 and cfg.numerics.steps_per_contact == 10.0
+    assert harness.damper_config("192").particles_per_cavity == 192
+    assert harness.damper_config("48").particles_per_cavity == 48
+    soft = harness.damper_config("soft16", radius=0.02)
+    assert soft.cavities.radius == 0.02 and soft.particles_per_cavity == 16
+    assert soft.contacts == harness.damper_config(contact_scale=0.1).contacts
+    with pytest.raises(ValueError, match="unknown case 'big'"):
+        harness.damper_config("big")
