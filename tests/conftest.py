@@ -20,7 +20,7 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 # No deadline, and no health check on the speed of drawing examples: the machine is shared
 # and a slow example or a slow draw is not a failure. (test_build_equals_brute_force failed
 # once in the unmutated baseline of a mutation run on a loaded machine, its reason not
-# recorded, now kept by refdem bench mutants; 6000 examples of it pass on a quiet one. A
+# recorded, now kept by python -m tests.maintenance.mutants; 6000 examples of it pass on a quiet one. A
 # slow draw of the beds strategy is one cause that load alone can give.) The strategies
 # (tests/strategies.py) draw physical contact states, so failures shrink to readable ones.
 SHARED = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -232,7 +232,7 @@ def test_velocity_verlet_is_second_order_with_a_heavily_damped_primary():
     """The primary system alone (one grain floating, no gravity) with its dashpot raised to
     a damping ratio of 0.3: against the exact solution (exact_primary), velocity Verlet is
     second order only if the dashpot c (x' - u') is evaluated at the predicted velocity
-    (the half-step velocity alone makes the step first order: refdem bench mutants,
+    (the half-step velocity alone makes the step first order: python -m tests.maintenance.mutants,
     mutant predictor-primary).
     With the paper's light damping (0.65 %) the first-order term is too small for
     test_order_primary_system_alone to see it."""
@@ -253,7 +253,7 @@ def test_velocity_verlet_is_second_order_for_a_damped_grain_resting_on_the_floor
     force and the Tsuji damping stay smooth. Against an independent solve_ivp of
     m y'' = K d^(3/2) + alpha sqrt(m K) d^(1/4) (-y') - m g, d = r - y, velocity Verlet
     is second order only with the damping at the predicted velocity (first order at the
-    half-step velocity: refdem bench mutants, mutant predictor-grains); the restitution of
+    half-step velocity: python -m tests.maintenance.mutants, mutant predictor-grains); the restitution of
     an impact cannot tell (its error falls as about dt^(5/4) either way, and at 50 steps
     per contact the two errors are of the same size, 1e-3 to 1e-2 of e)."""
     from scipy.integrate import solve_ivp
