@@ -110,8 +110,9 @@ def test_the_compiled_law_equals_the_interpreted_one_bit_for_bit():
 def test_the_compiled_force_kernel_runs_todays_law():
     """kernels.forces on one pair contact (no walls, no gravity) gives the law's own numbers,
     bit for bit. Numba's disk cache keys the kernels on kernels.py, not on scalar_law.py:
-    a failure here after an edit of the law means stale compiled kernels (delete
-    refdem/backends/fast/__pycache__)."""
+    a failure here after an edit of the law means stale compiled kernels, which the
+    backend recompiles before its first use (ensure_current_kernels; this test calls the
+    kernels directly, without it)."""
     pytest.importorskip("numba")
     from refdem.backends.fast import kernels as k
     rng = np.random.default_rng(5)
@@ -195,3 +196,43 @@ def test_a_planted_loop_copy_is_not_the_shipped_module():
     assert backend.name == "python-loops-broken-friction_sign"
     assert type(backend).__module__.startswith("_planted_loop_")
     assert type(backend) is not loop.LoopBackend and loop.LoopBackend().name == "python-loops"
+
+
+def test_the_backend_detects_kernels_compiled_from_another_law():
+    """Numba keys its cache on kernels.py only: kernels cached before an edit of
+    scalar_law.py would run the old law. law_is_current compares the compiled kernel with a
+    law, bit for bit; a law that differs in its last bit is told apart."""
+    pytest.importorskip("numba")
+    from refdem.backends import fast
+
+    def nudged(*args):
+        out = list(scalar_law.contact(*args))
+        out[6] = out[6] * (1.0 + 2.0 ** -52)      # the damping power, one ulp off
+        return tuple(out)
+    assert fast.law_is_current()
+    assert not fast.law_is_current(nudged)
+
+
+def test_stale_kernels_are_recompiled_once_and_an_unfixable_mismatch_is_an_error(monkeypatch):
+    pytest.importorskip("numba")
+    from refdem.backends import fast
+
+    class Kernel:
+        def __init__(self, overloads):
+            self.overloads, self.recompiled = overloads, 0
+
+        def recompile(self):
+            self.recompiled += 1
+    kernels = [Kernel({"sig": 1}), Kernel({})]       # the second was never compiled
+    answers = iter([False, True])
+    monkeypatch.setattr(fast, "_dispatchers", lambda: kernels)
+    monkeypatch.setattr(fast, "law_is_current", lambda law=None: next(answers))
+    monkeypatch.setattr(fast, "_CURRENT", [])
+    assert fast.ensure_current_kernels() is True
+    assert [k.recompiled for k in kernels] == [1, 0]
+    assert fast.ensure_current_kernels() is False           # once per process
+    assert [k.recompiled for k in kernels] == [1, 0]
+    monkeypatch.setattr(fast, "_CURRENT", [])
+    monkeypatch.setattr(fast, "law_is_current", lambda law=None: False)
+    with pytest.raises(RuntimeError, match="even after recompiling them; delete"):
+        fast.ensure_current_kernels()

@@ -19,7 +19,11 @@ Numba compiles the kernels on first use and caches them on disk
 (``cache=True``: in ``__pycache__`` beside this package, or Numba's
 user-wide cache when that is not writable), so a second process loads them;
 :func:`compile_report` says how long the first call took and whether the
-cache served it.
+cache served it. Numba keys that cache on kernels.py alone, not on the law it
+compiles (refdem/backends/scalar_law.py): :func:`ensure_current_kernels`, run
+once per process before the first use, checks the compiled law against the
+Python one bit for bit and recompiles every kernel when they differ (a checkout
+whose law changed, its kernels.py not).
 """
 
 from __future__ import annotations
@@ -39,7 +43,8 @@ from refdem.backends.fast import kernels
 from refdem.model.forces import Forces
 from refdem.model.integrate import Chunk
 
-__all__ = ["FastBackend", "FAST", "compile_report", "warm_up"]
+__all__ = ["FastBackend", "FAST", "compile_report", "ensure_current_kernels", "law_is_current",
+           "warm_up"]
 
 
 class _Packed:
@@ -105,6 +110,76 @@ def _f64(a, shape=None):
     return out if shape is None else out.reshape(shape)
 
 
+_CURRENT = []        # [True] once ensure_current_kernels has passed in this process
+
+
+def law_is_current(law=None) -> bool:
+    """True if the compiled force kernel computes what the law ``law`` (default
+    :func:`refdem.backends.scalar_law.contact`, the source it compiles) computes, bit for
+    bit, on three pair contacts (sliding with friction, the implicit ramp, the clamp of
+    no attraction). False means the kernels came from a cache of an older law."""
+    from refdem.backends import scalar_law
+    law = scalar_law.contact if law is None else law
+    k = kernels
+    r, m, dt = 0.003, 1.3e-4, 2e-6
+    pos = np.array([[0.0, 0.5, 0.0], [0.0015, 0.5 + 0.0052, 0.0009]])
+    vel = np.array([[0.03, -0.2, 0.01], [-0.02, 0.05, 0.04]])
+    omega = np.array([[12.0, -3.0, 7.0], [-5.0, 9.0, 2.0]])
+    for slip, no_attraction in ((1e-3, 0), (-1.0, 0), (-1.0, 1)):
+        kind = np.zeros((k.N_KT, 1))
+        kind[k.KT_K, k.KIND_PAIR], kind[k.KT_C, k.KIND_PAIR] = 1e7, 2.0
+        kind[k.KT_MU, k.KIND_PAIR], kind[k.KT_M_T, k.KIND_PAIR] = 0.52, 2 / 7 * m / 2
+        kind[k.KT_R_J, k.KIND_PAIR] = r
+        group = np.full((k.N_GR, 1), 10.0)                     # no wall within reach
+        system = np.zeros((k.N_SY, 1))
+        system[k.SY_M], system[k.SY_MULT] = 1.0, 1.0
+        scalars = np.zeros(k.N_SC)
+        scalars[k.SC_R], scalars[k.SC_M], scalars[k.SC_I], scalars[k.SC_DT] = r, m, 4.8e-10, dt
+        scalars[k.SC_SLIP], scalars[k.SC_RAMP] = slip, 4.0
+        flags = np.zeros(k.N_FL, np.int64)
+        flags[k.FL_NO_ATTRACTION] = no_attraction
+        force, torque, fs = np.empty((2, 3)), np.empty((2, 3)), np.empty((k.N_FS, 1))
+        k.forces(pos, vel, omega, np.zeros(1), np.zeros(1), np.zeros(2, np.int64),
+                 np.zeros(2, np.int64), np.array([[0, 1]]), 1, kind, group, system, scalars,
+                 flags, force, torque, fs)
+        d = [float(pos[1, a] - pos[0, a]) for a in range(3)]
+        dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        inv = 1.0 / dist
+        out = law((r + r) - dist, d[0] * inv, d[1] * inv, d[2] * inv,
+                  *(float(vel[0, a] - vel[1, a]) for a in range(3)),
+                  *(r * float(omega[0, a] + omega[1, a]) for a in range(3)),
+                  1e7, 2.0, 0.52, 2 / 7 * m / 2, dt, slip, 4.0, False, bool(no_attraction))
+        if (list(force[0]) != list(out[:3]) or list(torque[0]) != [r * t for t in out[3:6]]
+                or (fs[k.FS_DAMP_PP, 0], fs[k.FS_FRIC_PP, 0], fs[k.FS_ENERGY, 0]) != out[6:]):
+            return False
+    return True
+
+
+def ensure_current_kernels(law=None) -> bool:
+    """Check once per process that the compiled kernels run today's law
+    (:func:`law_is_current`); if not, recompile every kernel (Numba's ``recompile``, which
+    also replaces the stale cache entries) and check again. Returns True if it had to
+    recompile; raises RuntimeError if the kernels still differ from the law."""
+    if _CURRENT:
+        return False
+    if law_is_current(law):
+        _CURRENT.append(True)
+        return False
+    import logging
+    logging.getLogger(__name__).info(
+        "fast backend: the cached kernels were compiled from an older contact law "
+        "(refdem/backends/scalar_law.py): recompiling them")
+    for dispatcher in _dispatchers():
+        if dispatcher.overloads:
+            dispatcher.recompile()
+    if not law_is_current(law):
+        raise RuntimeError("the fast backend's compiled kernels do not compute the contact law "
+                           "of refdem/backends/scalar_law.py even after recompiling them; delete "
+                           f"{kernels.forces.stats.cache_path} and try again")
+    _CURRENT.append(True)
+    return True
+
+
 class FastBackend:
     """The Numba backend: compute_forces, init/step and advance (module docstring)."""
 
@@ -116,6 +191,7 @@ class FastBackend:
         self._packed = None
 
     def _pack(self, scene) -> _Packed:
+        ensure_current_kernels()
         if self._packed is None or self._packed.scene is not scene:
             self._packed = _Packed(scene)
         return self._packed
