@@ -92,8 +92,9 @@ def test_run_help_states_no_stale_numbers(capsys):
     assert "envelope rule" not in out          # the old window rule (before run-until-steady)
     assert "stationarity test" in text and "--duration auto" in text and "numerics.transient" in out
     assert "MSER" in text and "|z| < 2" in text
-    # the times are the measured ones (refdem bench times; tests/test_times.py checks the values)
-    assert "refdem bench times" in text and "docs/performance.md" in text
+    # the times are the measured ones (tests/maintenance/times.py; tests/test_times.py checks
+    # the values)
+    assert "tests/maintenance/times.py" in text and "docs/performance.md" in text
 
 
 @pytest.mark.parametrize("command, default", [
@@ -361,3 +362,62 @@ def test_export_lammps_help_gives_the_phase(capsys):
     assert main(["export-lammps", "--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())
     assert "x = u = a cos(wt) (a sin(wt) with --phase sin" in text
+
+
+INTERRUPT_RUN = ["run", "--model", "prescribed", "--cavities", "1", "--per-cavity", "5",
+                 "--duration", "0.01", "--no-progress", "--no-cache"]
+
+
+@pytest.mark.parametrize("delay", [0.02, 0.3, 1.0])
+def test_a_ctrl_c_while_the_command_loads_is_one_line_and_status_130(tmp_path, delay):
+    """SIGINT at any moment after the console script's entry starts (the first ones land
+    in the imports of refdem, NumPy, matplotlib: a KeyboardInterrupt traceback before)."""
+    code = ("import os, signal, sys, threading\n"
+            "from refdem.cli import entry\n"
+            f"threading.Timer({delay}, os.kill, (os.getpid(), signal.SIGINT)).start()\n"
+            f"sys.exit(entry({INTERRUPT_RUN + ['--out', str(tmp_path / 'out')]!r}))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, env={**__import__("os").environ,
+                                            "REFDEM_CACHE": str(tmp_path / "cache")})
+    assert "Traceback" not in done.stderr, done.stderr
+    assert done.returncode in (0, 130), done.stderr    # 0: it finished before the signal
+    if done.returncode == 130:
+        assert done.stderr.strip().splitlines()[-1].startswith("refdem run: interrupted")
+
+
+def test_entry_turns_an_uncaught_interrupt_into_status_130(monkeypatch, capsys):
+    import refdem.cli
+    import refdem.cli.main
+
+    def stopped(argv):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(refdem.cli.main, "main", stopped)
+    assert refdem.cli.entry(["sweep", "--frequencies", "8"]) == 130
+    assert capsys.readouterr().err.strip() == "refdem sweep: interrupted"
+
+
+def test_a_closed_pipe_ends_quietly_with_status_141():
+    """``refdem table --no-simulate | head -1``: the reader is gone before the table is
+    written (no reader at all here, so the first write fails): no BrokenPipeError traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "refdem", "table", "--no-simulate"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert err == "", err
+
+
+def test_table_flags_overlaps_beyond_hertz_and_only_those(capsys):
+    """``refdem table --speeds 1e4``: a peak overlap of 20 r was printed as if fine."""
+    from refdem.model.contact.timestep import HERTZ_OVERLAP_LIMIT
+    from refdem.run.contact_table import contact_table as compute
+    data = compute(speeds=(1.0, 1e4), simulate=False)
+    r = data.particle.radius
+    assert max(row.max_overlaps[0] for row in data.rows) < HERTZ_OVERLAP_LIMIT * r
+    assert max(row.max_overlaps[1] for row in data.rows) > 20 * r
+    assert len(data.notes) == 1 and data.notes[0].startswith(
+        "at 10000 m/s the elastic peak overlap is 23.3 times the grain radius")
+    assert main(["table", "--no-simulate", "--speeds", "0.1", "1e4"]) == 0
+    notes = [line for line in capsys.readouterr().out.splitlines() if line.startswith("note:")]
+    assert len(notes) == 1 and "outside the model's range" in notes[0]
+    assert compute(speeds=(0.1, 1.0), simulate=False).notes == ()
