@@ -443,7 +443,8 @@ def _primary_growth(cfg, dt, steps=400):
     contact): the primary alone, as refdem.model.integrate steps it."""
     from refdem.model.integrate import INTEGRATORS
     from refdem.model.neighbors import VerletList
-    from refdem.model.state import State, scene_from_configs
+    from refdem.model.scene import scene_from_configs
+    from refdem.model.state import State
     scene = scene_from_configs([cfg], dt)
     state = State(0.0, np.array([[1e-3, 0.5 * cfg.cavities.height, 0.0]]), np.zeros((1, 3)),
                   np.zeros((1, 3)), np.array([1e-3]), np.zeros(1), np.zeros(1, np.int64),

@@ -135,7 +135,7 @@ class Stepper:
 
     ``stepping`` (refdem.model.integrate.Stepping) holds the state
     (refdem.model.state.State), the last forces (refdem.model.forces.Forces), the scene
-    (refdem.model.state.Scene), the Verlet list (refdem.model.neighbors.VerletList) and
+    (refdem.model.scene.Scene), the Verlet list (refdem.model.neighbors.VerletList) and
     the step; :meth:`advance` runs refdem.model.integrate.advance, the one step loop of
     refdem. Per timed block (:meth:`timed`): ``block_wall``, its wall time (s,
     time.perf_counter), ``block_cpu``, the process's CPU time (s, time.process_time),
@@ -223,7 +223,7 @@ class Stepper:
         (refdem.model.integrate.Observer), all inside the timed call. The wall time is
         time.perf_counter around the advance call.
         """
-        from refdem.model.integrate import Observer, advance
+        from refdem.run.chunked import Observer, advance
         stepping = self.stepping
         nl = stepping.neighbors
         builds0 = nl.builds

@@ -60,7 +60,7 @@ import numpy as np
 from numba import njit
 
 from refdem.backends import scalar_law
-from refdem.model.state import ContactKind
+from refdem.model.scene import ContactKind
 
 # rows of kind_table (the contact constants of each kind)
 KT_K, KT_C, KT_MU, KT_M_T, KT_R_J = range(5)
