@@ -9,7 +9,7 @@ and :mod:`refdem.backends.conformance` checks it against the reference:
     right-hand side of Eq. (3). Inputs: a :class:`refdem.model.state.State`
     (N particles, S systems: ``pos``, ``vel``, ``omega`` (N, 3) in m, m/s,
     rad/s; ``x``, ``v`` (S,) of the primary systems; ``system``, ``group``
-    (N,) int), a :class:`refdem.model.state.Scene` (constants: radii, masses,
+    (N,) int), a :class:`refdem.model.scene.Scene` (constants: radii, masses,
     contact constants per contact type, cavities), and ``pairs`` (P, 2)
     int64 candidate particle pairs (i < j, sorted; a superset of the pairs
     in contact, as a Verlet list gives). ``vel``, ``omega``, ``v_primary``
@@ -35,14 +35,14 @@ and :mod:`refdem.backends.conformance` checks it against the reference:
 
 ``advance(state, forces, scene, neighbors, n_steps, stop_overlap) -> Chunk`` (optional)
     Up to ``n_steps`` steps of the backend's ``step`` in one call
-    (a compiled loop): returns a :class:`refdem.model.integrate.Chunk` with the
+    (a compiled loop): returns a :class:`refdem.run.chunked.Chunk` with the
     state and forces after the last step, the number of steps taken, the
     trapezoidal integrals of the energy ledger's powers over them
     (refdem.model.energy.powers) and the powers at the last step, and the
     largest overlap of the steps. It returns early after the first step whose
     ``forces.max_overlap`` exceeds ``stop_overlap``. ``neighbors`` must be left
     as the reference's rebuild rule would leave it (``neighbors.adopt``).
-    The step loop (refdem.model.integrate.advance) then returns to Python only
+    The chunked step loop (refdem.run.chunked.advance) then returns to Python only
     where an observer is due. Needs ``step`` and ``init`` too.
 
 A backend's float precision is its own business: it receives and returns

@@ -1,4 +1,4 @@
-"""Observers of the step loop (refdem.model.integrate.advance): what a run records and checks.
+"""Observers of the step loop (refdem.run.chunked.advance): what a run records and checks.
 
 Each is an object with one or more methods ``observe(stepping) -> bool | None``
 that :meth:`observers` wraps as refdem.run.chunked.Observer with its

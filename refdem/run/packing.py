@@ -407,7 +407,7 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None, 
     ``group`` the cavity's group in it; by default the scene of ``config``
     alone at ``dt`` (default config.time_step()). The grains settle in
     :func:`settling_scene` of it, through the one step loop
-    (refdem.model.integrate.advance). Raises
+    (refdem.run.chunked.advance). Raises
     :class:`refdem.model.errors.BedNotPrepared` if the bed does not settle
     within SETTLE_MAX_TIME or does not fit under the lid, a ValueError
     before settling if it would need more than SETTLE_MAX_STEPS steps

@@ -8,9 +8,9 @@ contact order, and so every floating-point sum, is independent of the
 batch; tests/test_simulate.py checks it).
 
 A run is: the configurations become numbers once (the Scene of
-refdem.model.state.scene_from_configs), the grains are settled in that
+refdem.model.scene.scene_from_configs), the grains are settled in that
 scene (refdem.run.packing), and the one step loop
-(refdem.model.integrate.advance) runs with the observers of
+(refdem.run.chunked.advance: the model's, or a compiled backend's chunks) runs with the observers of
 refdem.run.observers (ledger and overlap guard, recorder, snapshots,
 guards with progress and checkpoints). The finished records are analysed
 once (refdem.run.analysis.steady_state) into one :class:`SimulationResult` per system.
@@ -61,7 +61,7 @@ log = logging.getLogger(__name__)
 def initial_state(configs, scene, cache=True, progress=None) -> State:
     """Settled packings of every cavity of every system, at rest, primary at rest at x = 0.
 
-    ``scene``: the batch's Scene (refdem.model.state.scene_from_configs); each
+    ``scene``: the batch's Scene (refdem.model.scene.scene_from_configs); each
     cavity settles in it (refdem.run.packing).
     """
     model = configs[0].numerics.model

@@ -185,7 +185,7 @@ def expand(config: DamperConfig, frequencies=None, **overrides):
 
 
 def scene_key(config: DamperConfig) -> str:
-    """Points with equal keys can share one batch: the values of refdem.model.state.BATCH_FIELDS
+    """Points with equal keys can share one batch: the values of refdem.model.scene.BATCH_FIELDS
     (particle, contacts, model, gravity, time step, integrator, skin, record_every,
     duration), the same rule simulate_batch enforces."""
     def plain(v):

@@ -4,7 +4,7 @@
   named case of :data:`CASES` or a grain count, and saeki2005 keywords), and
   :func:`batch_frequencies`, the frequencies of a batch of systems;
 * the timing core: :class:`Stepper` (a state stepped in timed blocks through
-  refdem.model.integrate.advance), :class:`Run` (a timed system or batch of a case),
+  refdem.run.chunked.advance), :class:`Run` (a timed system or batch of a case),
   :func:`time_interleaved`, :func:`step_times`, :func:`block_rates`, :func:`summarise`,
   :func:`warm_up_backends`, :func:`settle_reporter`;
 * the record: :func:`machine_info`, :func:`git_info`, :func:`source_info`,
@@ -136,7 +136,7 @@ class Stepper:
     ``stepping`` (refdem.model.integrate.Stepping) holds the state
     (refdem.model.state.State), the last forces (refdem.model.forces.Forces), the scene
     (refdem.model.scene.Scene), the Verlet list (refdem.model.neighbors.VerletList) and
-    the step; :meth:`advance` runs refdem.model.integrate.advance, the one step loop of
+    the step; :meth:`advance` runs refdem.run.chunked.advance, the step loop of
     refdem. Per timed block (:meth:`timed`): ``block_wall``, its wall time (s,
     time.perf_counter), ``block_cpu``, the process's CPU time (s, time.process_time),
     ``contacts``, the active contacts summed over its steps, and ``rebuilds``, the
@@ -218,9 +218,9 @@ class Stepper:
     def advance(self, n_steps: int, observers=()) -> tuple[float, float, int, int]:
         """``n_steps`` steps; returns (wall s, CPU s, contacts summed over the steps, rebuilds).
 
-        Runs refdem.model.integrate.advance with an observer called after every step
+        Runs refdem.run.chunked.advance with an observer called after every step
         that sums the contacts and keeps the largest overlap, then ``observers``
-        (refdem.model.integrate.Observer), all inside the timed call. The wall time is
+        (refdem.run.chunked.Observer), all inside the timed call. The wall time is
         time.perf_counter around the advance call.
         """
         from refdem.run.chunked import Observer, advance

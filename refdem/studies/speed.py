@@ -26,7 +26,7 @@ settled packing of refdem.run.packing (settled once, a minute or two for 192
 grains, then cached in $REFDEM_CACHE or ~/.cache/refdem), shakes for
 ``--warmup`` steps, and then ``--repeats`` blocks of ``--steps`` steps of
 ``INTEGRATORS['velocity_verlet'].step`` with a VerletList are timed with
-time.perf_counter around refdem.model.integrate.advance, the one step loop
+time.perf_counter around refdem.run.chunked.advance, the step loop
 (refdem.run.simulate's), with one observer that sums the contacts and keeps
 the largest overlap instead of recorders and guards. The blocks of all runs
 are interleaved (block 1 of every run, then block 2, ...), so that the

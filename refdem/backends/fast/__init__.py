@@ -6,7 +6,7 @@ velocity Verlet's step with the reference's velocity predictor, and
 ``advance``: many steps in one compiled call, with the neighbour list's
 check and rebuild (a compiled cell list) and the energy ledger's integrals,
 returning to Python only where an observer of the step loop is due
-(recording, guards, progress, checkpoints; refdem.model.integrate.advance).
+(recording, guards, progress, checkpoints; refdem.run.chunked.advance).
 
 Float64 throughout, the same equations in the same order of operations
 per contact; the sums over contacts run in another order than the
@@ -221,7 +221,7 @@ class FastBackend:
         return chunk.state, chunk.forces
 
     def advance(self, state, forces, scene, neighbors, n_steps, stop_overlap=math.inf) -> Chunk:
-        """Up to ``n_steps`` velocity-Verlet steps in one compiled call (refdem.model.integrate.Chunk).
+        """Up to ``n_steps`` velocity-Verlet steps in one compiled call (refdem.run.chunked.Chunk).
 
         Returns early after the first step whose largest overlap exceeds
         ``stop_overlap`` (fraction of r). ``neighbors`` (a VerletList) is

@@ -26,7 +26,7 @@ Packed inputs (built by refdem.backends.fast._Packed; each row or entry has a
 name below, so no kernel indexes a table by a bare number):
 
 * ``kind_table`` (N_KT, K): rows KT_K, KT_C, KT_MU, KT_M_T, KT_R_J (k_n,
-  c_n, mu, m_t, r_j) per contact kind, columns refdem.model.state.ContactKind:
+  c_n, mu, m_t, r_j) per contact kind, columns refdem.model.scene.ContactKind:
   KIND_PAIR, KIND_FLAT_WALL (floor and lid), KIND_SIDE_WALL + g (the side
   wall of cavity g);
 * ``group_table`` (N_GR, G): rows GR_RADIUS (cavity radius R), GR_LID (lid
@@ -65,7 +65,7 @@ from refdem.model.scene import ContactKind
 # rows of kind_table (the contact constants of each kind)
 KT_K, KT_C, KT_MU, KT_M_T, KT_R_J = range(5)
 N_KT = 5
-# columns of kind_table: refdem.model.state.ContactKind (the side wall of group g: KIND_SIDE_WALL + g)
+# columns of kind_table: refdem.model.scene.ContactKind (the side wall of group g: KIND_SIDE_WALL + g)
 KIND_PAIR = int(ContactKind.PAIR)
 KIND_FLAT_WALL = int(ContactKind.FLAT_WALL)
 KIND_SIDE_WALL = int(ContactKind.SIDE_WALL)
@@ -248,7 +248,7 @@ def _wall_sum(i, s, r, res, force, torque, fs):
 
 @njit(cache=CACHE, error_model="numpy")
 def support(system_table, s, t):
-    """(u, du/dt) of system s at time t (refdem.model.state.Scene.support)."""
+    """(u, du/dt) of system s at time t (refdem.model.scene.Scene.support)."""
     amp = system_table[SY_AMP, s]
     w = system_table[SY_W, s]
     phase = w * t
