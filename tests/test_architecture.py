@@ -334,3 +334,46 @@ def test_scene_holds_the_values_of_eqs_9_to_11(bed, scene_traces):
     assert scene.k_flat == pytest.approx(float(hertz_sphere_plane(r, e_star)), rel=1e-15)
     assert scene.k_side[0] == pytest.approx(scene.k_flat * zeta(r, R) / zeta_flat(r), rel=1e-14)
     assert scene.k_side[0] > scene.k_flat   # a concave wall is stiffer than a flat one
+
+
+# ---------------------------------------------------------------------------
+# Every room listed: each module of the package is named in its folder's section
+# ---------------------------------------------------------------------------
+
+PACKAGE = DOC.parents[1] / "refdem"
+
+
+def _folder_sections() -> dict[str, str]:
+    """Sec. 2's subsections by folder: '### refdem/run: ...' -> {'run': its text}."""
+    text = DOC.read_text(encoding="utf-8")
+    sec2 = text.split("## 2. What each folder holds", 1)[1].split("\n## 3.", 1)[0]
+    parts = re.split(r"^### refdem/(\w+)[^\n]*\n", sec2, flags=re.M)
+    return dict(zip(parts[1::2], parts[2::2]))
+
+
+def _modules() -> list[tuple[str, str]]:
+    """(top-level folder, the module's path in it without .py) for every module of refdem/
+    but the packages' __init__ and __main__ files."""
+    out = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        rel = path.relative_to(PACKAGE)
+        if len(rel.parts) < 2 or path.name in ("__init__.py", "__main__.py"):
+            continue
+        out.append((rel.parts[0], "/".join(rel.with_suffix("").parts[1:])))
+    return out
+
+
+def test_every_module_of_the_package_is_listed_in_its_folders_section():
+    """A reader finds every room where the architecture page says: Sec. 2 names each module
+    of refdem/ (in backticks, by its name or its path in the folder: `contact/laws`,
+    `kernels`) in the section of its folder."""
+    sections = _folder_sections()
+    missing = []
+    for folder, module in _modules():
+        text = sections.get(folder)
+        names = {f"`{module}`", f"`{module.rsplit('/', 1)[-1]}`"}
+        if text is None or not any(name in text for name in names):
+            missing.append(f"refdem/{folder}/{module}.py")
+    assert not missing, f"docs/architecture.md Sec. 2 does not list {missing}"
+    assert set(sections) == {p.name for p in PACKAGE.iterdir()
+                             if p.is_dir() and (p / "__init__.py").exists()}
