@@ -411,19 +411,16 @@ def _num(x) -> str:
 def prescribed_initial_state(configs, progress=None):
     """The state of the prescribed model at t = 0: settled beds at rest, cavity at x = u(0).
 
-    As refdem.run.simulate.simulate_batch sets it up (particles shifted by u(0)
-    with their cavity). Returns (state, scene).
+    As refdem.run.simulate.simulate_batch sets it up (refdem.run.simulate.prescribed_start:
+    particles shifted by u(0) with their cavity). Returns (state, scene).
     """
-    from refdem.run.simulate import initial_state
+    from refdem.run.simulate import initial_state, prescribed_start
     from refdem.model.state import scene_from_configs
     for c in configs:
         check_exportable(c)
     scene = scene_from_configs(configs, configs[0].time_step())
     state = initial_state(configs, scene, progress=progress)
-    u0, du0 = scene.support(0.0)
-    shift = np.zeros_like(state.pos)
-    shift[:, 0] = u0[state.system]
-    return state.replace(x=u0, v=du0, pos=state.pos + shift), scene
+    return prescribed_start(state, scene), scene
 
 
 def box_bounds(mp: LammpsMapping, n_systems: int, amplitude: float) -> tuple:

@@ -86,6 +86,24 @@ def initial_state(configs, scene, cache=True, progress=None) -> State:
                  np.concatenate(system).astype(np.int64), np.concatenate(group).astype(np.int64))
 
 
+def prescribed_start(state: State, scene) -> State:
+    """The prescribed model's start: every cavity on its trajectory at t = 0.
+
+    The cavity of system s follows the support motion u_s(t) (Eq. 2,
+    refdem.model.state.Scene.support), so it starts at x = u(0) with v = du/dt(0)
+    (each (S,), m and m/s), and every particle of system s (``state.pos``, (n, 3), m,
+    inertial frame) is shifted by u_s(0) along x, so that the bed keeps its place in
+    its cavity; the particles' velocities and spins are unchanged (a settled bed starts
+    at rest). ``state``: settled beds with the cavities at x = 0 (:func:`initial_state`);
+    ``scene``: the batch's Scene. Returns a new State. The one start of
+    :func:`simulate_batch`, refdem.interop.lammps and the shortcuts study.
+    """
+    u0, du0 = scene.support(0.0)
+    shift = np.zeros_like(state.pos)
+    shift[:, 0] = u0[state.system]
+    return state.replace(x=u0.copy(), v=du0.copy(), pos=state.pos + shift)
+
+
 def _check_initial(state, scene):
     """ValueError unless a given initial State fits the scene (groups, systems, trajectory)."""
     n_groups = scene.n_groups
@@ -186,6 +204,24 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     Returns one :class:`SimulationResult` per configuration.
     """
     configs = list(configs)
+    backend, scene = _check_batch(configs, snapshot_times, checkpoint_every, initial,
+                                  state_file, backend, force_dt)
+    state_file, ident, resume = _state_file_of(configs, backend, snapshot_times, state_file)
+    state, scene, active, finished = _start_state(configs, scene, initial, cache, progress,
+                                                  state_file, resume)
+    batch = _Batch(configs, scene, state, active, finished, backend, snapshot_times,
+                   state_file, ident, resume, progress)
+    return batch.execute(progress, label, checkpoint, checkpoint_every)
+
+
+def _check_batch(configs, snapshot_times, checkpoint_every, initial, state_file, backend,
+                 force_dt):
+    """simulate_batch's plan, checked before anything runs: (the backend object, the
+    batch's Scene). A ValueError for an empty batch, configurations that cannot share
+    a scene (refdem.model.state.check_same_batch), a bad ``checkpoint_every``,
+    ``state_file`` with ``initial``, an integrator the backend lacks, a time step that
+    cannot work, a steady window that gives no rms, or records that need more memory
+    than the machine has."""
     if not configs:
         raise ValueError("configs is empty")
     check_same_batch(configs)
@@ -196,149 +232,218 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     backend = resolve_backend(backend)
     check_integrator(backend, configs[0].numerics.integrator)   # before any settling
     scene = scene_from_configs(configs, configs[0].time_step())   # the numbers, once
-    dt = scene.dt
-    num = configs[0].numerics
     for cfg in configs:     # before any settling: a step that cannot work, a run that
         cfg.check_step_count(SETTLE_MAX_TIME)   # gives no rms or needs more memory
         cfg.check_time_step(force=force_dt)     # than the machine has, is refused
-        check_window(cfg, dt)
+        check_window(cfg, scene.dt)
     check_memory(run_memory(configs, snapshot_times), "the run")
-    ident, resume = None, False
-    if state_file is not None:
-        state_file = Path(state_file)
-        ident = state_checkpoint.identity(configs, backend_label(backend),
-                                          backend_code_hash(backend), snapshot_times)
-        resume = _resumable(state_file, ident)
-    active, finished = list(range(len(configs))), {}
+    return backend, scene
+
+
+def _state_file_of(configs, backend, snapshot_times, state_file):
+    """(state_file as a Path or None, the run's identity in it (refdem.run.checkpoint.identity;
+    None without a file), whether the file holds this run, to be continued)."""
+    if state_file is None:
+        return None, None, False
+    state_file = Path(state_file)
+    ident = state_checkpoint.identity(configs, backend_label(backend),
+                                      backend_code_hash(backend), snapshot_times)
+    return state_file, ident, _resumable(state_file, ident)
+
+
+def _start_state(configs, scene, initial, cache, progress, state_file, resume):
+    """The state the shaking starts from: (state, scene, active, finished).
+
+    Continued (``resume``), the state file's: ``active`` the indices in ``configs`` of
+    the systems still running (``scene`` then theirs alone) and ``finished`` {index:
+    result} of those a run-until-steady batch had finished. Else every system runs
+    (``finished`` empty), from ``initial`` as it is (checked against the scene) or from
+    fresh settled beds at rest (:func:`initial_state`), the primary system at rest at
+    x = 0, or in the prescribed model the cavity on its trajectory
+    (:func:`prescribed_start`); its friction coupling is checked
+    (:func:`_check_friction_coupling`)."""
     if resume:
         meta = state_checkpoint.read_meta(state_file)
-        active = [int(s) for s in meta.get("active", active)]
+        active = [int(s) for s in meta.get("active", range(len(configs)))]
         finished = {int(s): _load_finished(state_file, int(s), configs)
                     for s in meta.get("finished", ())}
         if len(active) < len(configs):
-            scene = scene_from_configs([configs[s] for s in active], dt)
+            scene = scene_from_configs([configs[s] for s in active], scene.dt)
         state = state_checkpoint.load_state(state_file, initial_template(
             [configs[s] for s in active], scene))
-    elif initial is None:
+        return state, scene, active, finished
+    if initial is None:
         state = initial_state(configs, scene, cache=cache, progress=True if progress else None)
-        # shaking starts from the settled bed at rest; the primary system starts at rest at
-        # x = 0; in the prescribed model the cavity starts on its trajectory, x = u(0), v = du/dt(0)
         if scene.prescribed:
-            u0, du0 = scene.support(0.0)
-            shift = np.zeros_like(state.pos)
-            shift[:, 0] = u0[state.system]
-            state = state.replace(x=u0, v=du0, pos=state.pos + shift)
+            state = prescribed_start(state, scene)
     else:
         state = initial
         if state.n_systems != len(configs):
             raise ValueError(f"initial has {state.n_systems} systems but {len(configs)} configs "
                              "were given")
         _check_initial(state, scene)
-    if not resume:
-        _check_friction_coupling(state, scene, configs)
-    n_steps = int(round(num.max_time / dt))
-    run = _Run([configs[s] for s in active], scene, state, backend, snapshot_times, n_steps)
-    spent = 0.0
-    if resume:
-        spent = state_checkpoint.restore(state_file, run.stepping, run.ledger, run.recorder,
-                                         run.snapshots)
-        if progress:
-            log.info(f"continuing from {state_file} at t = {run.stepping.state.t:.4g} s "
-                     f"(step {run.stepping.steps} of at most {n_steps})")
-    wall0 = time.perf_counter() - spent
-    label_b = backend_label(backend)
-    #: steps between two looks at a run-until-steady batch (the same for every batch: a
-    #: system leaves at the same step alone as in any batch)
-    chunk = max(1, int(round(AUTO_CHUNK / dt))) if num.auto else n_steps
+    _check_friction_coupling(state, scene, configs)
+    return state, scene, list(range(len(configs))), {}
 
-    def results(complete):
+
+class _Batch:
+    """One simulate_batch call as it runs: its configurations, the systems still running
+    (``active``: indices in ``configs``), those that have finished (``finished``: {index:
+    result}, systems of a run-until-steady batch that became steady), the :class:`_Run`
+    stepping the active ones, the wall clock and the whole-state file."""
+
+    def __init__(self, configs, scene, state, active, finished, backend, snapshot_times,
+                 state_file, ident, resume, progress):
+        self.configs, self.active, self.finished = configs, active, finished
+        self.backend, self.state_file, self.ident = backend, state_file, ident
+        self.resumed = resume
+        self.num = num = configs[0].numerics
+        dt = scene.dt
+        self.n_steps = int(round(num.max_time / dt))
+        self.run = _Run([configs[s] for s in active], scene, state, backend, snapshot_times,
+                        self.n_steps)
+        spent = 0.0
+        if resume:
+            run = self.run
+            spent = state_checkpoint.restore(state_file, run.stepping, run.ledger, run.recorder,
+                                             run.snapshots)
+            if progress:
+                log.info(f"continuing from {state_file} at t = {run.stepping.state.t:.4g} s "
+                         f"(step {run.stepping.steps} of at most {self.n_steps})")
+        self.wall0 = time.perf_counter() - spent
+        self.label = backend_label(backend)
+        #: steps between two looks at a run-until-steady batch (the same for every batch: a
+        #: system leaves at the same step alone as in any batch)
+        self.chunk = max(1, int(round(AUTO_CHUNK / dt))) if num.auto else self.n_steps
+
+    def results(self, complete):
         """Every system's result so far, in the order of ``configs``."""
-        now = dict(finished)
-        now.update(zip(active, run.results(complete, time.perf_counter() - wall0, label_b)))
-        return [now[s] for s in range(len(configs))]
+        now = dict(self.finished)
+        now.update(zip(self.active, self.run.results(complete, time.perf_counter() - self.wall0,
+                                                     self.label)))
+        return [now[s] for s in range(len(self.configs))]
 
-    def save_state():
-        state_checkpoint.save(state_file, ident, run.stepping, run.ledger, run.recorder,
-                              run.snapshots, time.perf_counter() - wall0,
-                              extra={"active": active, "finished": sorted(finished)})
+    def save_state(self):
+        """Write the whole state to the state file (with who runs and who has finished)."""
+        run = self.run
+        state_checkpoint.save(self.state_file, self.ident, run.stepping, run.ledger,
+                              run.recorder, run.snapshots, time.perf_counter() - self.wall0,
+                              extra={"active": self.active, "finished": sorted(self.finished)})
 
-    # the bar times the shaking, not the settling; it is closed (its line ended) however the
-    # loop ends: done, a guard, an interrupt
-    # counted from the run's own start (a continued run's state may start at t0 != 0)
-    t_origin = run.stepping.state.t - run.stepping.steps * run.scene.dt
-    prog = ProgressBar(num.max_time, label, enabled=progress, origin=t_origin)
-    if resume:
-        prog.update(run.stepping.state.t, force=True)
-    with state_checkpoint.DeferredInterrupts() as interrupts, prog:
-        saver = _StateSaver(state_file, checkpoint_every, interrupts, save_state)
-        guards = Guards(run.ledger.ledger, prog,
-                        None if checkpoint is None else (lambda: checkpoint(results(False))),
-                        checkpoint_every)
-        try:
-            while True:
-                target = min(n_steps, (run.stepping.steps // chunk + 1) * chunk)
-                advance(run.stepping, target - run.stepping.steps,
-                        run.observers() + guards.observers() + saver.observers())
-                check_state(run.stepping.state, run.scene, run.ledger.ledger, n_steps)
-                if not num.auto or run.stepping.steps >= n_steps:
-                    break
-                done = [j for j, cfg in enumerate(run.configs)
-                        if auto_verdict(cfg, *_records(run.recorder, j))[0]]
-                if not done:
-                    continue
-                wall = time.perf_counter() - wall0
-                for j, res in zip(done, run.results(True, wall, label_b, select=done,
-                                                    stop_reason="steady")):
-                    finished[active[j]] = res
-                    if state_file is not None:   # its final state first: the result marks it done
-                        state_checkpoint.save_state(_finished_file(state_file, active[j], "state"),
-                                                    res.final_state)
-                        res.save(_finished_file(state_file, active[j]))
-                keep = [j for j in range(len(active)) if j not in done]
-                active = [active[j] for j in keep]
-                if not keep:
-                    break
-                run = run.leave(keep, backend)       # the others go on, exactly
-                guards.ledger = run.ledger.ledger
-                if progress:
-                    log.info(f"{len(done)} system(s) steady at t = {run.stepping.state.t:.3g} s; "
-                             f"{len(active)} go on")
+    def execute(self, progress, label, checkpoint, checkpoint_every):
+        """Shake the batch to its end (:meth:`shake`) under a progress bar, deferring
+        interrupts to the end of a step (refdem.run.checkpoint.DeferredInterrupts), and
+        return every system's result in the order of ``configs``. A guard's
+        SimulationError leaves annotated (:meth:`stopped`); an interrupt writes the state
+        file and raises KeyboardInterrupt; the state files go once the run ends either way."""
+        # the bar times the shaking, not the settling; it is closed (its line ended) however the
+        # loop ends: done, a guard, an interrupt
+        # counted from the run's own start (a continued run's state may start at t0 != 0)
+        run = self.run
+        t_origin = run.stepping.state.t - run.stepping.steps * run.scene.dt
+        prog = ProgressBar(self.num.max_time, label, enabled=progress, origin=t_origin)
+        if self.resumed:
             prog.update(run.stepping.state.t, force=True)
-        except SimulationError as exc:
-            if hasattr(exc, "locate"):    # a model-layer guard: when it tripped
-                exc.locate(run.stepping.state.t, run.stepping.steps, run.scene.dt)
-            if getattr(exc, "systems", None) is None:
-                exc.systems = culprit_systems(run.stepping.state, run.scene)
-            if exc.systems is not None:   # indices in this batch, not in the running subset
-                exc.systems = [active[int(s)] for s in exc.systems if 0 <= int(s) < len(active)]
-            exc.partial = results(False)   # what was recorded up to the stop
-            saver.discard()
-            _discard_finished(state_file, finished)
-            raise
-        at_end = {}      # the results of the systems still running at the end
-        if active and (num.auto or not finished):
-            wall = time.perf_counter() - wall0
+        with state_checkpoint.DeferredInterrupts() as interrupts, prog:
+            saver = _StateSaver(self.state_file, checkpoint_every, interrupts, self.save_state)
+            guards = Guards(run.ledger.ledger, prog,
+                            None if checkpoint is None else (lambda: checkpoint(self.results(False))),
+                            checkpoint_every)
+            try:
+                self.shake(guards, saver, progress)
+                prog.update(self.run.stepping.state.t, force=True)
+            except SimulationError as exc:
+                self.stopped(exc)
+                saver.discard()
+                _discard_finished(self.state_file, self.finished)
+                raise
+            at_end = self.results_at_end()
+            # a signal since the last look (at most GUARD_EVERY steps ago, or while the results
+            # were made) is acted on here, as at a look: the state is whole, so it is written
+            # (the systems that left earlier are in their own files) and the run ends
+            # interrupted; continued, it gives these results at once
+            if interrupts.requested is not None:
+                if self.active:
+                    saver.observe(self.run.stepping)   # writes the state, raises KeyboardInterrupt
+                raise KeyboardInterrupt
+            self.finished.update(at_end)
+            out = [self.finished[s] for s in range(len(self.configs))]
+        saver.discard()
+        _discard_finished(self.state_file, self.finished)
+        return out
+
+    def shake(self, guards, saver, progress):
+        """Step to the run's last step, or, running until steady, in chunks of AUTO_CHUNK s,
+        after each of which the steady systems leave (:meth:`leave_steady`) until none is
+        left; the state is checked (refdem.run.observers.check_state) after each stretch."""
+        n_steps = self.n_steps
+        while True:
+            run = self.run
+            target = min(n_steps, (run.stepping.steps // self.chunk + 1) * self.chunk)
+            advance(run.stepping, target - run.stepping.steps,
+                    run.observers() + guards.observers() + saver.observers())
+            check_state(run.stepping.state, run.scene, run.ledger.ledger, n_steps)
+            if not self.num.auto or run.stepping.steps >= n_steps:
+                return
+            done = [j for j, cfg in enumerate(run.configs)
+                    if auto_verdict(cfg, *_records(run.recorder, j))[0]]
+            if done and not self.leave_steady(done, guards, progress):
+                return
+
+    def leave_steady(self, done, guards, progress) -> bool:
+        """The systems ``done`` (indices in the run) are steady: their results are
+        finished (written beside the state file, their final state first: the result marks
+        it done) and the others go on, exactly (:meth:`_Run.leave`). False if none is left."""
+        run, active = self.run, self.active
+        wall = time.perf_counter() - self.wall0
+        for j, res in zip(done, run.results(True, wall, self.label, select=done,
+                                            stop_reason="steady")):
+            self.finished[active[j]] = res
+            if self.state_file is not None:   # its final state first: the result marks it done
+                state_checkpoint.save_state(_finished_file(self.state_file, active[j], "state"),
+                                            res.final_state)
+                res.save(_finished_file(self.state_file, active[j]))
+        keep = [j for j in range(len(active)) if j not in done]
+        self.active = [active[j] for j in keep]
+        if not keep:
+            return False
+        self.run = run.leave(keep, self.backend)       # the others go on, exactly
+        guards.ledger = self.run.ledger.ledger
+        if progress:
+            log.info(f"{len(done)} system(s) steady at t = {self.run.stepping.state.t:.3g} s; "
+                     f"{len(self.active)} go on")
+        return True
+
+    def stopped(self, exc):
+        """Annotate a guard's SimulationError: when it tripped (``locate``), which systems of
+        ``configs`` caused it (``systems``) and the results recorded up to the stop
+        (``partial``)."""
+        run = self.run
+        if hasattr(exc, "locate"):    # a model-layer guard: when it tripped
+            exc.locate(run.stepping.state.t, run.stepping.steps, run.scene.dt)
+        if getattr(exc, "systems", None) is None:
+            exc.systems = culprit_systems(run.stepping.state, run.scene)
+        if exc.systems is not None:   # indices in this batch, not in the running subset
+            exc.systems = [self.active[int(s)] for s in exc.systems
+                           if 0 <= int(s) < len(self.active)]
+        exc.partial = self.results(False)   # what was recorded up to the stop
+
+    def results_at_end(self) -> dict:
+        """{index in configs: result} of the systems still running at the end: stopped by
+        the duration, or running until steady by max_duration (or steady exactly there)."""
+        at_end = {}
+        run, num = self.run, self.num
+        if self.active and (num.auto or not self.finished):
+            wall = time.perf_counter() - self.wall0
             reason = "max_duration" if num.auto else "duration"
             if num.auto:   # a system steady exactly at the end stopped for being steady
                 verdicts = [auto_verdict(cfg, *_records(run.recorder, j))[0]
                             for j, cfg in enumerate(run.configs)]
-            for j, res in enumerate(run.results(True, wall, label_b, stop_reason=reason)):
+            for j, res in enumerate(run.results(True, wall, self.label, stop_reason=reason)):
                 if num.auto and verdicts[j]:
                     res.stop_reason = "steady"
-                at_end[active[j]] = res
-        # a signal since the last look (at most GUARD_EVERY steps ago, or while the results
-        # were made) is acted on here, as at a look: the state is whole, so it is written
-        # (the systems that left earlier are in their own files) and the run ends
-        # interrupted; continued, it gives these results at once
-        if interrupts.requested is not None:
-            if active:
-                saver.observe(run.stepping)       # writes the state, raises KeyboardInterrupt
-            raise KeyboardInterrupt
-        finished.update(at_end)
-        out = [finished[s] for s in range(len(configs))]
-    saver.discard()
-    _discard_finished(state_file, finished)
-    return out
+                at_end[self.active[j]] = res
+        return at_end
 
 
 #: Simulated seconds between two looks of a run-until-steady batch at its systems
@@ -456,19 +561,20 @@ class _StateSaver:
 
 def _resumable(path: Path, ident) -> bool:
     """True if ``path`` holds a checkpoint of the run ``ident``; a file of another run, or
-    one that cannot be read, is left to be replaced, with a RuntimeWarning saying why."""
+    one that cannot be read, is left to be replaced, with a RuntimeWarning saying why
+    (pointing at simulate_batch's caller: _resumable <- _state_file_of <- simulate_batch)."""
     if not path.exists():
         return False
     try:
         meta = state_checkpoint.read_meta(path)
     except state_checkpoint.CheckpointFileError as exc:
-        warnings.warn(f"{exc}: it will be replaced", RuntimeWarning, stacklevel=3)
+        warnings.warn(f"{exc}: it will be replaced", RuntimeWarning, stacklevel=4)
         return False
     if state_checkpoint.matches(meta, ident):
         return True
     why = "; ".join(state_checkpoint.differences(meta, ident)[:4])
     warnings.warn(f"checkpoint {path} is of another run ({why}): starting afresh, it will be "
-                  "replaced", RuntimeWarning, stacklevel=3)
+                  "replaced", RuntimeWarning, stacklevel=4)
     return False
 
 
