@@ -13,6 +13,8 @@ from pathlib import Path
 import pytest
 
 import refdem.run.sweep as sw
+import refdem.run.sweep_pool as sweep_pool
+import refdem.run.sweep_store as sweep_store
 from refdem.cli.main import main
 from refdem.model.errors import SimulationError
 from refdem.model.presets import saeki2005
@@ -183,11 +185,11 @@ def test_batches_get_a_state_file_and_an_interrupted_batch_is_run_again_as_it_wa
 def test_stale_batch_states_of_finished_points_are_removed(tiny, tmp_path):
     sweep(tiny, frequencies=[8.0], out=tmp_path, progress=False)
     pid = _points(tmp_path)[0][:-4]
-    tag = sw._batch_tag([pid])
+    tag = sweep_store._batch_tag([pid])
     state = tmp_path / "points" / f"batch-{tag}.partial.npz"
     state.write_bytes(b"old")
     state.with_suffix(".json").write_text(json.dumps({"points": [pid]}))
-    orphan = tmp_path / "points" / f"batch-{sw._batch_tag(['0' * 20])}.partial.json"
+    orphan = tmp_path / "points" / f"batch-{sweep_store._batch_tag(['0' * 20])}.partial.json"
     orphan.write_text(json.dumps({"points": ["0" * 20]}))     # a batch that saved no state
     sweep(tiny, frequencies=[8.0], out=tmp_path, progress=False)
     assert not state.exists() and not state.with_suffix(".json").exists()
@@ -473,9 +475,9 @@ def test_the_interrupt_message_counts_the_saved_batch_states(tmp_path):
 def _stop_while_saving(marker):
     """A pool worker's task: a stop sent to the whole process (as stop_executor sends it)
     while the worker writes its points, with the watch thread running beside it."""
-    sw._BATCH_RUNNING = True
+    sweep_pool._BATCH_RUNNING = True
     try:
-        with sw._sigterm_held():
+        with sweep_pool._sigterm_held():
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(0.3)                           # the handler must not run in here
             Path(marker).write_text("saved")
@@ -483,7 +485,7 @@ def _stop_while_saving(marker):
     except KeyboardInterrupt:
         return "stopped after " + Path(marker).read_text()
     finally:
-        sw._BATCH_RUNNING = False
+        sweep_pool._BATCH_RUNNING = False
 
 
 @needs_proc

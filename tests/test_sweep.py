@@ -201,7 +201,7 @@ def test_process_pool_shows_the_progress_of_running_batches(base, serial, tmp_pa
 def test_a_batch_writes_its_progress_file_when_it_starts_shaking(base, tmp_path):
     """Not only after progress_every: the sweep shows a batch as running from its first
     steps (and tests that need both workers inside a batch wait for these files)."""
-    from refdem.run.sweep import _run_batch
+    from refdem.run.sweep_pool import _run_batch
     from refdem.run.observers import GUARD_EVERY
     pfile = tmp_path / ".running-0.json"
     res, = _run_batch([base], pfile, progress_every=3600.0)
@@ -213,7 +213,7 @@ def test_a_batch_writes_its_progress_file_when_it_starts_shaking(base, tmp_path)
 
 
 def test_progress_files_are_best_effort(tmp_path):
-    from refdem.run.sweep import _read_progress, _write_progress
+    from refdem.run.sweep_store import _read_progress, _write_progress
     assert _read_progress(tmp_path / "missing.json") == 0.0
     (tmp_path / "bad.json").write_text("{not json")
     assert _read_progress(tmp_path / "bad.json") == 0.0
@@ -225,7 +225,7 @@ def test_a_batchs_progress_is_that_of_its_running_systems(base, tmp_path):
     """In a run-until-steady batch the first system may have left at 6 s while the others
     run on: the progress is the latest time reached (it stayed at the first system's end)."""
     from types import SimpleNamespace
-    from refdem.run.sweep import _read_progress, _write_progress
+    from refdem.run.sweep_store import _read_progress, _write_progress
     cfg = base.replace(**{"numerics.duration": "auto", "numerics.max_duration": 40.0})
     left = SimpleNamespace(t=np.linspace(0, 6.0, 7), config=cfg)
     running = SimpleNamespace(t=np.linspace(0, 10.0, 11), config=cfg)

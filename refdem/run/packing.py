@@ -417,15 +417,7 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None, 
     """
     if progress is False:
         progress = None
-    if scene is None:
-        scene = scene_from_configs([config], config.time_step() if dt is None else dt)
-        group = 0
-    elif not (scene.cavity_radius[group] == config.cavities.radius
-              and scene.r == config.particle.radius and scene.m == config.particle.mass
-              and scene.k_pp == config.contacts.particle_particle.stiffness):
-        raise ValueError(f"settled_packing: the scene's group {group} is not config's cavity "
-                         f"(R = {scene.cavity_radius[group]!r} m vs {config.cavities.radius!r} m, "
-                         f"r = {scene.r!r} m vs {config.particle.radius!r} m)")
+    scene, group = _packing_scene(config, dt, scene, group)
     dt = scene.dt
     key = _cache_key(config, cavity_index, dt)
     path = cache_dir() / f"packing-{key}.npz"
@@ -449,43 +441,8 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None, 
     # does not name the integrator, is right)
     nl = VerletList(2 * r, config.numerics.skin * 2 * r, 4 * R + 10 * r)
     stepping = Stepping.start(state, settle, nl, "velocity_verlet")
-    what = f"settling cavity {cavity_index} ({n} grains)"
-    start = f"{what} at a step of {settle.dt:.3g} s, at most {SETTLE_MAX_TIME:g} s"
-    bar = None
-    if progress is True:
-        log.info(start)
-        bar = ProgressBar(SETTLE_MIN_TIME, f"{what}: ")
-
-        def report(speed, t):
-            bar.set_total(max(settling_end_estimate(t, speed), t))
-            bar.set_note(f"max speed {speed:.3g} m/s")
-            bar.update(t)
-    elif progress is not None:
-        progress(start)
-
-        def report(speed, t):
-            progress(f"{what}: t = {t:.3f} s, max speed {speed:.3g} m/s, at rest by about "
-                     f"t = {settling_end_estimate(t, speed):.3g} s")
-    else:
-        report = None
-    check = _SettleCheck(float(np.exp(-SETTLE_DAMPING_RATE * settle.dt)),
-                         max(1, int(round(SETTLE_CHECK_EVERY / settle.dt))), report)
-    try:
-        advance(stepping, sys.maxsize, check.observers())   # until at rest, or BedNotPrepared
-    except SimulationError as exc:
-        if hasattr(exc, "locate"):   # the neighbour list's guard: when, and the step
-            exc.locate(stepping.state.t, stepping.steps, settle.dt,
-                       during=f"while settling cavity {cavity_index}", run_dt=dt)
-        raise
-    finally:
-        if bar is not None:          # at rest (the bar ends at its time) or stopped: end its line
-            t_end = stepping.state.t
-            if check.speed < SETTLE_SPEED:
-                bar.set_total(t_end)
-            bar.set_note(f"max speed {check.speed:.3g} m/s")
-            bar.update(t_end)
-            bar.close()
-    pos = stepping.state.pos.copy()
+    pos = _settle(stepping, progress, f"settling cavity {cavity_index} ({n} grains)",
+                  cavity_index, dt)
     highest = float(np.max(pos[:, 1])) + r
     if highest > H:
         raise BedNotPrepared(
@@ -495,3 +452,79 @@ def settled_packing(config, cavity_index=0, dt=None, cache=True, progress=None, 
     if cache:
         _save_cached(path, pos)
     return pos
+
+
+def _packing_scene(config, dt, scene, group):
+    """The (scene, group) a cavity of ``config`` settles in (:func:`settled_packing`): the
+    scene of ``config`` alone at ``dt`` (group 0), or the run's, checked to hold config's
+    cavity at ``group`` (a ValueError otherwise)."""
+    if scene is None:
+        return scene_from_configs([config], config.time_step() if dt is None else dt), 0
+    if not (scene.cavity_radius[group] == config.cavities.radius
+            and scene.r == config.particle.radius and scene.m == config.particle.mass
+            and scene.k_pp == config.contacts.particle_particle.stiffness):
+        raise ValueError(f"settled_packing: the scene's group {group} is not config's cavity "
+                         f"(R = {scene.cavity_radius[group]!r} m vs {config.cavities.radius!r} m, "
+                         f"r = {scene.r!r} m vs {config.particle.radius!r} m)")
+    return scene, group
+
+
+def _settle(stepping, progress, what, cavity_index, run_dt):
+    """Step the settling (``stepping``: the grains in their :func:`settling_scene`) until the
+    bed is at rest (:class:`_SettleCheck`), reporting to ``progress`` (settled_packing's);
+    the settled centres (n, 3). A neighbour-list guard tripped here names the settling's
+    time and step (``run_dt``: the run's step)."""
+    settle = stepping.scene
+    start = f"{what} at a step of {settle.dt:.3g} s, at most {SETTLE_MAX_TIME:g} s"
+    bar = None
+    if progress is True:
+        log.info(start)
+        bar = ProgressBar(SETTLE_MIN_TIME, f"{what}: ")
+        report = _BarReport(bar)
+    elif progress is not None:
+        progress(start)
+        report = _MessageReport(progress, what)
+    else:
+        report = None
+    check = _SettleCheck(float(np.exp(-SETTLE_DAMPING_RATE * settle.dt)),
+                         max(1, int(round(SETTLE_CHECK_EVERY / settle.dt))), report)
+    try:
+        advance(stepping, sys.maxsize, check.observers())   # until at rest, or BedNotPrepared
+    except SimulationError as exc:
+        if hasattr(exc, "locate"):   # the neighbour list's guard: when, and the step
+            exc.locate(stepping.state.t, stepping.steps, settle.dt,
+                       during=f"while settling cavity {cavity_index}", run_dt=run_dt)
+        raise
+    finally:
+        if bar is not None:          # at rest (the bar ends at its time) or stopped: end its line
+            t_end = stepping.state.t
+            if check.speed < SETTLE_SPEED:
+                bar.set_total(t_end)
+            bar.set_note(f"max speed {check.speed:.3g} m/s")
+            bar.update(t_end)
+            bar.close()
+    return stepping.state.pos.copy()
+
+
+class _BarReport:
+    """A settling's report(speed, t) to its progress bar: the bar's end at
+    :func:`settling_end_estimate`, the largest speed as its note."""
+
+    def __init__(self, bar):
+        self.bar = bar
+
+    def __call__(self, speed, t):
+        self.bar.set_total(max(settling_end_estimate(t, speed), t))
+        self.bar.set_note(f"max speed {speed:.3g} m/s")
+        self.bar.update(t)
+
+
+class _MessageReport:
+    """A settling's report(speed, t) as a message to a callable(message)."""
+
+    def __init__(self, progress, what):
+        self.progress, self.what = progress, what
+
+    def __call__(self, speed, t):
+        self.progress(f"{self.what}: t = {t:.3f} s, max speed {speed:.3g} m/s, at rest by about "
+                      f"t = {settling_end_estimate(t, speed):.3g} s")
