@@ -50,15 +50,10 @@ def executor_workers(executor) -> int:
 
 #: Seconds between two looks of a pool worker at its parent process (worker_init).
 PARENT_WATCH_EVERY = 0.5
-
-
 #: Seconds stop_executor waits for the running workers to save and exit before killing them.
 STOP_TIMEOUT = 10.0
 
-
 _POOL_WORKER = False      # this process is a worker of process_pool (worker_init ran)
-
-
 _BATCH_RUNNING = False    # ... and is running a batch (_run_batch: integrating, saving)
 
 
