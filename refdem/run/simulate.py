@@ -323,6 +323,11 @@ class _Batch:
                                                      self.label)))
         return [now[s] for s in range(len(self.configs))]
 
+    def call_checkpoint(self):
+        """simulate_batch's ``checkpoint``, called with every system's results so far (the
+        guards call this every ``checkpoint_every`` s of wall time)."""
+        self.checkpoint(self.results(False))
+
     def save_state(self):
         """Write the whole state to the state file (with who runs and who has finished)."""
         run = self.run
@@ -344,10 +349,11 @@ class _Batch:
         prog = ProgressBar(self.num.max_time, label, enabled=progress, origin=t_origin)
         if self.resumed:
             prog.update(run.stepping.state.t, force=True)
+        self.checkpoint = checkpoint
         with state_checkpoint.DeferredInterrupts() as interrupts, prog:
             saver = _StateSaver(self.state_file, checkpoint_every, interrupts, self.save_state)
             guards = Guards(run.ledger.ledger, prog,
-                            None if checkpoint is None else (lambda: checkpoint(self.results(False))),
+                            None if checkpoint is None else self.call_checkpoint,
                             checkpoint_every)
             try:
                 self.shake(guards, saver, progress)

@@ -12,6 +12,7 @@ many batches run at once.
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import signal
 import threading
@@ -82,23 +83,29 @@ def worker_init(parent: int):
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _worker_sigterm)
     main = threading.main_thread().ident
-
-    def watch():
-        while os.getppid() == parent:
-            time.sleep(PARENT_WATCH_EVERY)
-        if not _BATCH_RUNNING:
-            os._exit(0)
-        signal.pthread_kill(main, signal.SIGTERM)   # the main thread saves and leaves ...
-        deadline = time.monotonic() + 6 * STOP_TIMEOUT
-        while time.monotonic() < deadline:
-            time.sleep(PARENT_WATCH_EVERY)
-            if not _BATCH_RUNNING:                   # ... or its batch ended (points saved)
-                os._exit(0)
-        os._exit(1)                                  # ... or, stuck, is ended here
     # started with SIGTERM held, the watch thread never takes it (it inherits the mask): the
     # main thread alone does, so that _sigterm_held holds a stop sent to the process
     with _sigterm_held():
-        threading.Thread(target=watch, name="refdem-watch-parent", daemon=True).start()
+        threading.Thread(target=_watch_parent, args=(parent, main), name="refdem-watch-parent",
+                         daemon=True).start()
+
+
+def _watch_parent(parent: int, main: int):
+    """The watch thread of a pool worker (:func:`worker_init`): every PARENT_WATCH_EVERY s a
+    look at the parent process ``parent``; once it is gone, the worker leaves at once if idle,
+    else interrupts its main thread (``main``, a thread ident) with SIGTERM, which saves the
+    batch's state and leaves, and ends the process if that takes more than 6 STOP_TIMEOUT."""
+    while os.getppid() == parent:
+        time.sleep(PARENT_WATCH_EVERY)
+    if not _BATCH_RUNNING:
+        os._exit(0)
+    signal.pthread_kill(main, signal.SIGTERM)   # the main thread saves and leaves ...
+    deadline = time.monotonic() + 6 * STOP_TIMEOUT
+    while time.monotonic() < deadline:
+        time.sleep(PARENT_WATCH_EVERY)
+        if not _BATCH_RUNNING:                   # ... or its batch ended (points saved)
+            os._exit(0)
+    os._exit(1)                                  # ... or, stuck, is ended here
 
 
 def process_pool(workers: int) -> ProcessPoolExecutor:
@@ -154,7 +161,7 @@ def _run_batch(configs, progress_file=None, progress_every=PROGRESS_EVERY, backe
     """
     global _BATCH_RUNNING
     checkpoint = (None if progress_file is None else
-                  lambda partial: _write_progress(progress_file, partial))
+                  functools.partial(_write_progress, progress_file))
     _BATCH_RUNNING = True
     try:
         results = simulate_batch(configs, progress=False, checkpoint=checkpoint,
