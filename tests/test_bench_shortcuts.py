@@ -11,7 +11,8 @@ import math
 
 import pytest
 
-from refdem.studies import speed as bench
+from refdem.cli.bench import cmd_bench
+from refdem.studies import harness
 from refdem.studies import shortcuts as bench_shortcuts
 from refdem.model.contact import cylinder_stiffness_factor
 
@@ -23,7 +24,7 @@ def result(tmp_path_factory):
     mp = pytest.MonkeyPatch()
     mp.setenv("REFDEM_CACHE", str(cache))
     try:
-        assert bench.main(["shortcuts", "--quick", "--output", str(out)]) == 0
+        assert cmd_bench(["shortcuts", "--quick", "--output", str(out)]) == 0
     finally:
         mp.undo()
     return json.loads(out.read_text())
@@ -95,7 +96,7 @@ def test_flat_wall_shortcut_uses_eq_10_and_keeps_the_time_step(result):
 ])
 def test_bad_settings_raise_value_error_naming_the_option_and_value(args, name, value):
     with pytest.raises(ValueError, match=rf"^{name} = {value} is out of range"):
-        bench_shortcuts._settings(bench_shortcuts.build_parser().parse_args(args))
+        bench_shortcuts.settings_from(harness.study_parser(bench_shortcuts).parse_args(args))
 
 
 def test_a_window_shorter_than_one_step_is_refused_before_any_packing(capsys):
@@ -111,7 +112,8 @@ def _wall_scene_and_states():
     import numpy as np
 
     from refdem.model.presets import saeki2005
-    from refdem.model.state import State, scene_from_configs
+    from refdem.model.scene import scene_from_configs
+    from refdem.model.state import State
     configs = [saeki2005(n_cavities=1, per_cavity=8, radius=R, height=H, steps_per_contact=10.0)
                for R, H in ((0.015, 0.03), (0.02, 0.025), (0.015, 0.02))]
     scene = scene_from_configs(configs, configs[0].time_step())
@@ -144,15 +146,16 @@ def _wall_scene_and_states():
 
 @pytest.mark.parametrize("variant", sorted(bench_shortcuts.WALL_VARIANTS))
 def test_wall_variants_give_the_model_s_contacts_in_its_order(variant):
-    """Each variant of the study is refdem.model.forces.wall_contacts without one filter:
+    """Each variant of the study is refdem.model.geometry.wall_contacts without one filter:
     the same contacts (particle, overlap, normal, kind), bit for bit, in the same order."""
     import functools
 
     import numpy as np
 
-    from refdem.model.forces import compute_forces, wall_contacts
+    from refdem.model.forces import compute_forces
+    from refdem.model.geometry import wall_contacts
     from refdem.model.neighbors import VerletList
-    from refdem.model.state import ContactKind, side_wall_kind
+    from refdem.model.scene import ContactKind, side_wall_kind
     fn = bench_shortcuts.WALL_VARIANTS[variant]
     scene, states = _wall_scene_and_states()
     for what, state in states.items():

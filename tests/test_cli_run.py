@@ -1,4 +1,4 @@
-"""``refdem run`` (the main job), ``refdem bench`` forwarding and refdem.figures.plotting.
+"""``refdem run`` (the main job), ``refdem bench`` (its studies' subcommands) and refdem.figures.plotting.
 
 Every simulation here is tiny (8 grains in one cavity, 0.02 s of shaking,
 a coarse time step of t_c/10) and the settled packing is cached in a
@@ -8,8 +8,8 @@ directory shared by the module, so each test takes seconds.
 import json
 import math
 import re
+import subprocess
 import sys
-import types
 
 import numpy as np
 import pytest
@@ -213,19 +213,61 @@ def test_table_subcommand_unchanged(capsys):
     assert "particle-particle" in out and "1.026928" in out
 
 
-def test_bench_forwards_its_arguments(monkeypatch):
+def test_bench_parses_its_arguments_and_runs_the_study_named(monkeypatch):
+    """``refdem bench [options]`` is the speed study (refdem.studies.registry.DEFAULT),
+    ``refdem bench STUDY [options]`` that study: parsed by one argparse parser with a
+    subcommand per registered study, then run by refdem.studies.harness."""
+    from refdem.studies import precision, speed
     calls = []
-    fake = types.ModuleType("refdem.studies.speed")
-    fake.main = lambda argv: calls.append(argv) or 0
-    monkeypatch.setitem(sys.modules, "refdem.studies.speed", fake)
+    monkeypatch.setattr(speed, "run", lambda args: calls.append(("speed", args.quick, args.cases))
+                        or {})
+    monkeypatch.setattr(speed, "report", lambda result: "")
+    monkeypatch.setattr(precision, "run", lambda args: calls.append(("precision", args.quick))
+                        or {})
+    monkeypatch.setattr(precision, "report", lambda result: "")
+    monkeypatch.setattr(precision, "after", lambda args, result: None)
     assert main(["bench", "--quick", "--cases", "q32"]) == 0
-    assert calls == [["--quick", "--cases", "q32"]]
+    assert main(["bench", "speed", "--quick", "--cases", "q32"]) == 0
+    assert main(["bench", "precision", "--quick"]) == 0
+    assert calls == [("speed", True, ["q32"]), ("speed", True, ["q32"]), ("precision", True)]
+
+
+def test_bench_refuses_an_unknown_study_and_options_before_the_study(capsys):
+    assert main(["bench", "nosuch"]) == 2
+    assert "invalid choice: 'nosuch'" in capsys.readouterr().err
+    assert main(["bench", "--quick", "precision"]) == 2
+    assert "options before the study name 'precision'" in capsys.readouterr().err
+
+
+def test_bench_help_lists_every_registered_study(capsys):
+    from refdem.studies import registry
+    assert main(["bench", "--help"]) == 0
+    out = capsys.readouterr().out
+    for study in registry.STUDIES:
+        assert f"    {study.name} " in out, study.name
+    assert "--cases" in out                       # the default study's options
+    assert main(["bench", "precision", "--help"]) == 0
+    assert "usage: refdem bench precision" in capsys.readouterr().out
 
 
 def test_bench_missing_is_a_clear_error(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "refdem.studies.speed", None)  # import fails as if absent
     assert main(["bench"]) == 1
     assert "refdem.studies.speed" in capsys.readouterr().err
+
+
+def test_help_imports_no_study():
+    """``refdem --help``, ``refdem run --help`` and building the parser import no module of
+    refdem.studies (the times ``refdem run --help`` quotes are package data: refdem.cli.times)."""
+    code = ("import sys, contextlib, io\n"
+            "from refdem.cli.main import build_parser, main\n"
+            "build_parser()\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    assert main(['--help']) == 0 and main(['run', '--help']) == 0\n"
+            "print(sorted(m for m in sys.modules if m.startswith('refdem.studies')))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"
 
 
 # --- the primary-alone reference of refdem.figures.plotting --------------------------
@@ -357,3 +399,51 @@ def test_the_default_run_resolves_its_impacts_without_a_warning():
         assert steps_per_contact_at(cfg, v, cfg.time_step()) == pytest.approx(
             2.9432 * delta / v / cfg.time_step(), rel=1e-4)
     assert steps_per_contact_at(cfg, 1.3, cfg.time_step()) > 2 * MIN_STEPS_PER_CONTACT
+
+
+PRESCRIBED_5 = ["--model", "prescribed", "--cavities", "1", "--per-cavity", "5",
+                "--duration", "0.01", "--no-progress"]
+
+
+def test_a_given_dt_gets_step_advice_not_impact_speed_advice(tmp_path, cache, capsys):
+    """With --dt given, numerics.impact_speed changes nothing: the advice is a smaller dt,
+    one that resolves the measured impact by MIN_STEPS_PER_CONTACT steps."""
+    from refdem.run.observers import MIN_STEPS_PER_CONTACT
+    assert main(["run", *PRESCRIBED_5, "--dt", "4e-5", "--force-dt",
+                 "--out", str(tmp_path / "dt")]) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if "WARNING: fewer than" in ln)
+    assert "impact_speed" not in line
+    steps = float(re.search(r"resolved by ([0-9.]+) steps of dt", line).group(1))
+    advised = float(re.search(r"lower numerics.dt to ([0-9.e+-]+) s \(--dt\)", line).group(1))
+    assert advised == pytest.approx(4e-5 * steps / MIN_STEPS_PER_CONTACT, rel=0.02)
+    # the configuration line names the field as the configuration does (friction, not mu)
+    assert "particle-particle K = 1e+07 N/m^1.5, alpha = 0.077, friction = 0.52" in out
+
+
+def test_a_run_that_is_not_steady_qualifies_its_ratio_and_prescribed_has_none(tmp_path, cache,
+                                                                             capsys):
+    reduced = [a if a != "prescribed" else "reduced" for a in PRESCRIBED_5]   # the same bed
+    assert main(["run", *reduced, "--out", str(tmp_path / "r")]) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if "/ without grains" in ln)
+    assert line.endswith("(the run is NOT steady: its rms is a transient's, the other two are "
+                         "steady states; run longer or use --duration auto)")
+    assert main(["run", *PRESCRIBED_5, "--out", str(tmp_path / "p")]) == 0
+    assert "/ without grains" not in capsys.readouterr().out      # x = u is imposed there
+
+
+def test_null_for_a_number_is_named_as_null_not_nan(tmp_path, capsys):
+    assert main(["run", *PRESCRIBED_5, "--set", "excitation.frequency=null",
+                 "--out", str(tmp_path / "n")]) == 2
+    err = capsys.readouterr().err
+    assert "Excitation.frequency = None is not allowed: must be a real number" in err
+    assert "nan" not in err
+
+
+def test_a_corrupt_partial_file_note_reads_as_one_sentence(tmp_path, cache, capsys):
+    out_dir = tmp_path / "c"
+    out_dir.mkdir()
+    (out_dir / "run.partial.npz").write_bytes(b"PK\x03\x04 not really a zip archive")
+    assert main(["run", *PRESCRIBED_5, "--out", str(out_dir)]) == 0
+    note = next(ln for ln in capsys.readouterr().err.splitlines() if "run.partial.npz" in ln)
+    assert note.endswith(": removed it, starting afresh") and "delete it" not in note, note

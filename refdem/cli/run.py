@@ -28,7 +28,7 @@ import numpy as np
 
 from refdem import __version__
 from refdem.cli.backend_args import add_backend_arg, backend_from_args
-from refdem.studies.times import quoted_times, slower_on, times_measured_on
+from refdem.cli.times import quoted_times, slower_on, times_measured_on
 from refdem.cli.config_args import (QUICK, SHORTCUTS, ConfigError, add_config_args,
                                     add_dump_config_arg, bed_not_prepared, build_config,
                                     cache_warning, dest, directory_name, dump_config,
@@ -45,7 +45,7 @@ grains of d = 6 mm per cavity), Table 1 contact laws, reduced model (one cavity
 simulated, its force on the primary times 5), 3 s of shaking. It takes {run_cold}
 the first time (settling included), {run} with the packing cached, {run_fast} with
 --backend fast; --quick is a smoke test of {quick_cold} ({quick} cached). Times
-measured by `refdem bench times` ({where}; docs/performance.md).{slower}
+measured by tests/maintenance/times.py ({where}; docs/performance.md).{slower}
 
 The grains are first settled under gravity (settled packings are cached in
 $REFDEM_CACHE or ~/.cache/refdem), then the support is shaken. A progress bar
@@ -115,15 +115,15 @@ settling of the grains; its message says why and what to change), 2 bad
 input, 130 interrupted."""
 DESCRIPTION = DESCRIPTION.format(**quoted_times(), where=times_measured_on(),
                                  slower=slower_on())
-# the paragraph with the measured times (the one naming `refdem bench times`), filled again:
+# the paragraph with the measured times (the one naming tests/maintenance/times.py), filled again:
 # their lengths vary with the measurement; a date is never split at its hyphens
 DESCRIPTION = "\n\n".join(
     textwrap.fill(" ".join(par.split()), width=79, break_on_hyphens=False,
-                  break_long_words=False) if "`refdem bench times`" in par else par
+                  break_long_words=False) if "tests/maintenance/times.py" in par else par
     for par in DESCRIPTION.split("\n\n"))
 
 QUICK_HELP = ("a short smoke test: 40 grains per cavity (lambda about 0.02) and 0.3 s of "
-              "shaking ({quick_cold} with settling, {quick} cached; refdem bench times); the "
+              "shaking ({quick_cold} with settling, {quick} cached; tests/maintenance/times.py); the "
               "primary system is still in its transient, so the rms is not the paper's; other "
               "options override it").format(**quoted_times())
 
@@ -187,8 +187,8 @@ def format_config(config) -> str:
         f"{config.total_particles * part.mass:.4g} kg); realised mass ratio lambda = "
         f"{config.mass_ratio:.4f} ({requested})",
         f"  contacts         particle-particle K = {pp.stiffness:g} N/m^1.5, alpha = {pp.alpha:g}, "
-        f"mu = {pp.friction:g}; particle-wall K = {pw.stiffness:g} N/m^1.5, alpha = {pw.alpha:g}, "
-        f"mu = {pw.friction:g}",
+        f"friction = {pp.friction:g}; particle-wall K = {pw.stiffness:g} N/m^1.5, "
+        f"alpha = {pw.alpha:g}, friction = {pw.friction:g}",
         f"                   no_attraction = {con.no_attraction}, damping mass = {con.damping_mass}, "
         f"cylinder stiffness = {con.cylinder_stiffness}",
         f"  model            {model_txt}",
@@ -281,8 +281,9 @@ def format_result(result) -> str:
     lines.append(f"  largest overlap {100 * result.max_overlap:.3g} % of r, as from an impact at "
                  f"{v_est:.3g} m/s (the time-step rule assumed {v_rule:g} m/s; that impact is "
                  f"resolved by {steps:.3g} steps of dt"
-                 + (f"; WARNING: fewer than {MIN_STEPS_PER_CONTACT} steps per contact: raise "
-                    f"numerics.impact_speed to {v_est:.3g}" if steps < MIN_STEPS_PER_CONTACT else "")
+                 + (f"; WARNING: fewer than {MIN_STEPS_PER_CONTACT} steps per contact: "
+                    + _finer_step_advice(cfg, v_est, steps, result.dt)
+                    if steps < MIN_STEPS_PER_CONTACT else "")
                  + ")")
     lines += [
         "primary system alone (linear steady state of M x'' + c(x' - u') + k(x - u) = 0):",
@@ -291,9 +292,12 @@ def format_result(result) -> str:
         f"  grains as rigid added mass (+{grains:.4g} kg)  rms x = {_mm(rigid['rms_x'])}, "
         f"rms x - u = {_mm(rigid['rms_relative'])}",
     ]
-    if np.isfinite(result.rms_x) and alone["rms_x"] > 0:
+    if cfg.numerics.model != "prescribed" and np.isfinite(result.rms_x) and alone["rms_x"] > 0:
+        caveat = ("" if result.settled is not False else
+                  " (the run is NOT steady: its rms is a transient's, the other two are steady "
+                  "states; run longer or use --duration auto)")
         lines.append(f"  rms x with the damper / without grains = {result.rms_x / alone['rms_x']:.3g}, "
-                     f"/ rigid added mass = {result.rms_x / rigid['rms_x']:.3g}")
+                     f"/ rigid added mass = {result.rms_x / rigid['rms_x']:.3g}{caveat}")
     led = result.ledger
     mult = cfg.cavities.count if cfg.numerics.model == "reduced" else 1
     grain_note = f", grain terms times N_U = {mult}" if mult > 1 else ""
@@ -364,7 +368,8 @@ def _partial_note(partial: Path, config, restart: bool, backend) -> str | None:
         meta = ck.read_meta(partial)
     except ck.CheckpointFileError as exc:
         partial.unlink(missing_ok=True)
-        return f"note: {exc}: removed, starting afresh"
+        why = str(exc).removesuffix("; delete it to start the run afresh")
+        return f"note: {why}: removed it, starting afresh"
     if restart:
         partial.unlink(missing_ok=True)
         return f"note: --restart: the interrupted run in {partial} was discarded"
@@ -382,6 +387,16 @@ def _partial_note(partial: Path, config, restart: bool, backend) -> str | None:
         return (f"note: the interrupted run in {partial} cannot be continued "
                 f"({'; '.join(ck.differences(meta, ident))}): removed, starting afresh")
     return None   # this run's: simulate continues it
+
+
+def _finer_step_advice(cfg, v_est, steps, dt) -> str:
+    """How to resolve an impact at ``v_est`` (m/s) by MIN_STEPS_PER_CONTACT steps: with
+    numerics.dt given, a smaller dt (the steps per contact scale as 1/dt; impact_speed
+    does nothing then); else a faster impact speed for the time-step rule."""
+    from refdem.run.observers import MIN_STEPS_PER_CONTACT
+    if cfg.numerics.dt is not None:
+        return f"lower numerics.dt to {dt * steps / MIN_STEPS_PER_CONTACT:.3g} s (--dt)"
+    return f"raise numerics.impact_speed to {v_est:.3g}"
 
 
 def cmd_run(args) -> int:

@@ -8,9 +8,9 @@ contact order, and so every floating-point sum, is independent of the
 batch; tests/test_simulate.py checks it).
 
 A run is: the configurations become numbers once (the Scene of
-refdem.model.state.scene_from_configs), the grains are settled in that
+refdem.model.scene.scene_from_configs), the grains are settled in that
 scene (refdem.run.packing), and the one step loop
-(refdem.model.integrate.advance) runs with the observers of
+(refdem.run.chunked.advance: the model's, or a compiled backend's chunks) runs with the observers of
 refdem.run.observers (ledger and overlap guard, recorder, snapshots,
 guards with progress and checkpoints). The finished records are analysed
 once (refdem.run.analysis.steady_state) into one :class:`SimulationResult` per system.
@@ -34,10 +34,11 @@ import numpy as np
 
 from refdem.model._validate import check_range
 from refdem.model.errors import BedNotPrepared, SimulationError
-from refdem.model.integrate import Observer, advance
+from refdem.run.chunked import Observer, advance
 from refdem.model.neighbors import VerletList
 from refdem.model.params import DamperConfig
-from refdem.model.state import State, check_same_batch, scene_from_configs
+from refdem.model.scene import check_same_batch, scene_from_configs
+from refdem.model.state import State
 from refdem.model.sticking import coupling_number, critical_rate
 from refdem.run.analysis import auto_verdict, check_window, default_steady_start, steady_state
 from refdem.run import checkpoint as state_checkpoint
@@ -60,7 +61,7 @@ log = logging.getLogger(__name__)
 def initial_state(configs, scene, cache=True, progress=None) -> State:
     """Settled packings of every cavity of every system, at rest, primary at rest at x = 0.
 
-    ``scene``: the batch's Scene (refdem.model.state.scene_from_configs); each
+    ``scene``: the batch's Scene (refdem.model.scene.scene_from_configs); each
     cavity settles in it (refdem.run.packing).
     """
     model = configs[0].numerics.model
@@ -90,7 +91,7 @@ def prescribed_start(state: State, scene) -> State:
     """The prescribed model's start: every cavity on its trajectory at t = 0.
 
     The cavity of system s follows the support motion u_s(t) (Eq. 2,
-    refdem.model.state.Scene.support), so it starts at x = u(0) with v = du/dt(0)
+    refdem.model.scene.Scene.support), so it starts at x = u(0) with v = du/dt(0)
     (each (S,), m and m/s), and every particle of system s (``state.pos``, (n, 3), m,
     inertial frame) is shifted by u_s(0) along x, so that the bed keeps its place in
     its cavity; the particles' velocities and spins are unchanged (a settled bed starts
@@ -218,7 +219,7 @@ def _check_batch(configs, snapshot_times, checkpoint_every, initial, state_file,
                  force_dt):
     """simulate_batch's plan, checked before anything runs: (the backend object, the
     batch's Scene). A ValueError for an empty batch, configurations that cannot share
-    a scene (refdem.model.state.check_same_batch), a bad ``checkpoint_every``,
+    a scene (refdem.model.scene.check_same_batch), a bad ``checkpoint_every``,
     ``state_file`` with ``initial``, an integrator the backend lacks, a time step that
     cannot work, a steady window that gives no rms, or records that need more memory
     than the machine has."""

@@ -19,7 +19,7 @@ import math
 from dataclasses import asdict, is_dataclass
 
 from refdem.model.params import DamperConfig
-from refdem.model.state import BATCH_FIELDS
+from refdem.model.scene import BATCH_FIELDS
 from refdem.run.backend import backend_code_hash, backend_label
 from refdem.run.checkpoint import simulator_code_hash
 
@@ -88,7 +88,7 @@ def expand(config: DamperConfig, frequencies=None, **overrides):
 
 
 def scene_key(config: DamperConfig) -> str:
-    """Points with equal keys can share one batch: the values of refdem.model.state.BATCH_FIELDS
+    """Points with equal keys can share one batch: the values of refdem.model.scene.BATCH_FIELDS
     (particle, contacts, model, gravity, time step, integrator, skin, record_every,
     duration), the same rule simulate_batch enforces."""
     def plain(v):

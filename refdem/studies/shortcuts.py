@@ -62,11 +62,11 @@ Shortcuts (refdem/model/forces.py, refdem/model/contact/laws.py):
   the seed-to-seed spread.
 
 The wall variants are functions of this module with the signature of
-refdem.model.forces.wall_contacts, composed of the model's own geometry
-(refdem.model.geometry.side_wall, floor, lid; refdem.model.state.side_wall_kind):
+refdem.model.geometry.wall_contacts, composed of the model's own geometry
+(refdem.model.geometry.side_wall, floor, lid; refdem.model.scene.side_wall_kind):
 only which grains they evaluate differs. Each run's force function is
 ``functools.partial(compute_forces, walls=...)`` (the production runs' with
-refdem.model.forces.wall_contacts itself, so that every variant is called the
+refdem.model.geometry.wall_contacts itself, so that every variant is called the
 same way), given to the stepper; nothing in the model is replaced.
 
 ``--quick``: a tiny variant for the tests (2 cavities of 32 grains,
@@ -75,7 +75,6 @@ R = 0.015 m, 10 steps per contact, a few hundred steps).
 
 from __future__ import annotations
 
-import argparse
 import functools
 import math
 import sys
@@ -86,11 +85,15 @@ import numpy as np
 
 from refdem.model import geometry
 from refdem.model._validate import check_int, check_range
-from refdem.model.forces import WallContacts, compute_forces, take, wall_contacts
-from refdem.model.integrate import Observer
-from refdem.model.state import ContactKind, side_wall_kind
-from refdem.studies.speed import (Stepper, case_config, log_stderr, machine_info, machine_text, merge_settings,
-                    source_info, source_text, study_main, time_interleaved)
+from refdem.model.forces import compute_forces
+from refdem.model.geometry import wall_contacts, WallContacts
+from refdem.model.vectors import take
+from refdem.run.chunked import Observer
+from refdem.model.scene import ContactKind, side_wall_kind
+from refdem.studies import harness
+from refdem.studies.harness import (Stepper, damper_config, log_stderr, machine_info, machine_text,
+                                    merge_settings, settle_reporter, source_info, source_text,
+                                    time_interleaved)
 
 #: Friction coefficient standing in for mu = 0 with the friction path run.
 TINY_MU = 1e-30
@@ -104,12 +107,10 @@ QUICK = dict(case="quick", amplitude=0.005, frequency=8.3, warmup_periods=None,
 def study_config(case: str, frequency: float, amplitude: float, **contact_changes):
     """The DamperConfig of the study: ``case`` (bench case name, or "quick") in the prescribed
     model at (frequency, amplitude), contacts changed by ``contact_changes``."""
-    from refdem.model.presets import saeki2005
-    if case == "quick":
-        cfg = saeki2005(n_cavities=2, per_cavity=32, radius=0.015, frequency=frequency,
-                        steps_per_contact=10.0)
+    if case == "quick":   # the tiny case of refdem bench (q32) in 2 cavities
+        cfg = damper_config("q32", n_cavities=2, frequency=frequency)
     else:
-        cfg = case_config(case, frequency)
+        cfg = damper_config(case, frequency=frequency)
     cfg = cfg.replace(**{"numerics.model": "prescribed", "excitation.amplitude": amplitude})
     if contact_changes:
         cfg = cfg.replace(contacts=cfg.contacts.with_(**contact_changes))
@@ -126,7 +127,7 @@ def with_friction(cfg, mu):
 
 @dataclass(kw_only=True)
 class Runner(Stepper):
-    """A refdem.studies.speed.Stepper with per-system statistics.
+    """A refdem.studies.harness.Stepper with per-system statistics.
 
     ``force_factor``: the statistics use primary_force x this (N_U: the reduced
     model's force on the primary, Eq. 3); ``sums``: the statistics' running sums
@@ -138,7 +139,7 @@ class Runner(Stepper):
     sums: dict = field(default_factory=dict)
 
     def advance(self, n_steps, stats=False):
-        """n_steps steps, as refdem.studies.speed.Stepper.advance (returns wall s, CPU s, contacts,
+        """n_steps steps, as refdem.studies.harness.Stepper.advance (returns wall s, CPU s, contacts,
         rebuilds). With ``stats``, an observer accumulates per system sum F^2 (N^2) and
         sum -F v (W) of the force F = primary_force x force_factor, and of the
         system-mean force (the full model's when force_factor = N_U = systems). Raises
@@ -176,9 +177,8 @@ class Runner(Stepper):
 
 def packings(cfg, dt, count, log):
     """Settled packings of cavities 0..count-1 of ``cfg`` (cached by refdem.run.packing)."""
-    from refdem.studies.speed import _settle_reporter
     from refdem.run.packing import settled_packing
-    report = _settle_reporter(log)
+    report = settle_reporter(log)
     return [settled_packing(cfg, cavity_index=k, dt=dt, progress=report) for k in range(count)]
 
 
@@ -186,10 +186,11 @@ def make_runner(label, configs, pos_list, walls=wall_contacts, state=None, scene
     """A Runner of ``configs`` (one config per system) starting from packings ``pos_list``
     (one per system), or from a given ``state`` (and ``scene``, default from the configs).
 
-    ``walls``: the wall evaluation (default the model's refdem.model.forces.wall_contacts,
+    ``walls``: the wall evaluation (default the model's refdem.model.geometry.wall_contacts,
     or a variant of this module); the runner steps with
     ``functools.partial(compute_forces, walls=walls)``."""
-    from refdem.model.state import State, scene_from_configs
+    from refdem.model.scene import scene_from_configs
+    from refdem.model.state import State
     dt = configs[0].time_step()
     scene = scene_from_configs(configs, dt) if scene is None else scene
     if state is None:
@@ -222,7 +223,7 @@ def system_state(state, k):
 
 
 # ---------------------------------------------------------------------------
-# Wall variants: refdem.model.forces.wall_contacts without its filters
+# Wall variants: refdem.model.geometry.wall_contacts without its filters
 # ---------------------------------------------------------------------------
 
 def _side(state, scene, every):
@@ -283,19 +284,19 @@ def _contacts(*parts) -> WallContacts:
 
 
 def walls_side_all(state, scene) -> WallContacts:
-    """refdem.model.forces.wall_contacts with the side wall evaluated for every grain
+    """refdem.model.geometry.wall_contacts with the side wall evaluated for every grain
     (without its "within r of the side wall" filter): the same contacts, in the same order."""
     return _contacts(_side(state, scene, every=True), _floor(state, scene), _lid_near(state, scene))
 
 
 def walls_lid_all(state, scene) -> WallContacts:
-    """refdem.model.forces.wall_contacts with the lid evaluated for every grain (without its
+    """refdem.model.geometry.wall_contacts with the lid evaluated for every grain (without its
     "y > H - r" filter), overlap > 0 kept: the same contacts, in the same order."""
     return _contacts(_side(state, scene, every=False), _floor(state, scene), _lid_every(state, scene))
 
 
 def walls_lid_skip(state, scene) -> WallContacts:
-    """refdem.model.forces.wall_contacts that skips even the lid's per-grain test when the
+    """refdem.model.geometry.wall_contacts that skips even the lid's per-grain test when the
     highest grain is below min(H) - r (then no grain can reach any lid): the same contacts,
     in the same order. The candidate shortcut, not in the model."""
     reach = float(np.max(state.pos[:, 1], initial=-np.inf)) > float(np.min(scene.lid_height)) - scene.r
@@ -356,7 +357,7 @@ def paired(a, b) -> dict:
 
 def study(settings: dict, log=None) -> dict:
     log = log or log_stderr
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     case, A, f = settings["case"], settings["amplitude"], settings["frequency"]
     exact = study_config(case, f, A)
     flat = study_config(case, f, A, cylinder_stiffness="flat")
@@ -497,7 +498,7 @@ def study(settings: dict, log=None) -> dict:
 
 
 def _setup_time(cfg, repeats=5):
-    from refdem.model.state import scene_from_configs
+    from refdem.model.scene import scene_from_configs
     dt = cfg.time_step()
     best = math.inf
     for _ in range(repeats):
@@ -569,10 +570,13 @@ def report(result: dict) -> str:
         "", table(result)])
 
 
-def build_parser():
-    p = argparse.ArgumentParser(prog="refdem bench shortcuts",
-                                description="Speed gain and error of each 'model only what a scene "
-                                            "needs' shortcut (see the module docstring).")
+#: The parser's description (refdem.studies.harness.study_parser).
+DESCRIPTION = ("Speed gain and error of each 'model only what a scene needs' shortcut (see the "
+               "module docstring).")
+
+
+def add_arguments(p) -> None:
+    """The options of ``refdem bench shortcuts``."""
     p.add_argument("--quick", action="store_true", help="tiny: 2 cavities of 32 grains, a few hundred steps")
     p.add_argument("--case", help="bench case (192, 320, N) with >= 2 cavities; default 192")
     p.add_argument("--amplitude", type=float, help="cavity motion amplitude A (m); default 0.010")
@@ -582,10 +586,9 @@ def build_parser():
     p.add_argument("--block", type=int, help="steps per timed block (default 500)")
     p.add_argument("--repeats", type=int, help="timed blocks per variant (default 5)")
     p.add_argument("--output", metavar="FILE.json", help="write the results as JSON")
-    return p
 
 
-def _settings(args) -> dict:
+def settings_from(args) -> dict:
     """The study's settings: the options over DEFAULTS (or QUICK), checked. A period count
     given as an option replaces the quick settings' step count of the same stretch."""
     s = merge_settings(args, DEFAULTS, QUICK)
@@ -603,9 +606,15 @@ def _settings(args) -> dict:
     return s
 
 
+def run(args) -> dict:
+    """The study of the parsed options (:func:`study`)."""
+    return study(settings_from(args))
+
+
 def main(argv=None) -> int:
-    """Entry point of ``refdem bench shortcuts``."""
-    return study_main(build_parser(), argv, lambda args: study(_settings(args)), report)
+    """Entry point of ``python -m refdem.studies.shortcuts`` (``refdem bench shortcuts``):
+    refdem.studies.harness.main."""
+    return harness.main(sys.modules[__name__], argv)
 
 
 if __name__ == "__main__":  # pragma: no cover

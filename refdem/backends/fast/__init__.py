@@ -6,7 +6,7 @@ velocity Verlet's step with the reference's velocity predictor, and
 ``advance``: many steps in one compiled call, with the neighbour list's
 check and rebuild (a compiled cell list) and the energy ledger's integrals,
 returning to Python only where an observer of the step loop is due
-(recording, guards, progress, checkpoints; refdem.model.integrate.advance).
+(recording, guards, progress, checkpoints; refdem.run.chunked.advance).
 
 Float64 throughout, the same equations in the same order of operations
 per contact; the sums over contacts run in another order than the
@@ -19,7 +19,11 @@ Numba compiles the kernels on first use and caches them on disk
 (``cache=True``: in ``__pycache__`` beside this package, or Numba's
 user-wide cache when that is not writable), so a second process loads them;
 :func:`compile_report` says how long the first call took and whether the
-cache served it.
+cache served it. Numba keys that cache on kernels.py alone, not on the law it
+compiles (refdem/backends/scalar_law.py): :func:`ensure_current_kernels`, run
+once per process before the first use, checks the compiled law against the
+Python one bit for bit and recompiles every kernel when they differ (a checkout
+whose law changed, its kernels.py not).
 """
 
 from __future__ import annotations
@@ -37,31 +41,43 @@ except ImportError as exc:   # pragma: no cover - depends on the installation
 
 from refdem.backends.fast import kernels
 from refdem.model.forces import Forces
-from refdem.model.integrate import Chunk
-from refdem.model.state import ContactKind
+from refdem.run.chunked import Chunk
 
-__all__ = ["FastBackend", "FAST", "compile_report", "warm_up"]
+__all__ = ["FastBackend", "FAST", "compile_report", "ensure_current_kernels", "law_is_current",
+           "warm_up"]
 
 
 class _Packed:
-    """The scene's constants as the kernels' arrays (kernels module docstring)."""
+    """The scene's constants as the kernels' arrays, row by named row (kernels module docstring)."""
 
-    def __init__(self, scene, mutation=0):
+    def __init__(self, scene):
+        k = kernels
         self.scene = scene
-        self.kind_table = np.ascontiguousarray(np.stack([scene.type_k, scene.type_c, scene.type_mu,
-                                                         scene.type_m_t, scene.type_r_j]), float)
-        assert ContactKind.PAIR == 0 and ContactKind.FLAT_WALL == 1 and ContactKind.SIDE_WALL == 2
-        self.group_table = np.ascontiguousarray(np.stack([scene.cavity_radius, scene.lid_height]),
-                                                float)
-        self.system_table = np.ascontiguousarray(np.stack([
-            scene.primary_mass, scene.primary_damping, scene.primary_stiffness, scene.amplitude,
-            scene.drive_angular_frequency, np.asarray(scene.sin_phase, float),
-            np.asarray(scene.multiplier, float)]), float)
-        self.scalars = np.array([scene.r, scene.m, scene.inertia, scene.gravity, scene.dt,
-                                 -1.0 if scene.slip_speed is None else float(scene.slip_speed),
-                                 float(scene.slip_ramp_factor)])
-        self.flags = np.array([scene.mu_pp == 0.0 and scene.mu_pw == 0.0, bool(scene.no_attraction),
-                               bool(scene.prescribed), mutation], np.int64)
+        kind = np.empty((k.N_KT, len(scene.type_k)))
+        kind[k.KT_K], kind[k.KT_C], kind[k.KT_MU] = scene.type_k, scene.type_c, scene.type_mu
+        kind[k.KT_M_T], kind[k.KT_R_J] = scene.type_m_t, scene.type_r_j
+        self.kind_table = kind
+        group = np.empty((k.N_GR, len(scene.cavity_radius)))
+        group[k.GR_RADIUS], group[k.GR_LID] = scene.cavity_radius, scene.lid_height
+        self.group_table = group
+        system = np.empty((k.N_SY, len(scene.primary_mass)))
+        system[k.SY_M], system[k.SY_C] = scene.primary_mass, scene.primary_damping
+        system[k.SY_K], system[k.SY_AMP] = scene.primary_stiffness, scene.amplitude
+        system[k.SY_W] = scene.drive_angular_frequency
+        system[k.SY_SIN] = np.asarray(scene.sin_phase, float)
+        system[k.SY_MULT] = np.asarray(scene.multiplier, float)
+        self.system_table = system
+        scalars = np.empty(k.N_SC)
+        scalars[k.SC_R], scalars[k.SC_M], scalars[k.SC_I] = scene.r, scene.m, scene.inertia
+        scalars[k.SC_G], scalars[k.SC_DT] = scene.gravity, scene.dt
+        scalars[k.SC_SLIP] = -1.0 if scene.slip_speed is None else float(scene.slip_speed)
+        scalars[k.SC_RAMP] = float(scene.slip_ramp_factor)
+        self.scalars = scalars
+        flags = np.empty(k.N_FL, np.int64)
+        flags[k.FL_FRICTIONLESS] = scene.mu_pp == 0.0 and scene.mu_pw == 0.0
+        flags[k.FL_NO_ATTRACTION] = bool(scene.no_attraction)
+        flags[k.FL_PRESCRIBED] = bool(scene.prescribed)
+        self.flags = flags
         self.n_groups = scene.n_groups
 
 
@@ -77,8 +93,8 @@ def _forces_object(force, torque, fs, max_overlap, n_contacts) -> Forces:
 
 
 def _fs_of(forces, S):
-    """The kernels' (6, S) per-system array of a Forces."""
-    fs = np.empty((6, S))
+    """The kernels' (N_FS, S) per-system array of a Forces."""
+    fs = np.empty((kernels.N_FS, S))
     k = kernels
     fs[k.FS_PRIMARY] = forces.primary_force
     fs[k.FS_DAMP_PP] = forces.power_damping_pp
@@ -94,30 +110,90 @@ def _f64(a, shape=None):
     return out if shape is None else out.reshape(shape)
 
 
+_CURRENT = []        # [True] once ensure_current_kernels has passed in this process
+
+
+def law_is_current(law=None) -> bool:
+    """True if the compiled force kernel computes what the law ``law`` (default
+    :func:`refdem.backends.scalar_law.contact`, the source it compiles) computes, bit for
+    bit, on three pair contacts (sliding with friction, the implicit ramp, the clamp of
+    no attraction). False means the kernels came from a cache of an older law."""
+    from refdem.backends import scalar_law
+    law = scalar_law.contact if law is None else law
+    k = kernels
+    r, m, dt = 0.003, 1.3e-4, 2e-6
+    pos = np.array([[0.0, 0.5, 0.0], [0.0015, 0.5 + 0.0052, 0.0009]])
+    vel = np.array([[0.03, -0.2, 0.01], [-0.02, 0.05, 0.04]])
+    omega = np.array([[12.0, -3.0, 7.0], [-5.0, 9.0, 2.0]])
+    for slip, no_attraction in ((1e-3, 0), (-1.0, 0), (-1.0, 1)):
+        kind = np.zeros((k.N_KT, 1))
+        kind[k.KT_K, k.KIND_PAIR], kind[k.KT_C, k.KIND_PAIR] = 1e7, 2.0
+        kind[k.KT_MU, k.KIND_PAIR], kind[k.KT_M_T, k.KIND_PAIR] = 0.52, 2 / 7 * m / 2
+        kind[k.KT_R_J, k.KIND_PAIR] = r
+        group = np.full((k.N_GR, 1), 10.0)                     # no wall within reach
+        system = np.zeros((k.N_SY, 1))
+        system[k.SY_M], system[k.SY_MULT] = 1.0, 1.0
+        scalars = np.zeros(k.N_SC)
+        scalars[k.SC_R], scalars[k.SC_M], scalars[k.SC_I], scalars[k.SC_DT] = r, m, 4.8e-10, dt
+        scalars[k.SC_SLIP], scalars[k.SC_RAMP] = slip, 4.0
+        flags = np.zeros(k.N_FL, np.int64)
+        flags[k.FL_NO_ATTRACTION] = no_attraction
+        force, torque, fs = np.empty((2, 3)), np.empty((2, 3)), np.empty((k.N_FS, 1))
+        k.forces(pos, vel, omega, np.zeros(1), np.zeros(1), np.zeros(2, np.int64),
+                 np.zeros(2, np.int64), np.array([[0, 1]]), 1, kind, group, system, scalars,
+                 flags, force, torque, fs)
+        d = [float(pos[1, a] - pos[0, a]) for a in range(3)]
+        dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        inv = 1.0 / dist
+        out = law((r + r) - dist, d[0] * inv, d[1] * inv, d[2] * inv,
+                  *(float(vel[0, a] - vel[1, a]) for a in range(3)),
+                  *(r * float(omega[0, a] + omega[1, a]) for a in range(3)),
+                  1e7, 2.0, 0.52, 2 / 7 * m / 2, dt, slip, 4.0, False, bool(no_attraction))
+        if (list(force[0]) != list(out[:3]) or list(torque[0]) != [r * t for t in out[3:6]]
+                or (fs[k.FS_DAMP_PP, 0], fs[k.FS_FRIC_PP, 0], fs[k.FS_ENERGY, 0]) != out[6:]):
+            return False
+    return True
+
+
+def ensure_current_kernels(law=None) -> bool:
+    """Check once per process that the compiled kernels run today's law
+    (:func:`law_is_current`); if not, recompile every kernel (Numba's ``recompile``, which
+    also replaces the stale cache entries) and check again. Returns True if it had to
+    recompile; raises RuntimeError if the kernels still differ from the law."""
+    if _CURRENT:
+        return False
+    if law_is_current(law):
+        _CURRENT.append(True)
+        return False
+    import logging
+    logging.getLogger(__name__).info(
+        "fast backend: the cached kernels were compiled from an older contact law "
+        "(refdem/backends/scalar_law.py): recompiling them")
+    for dispatcher in _dispatchers():
+        if dispatcher.overloads:
+            dispatcher.recompile()
+    if not law_is_current(law):
+        raise RuntimeError("the fast backend's compiled kernels do not compute the contact law "
+                           "of refdem/backends/scalar_law.py even after recompiling them; delete "
+                           f"{kernels.forces.stats.cache_path} and try again")
+    _CURRENT.append(True)
+    return True
+
+
 class FastBackend:
-    """The Numba backend: compute_forces, init/step and advance (module docstring).
+    """The Numba backend: compute_forces, init/step and advance (module docstring)."""
 
-    ``broken`` plants one of the deliberate errors of
-    :data:`refdem.backends.fast.kernels.MUTATIONS` in the compiled kernels
-    (a switch read inside them), to show that the conformance kit rejects it;
-    None (default) is the correct backend.
-    """
-
+    name = "refdem-numba"
     precision = "float64"
     integrator = "velocity_verlet"
 
-    def __init__(self, broken=None):
-        if broken not in kernels.MUTATIONS:
-            raise ValueError(f"broken = {broken!r} is not allowed: must be one of "
-                             f"{kernels.MUTATIONS}")
-        self.broken = broken
-        self._mutation = kernels.MUTATIONS.index(broken)
-        self.name = "refdem-numba" + (f"-broken-{broken}" if broken else "")
+    def __init__(self):
         self._packed = None
 
     def _pack(self, scene) -> _Packed:
+        ensure_current_kernels()
         if self._packed is None or self._packed.scene is not scene:
-            self._packed = _Packed(scene, self._mutation)
+            self._packed = _Packed(scene)
         return self._packed
 
     # -- the protocol ------------------------------------------------------------
@@ -126,7 +202,7 @@ class FastBackend:
         pk = self._pack(scene)
         n, S = state.n_particles, state.n_systems
         pairs = np.ascontiguousarray(np.asarray(pairs, np.int64).reshape(-1, 2))
-        force, torque, fs = np.empty((n, 3)), np.empty((n, 3)), np.empty((6, S))
+        force, torque, fs = np.empty((n, 3)), np.empty((n, 3)), np.empty((kernels.N_FS, S))
         max_ov, count = kernels.forces(
             _f64(state.pos, (n, 3)), _f64(state.vel if vel is None else vel, (n, 3)),
             _f64(state.omega if omega is None else omega, (n, 3)), _f64(state.x, (S,)),
@@ -145,7 +221,7 @@ class FastBackend:
         return chunk.state, chunk.forces
 
     def advance(self, state, forces, scene, neighbors, n_steps, stop_overlap=math.inf) -> Chunk:
-        """Up to ``n_steps`` velocity-Verlet steps in one compiled call (refdem.model.integrate.Chunk).
+        """Up to ``n_steps`` velocity-Verlet steps in one compiled call (refdem.run.chunked.Chunk).
 
         Returns early after the first step whose largest overlap exceeds
         ``stop_overlap`` (fraction of r). ``neighbors`` (a VerletList) is
@@ -164,7 +240,7 @@ class FastBackend:
         else:
             ref = _f64(ref)
         pairs = np.ascontiguousarray(neighbors.pairs, np.int64).reshape(-1, 2)
-        work, last_powers = np.zeros((6, S)), np.empty((6, S))
+        work, last_powers = np.zeros((kernels.N_PW, S)), np.empty((kernels.N_PW, S))
         steps, t, pairs, n_pairs, builds, peak, max_ov, count, contact_steps, status = kernels.run_steps(
             int(n_steps), float(state.t), pos, vel, omega, x, v, system, group, force, torque, fs,
             pairs, len(pairs), ref, neighbors.cutoff + neighbors.skin, 0.5 * neighbors.skin,
@@ -183,7 +259,7 @@ class FastBackend:
                      int(contact_steps))
 
     def __repr__(self):
-        return f"FastBackend({self.broken!r})" if self.broken else "FastBackend()"
+        return "FastBackend()"
 
 
 FAST = FastBackend()
@@ -198,7 +274,8 @@ def warm_up() -> dict:
         return compile_report()
     from refdem.model.neighbors import VerletList
     from refdem.model.presets import saeki2005
-    from refdem.model.state import State, scene_from_configs
+    from refdem.model.scene import scene_from_configs
+    from refdem.model.state import State
     t0 = time.perf_counter()
     cfg = saeki2005()
     scene = scene_from_configs([cfg], cfg.time_step())
