@@ -191,6 +191,7 @@ def make_runner(label, configs, pos_list, walls=wall_contacts, state=None, scene
     ``functools.partial(compute_forces, walls=walls)``."""
     from refdem.model.scene import scene_from_configs
     from refdem.model.state import State
+    from refdem.run.simulate import prescribed_start
     dt = configs[0].time_step()
     scene = scene_from_configs(configs, dt) if scene is None else scene
     if state is None:
@@ -198,11 +199,10 @@ def make_runner(label, configs, pos_list, walls=wall_contacts, state=None, scene
         sizes = [len(p) for p in pos_list]
         group = np.repeat(np.arange(len(pos_list)), sizes).astype(np.int64)
         system = group.copy()
-        u0, du0 = scene.support(0.0)
-        pos = pos.copy()
-        pos[:, 0] += u0[system]            # the cavities start on their trajectory
-        state = State(0.0, pos, np.zeros_like(pos), np.zeros_like(pos), u0.copy(), du0.copy(),
-                      system, group)
+        S = len(pos_list)
+        at_rest = State(0.0, pos, np.zeros_like(pos), np.zeros_like(pos), np.zeros(S),
+                        np.zeros(S), system, group)
+        state = prescribed_start(at_rest, scene)   # the cavities start on their trajectory
     return Runner.start(label, configs[0], state, scene,
                         compute=functools.partial(compute_forces, walls=walls))
 
