@@ -110,3 +110,16 @@ def test_saeki2005_names_what_it_takes_for_an_unknown_keyword():
                                         r"'bogus': it takes n_cavities, .*duration"):
         refdem.saeki2005(bogus=1)
     assert refdem.saeki2005(duration=0.5, seed=3).numerics.seed == 3
+
+
+def test_simulate_names_what_it_takes():
+    """refdem.simulate(None) and simulate({}) raised AttributeError from deep inside."""
+    import refdem
+    for bad, name in ((None, "NoneType"), ({}, "dict"), ("saeki2005", "str")):
+        with pytest.raises(TypeError, match=rf"^simulate\(\) expected a DamperConfig .*got {name}$"):
+            refdem.simulate(bad)
+    with pytest.raises(TypeError, match=r"^simulate_batch\(\) expected a list of DamperConfig.*"
+                                        r"got a int in it"):
+        refdem.simulate_batch([refdem.saeki2005(), 3])
+    with pytest.raises(TypeError, match="got one DamperConfig"):
+        refdem.simulate_batch(refdem.saeki2005())

@@ -223,8 +223,15 @@ def _check_batch(configs, snapshot_times, checkpoint_every, initial, state_file,
     ``state_file`` with ``initial``, an integrator the backend lacks, a time step that
     cannot work, a steady window that gives no rms, or records that need more memory
     than the machine has."""
+    if isinstance(configs, DamperConfig):
+        raise TypeError("simulate_batch() expected a list of DamperConfig, got one DamperConfig "
+                        "(simulate runs one)")
     if not configs:
         raise ValueError("configs is empty")
+    wrong = next((c for c in configs if not isinstance(c, DamperConfig)), None)
+    if wrong is not None:
+        raise TypeError(f"simulate_batch() expected a list of DamperConfig (refdem.saeki2005() "
+                        f"builds one), got a {type(wrong).__name__} in it")
     check_same_batch(configs)
     check_range("simulate checkpoint_every", checkpoint_every, 0.0, unit="s", allow_inf=True)
     if state_file is not None and initial is not None:
@@ -630,4 +637,8 @@ def _results(configs, stepping, ledger, recorder, snapshots, complete, wall, bac
 
 def simulate(config: DamperConfig, **kwargs) -> SimulationResult:
     """Run one configuration (see :func:`simulate_batch` for the keywords)."""
+    if not isinstance(config, DamperConfig):
+        raise TypeError(f"simulate() expected a DamperConfig (refdem.saeki2005() builds one, "
+                        f"DamperConfig.from_dict reads one from a dict), got "
+                        f"{type(config).__name__}")
     return simulate_batch([config], **kwargs)[0]
