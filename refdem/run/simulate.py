@@ -204,6 +204,9 @@ def simulate_batch(configs, *, snapshot_times=(), progress=True, cache=True, che
     (refdem.run.resources).
     Returns one :class:`SimulationResult` per configuration.
     """
+    if isinstance(configs, DamperConfig):
+        raise TypeError("simulate_batch() expected a list of DamperConfig, got one DamperConfig "
+                        "(simulate runs one)")
     configs = list(configs)
     backend, scene = _check_batch(configs, snapshot_times, checkpoint_every, initial,
                                   state_file, backend, force_dt)
@@ -223,9 +226,6 @@ def _check_batch(configs, snapshot_times, checkpoint_every, initial, state_file,
     ``state_file`` with ``initial``, an integrator the backend lacks, a time step that
     cannot work, a steady window that gives no rms, or records that need more memory
     than the machine has."""
-    if isinstance(configs, DamperConfig):
-        raise TypeError("simulate_batch() expected a list of DamperConfig, got one DamperConfig "
-                        "(simulate runs one)")
     if not configs:
         raise ValueError("configs is empty")
     wrong = next((c for c in configs if not isinstance(c, DamperConfig)), None)
