@@ -114,46 +114,18 @@ def test_the_compiled_force_kernel_runs_todays_law():
     backend recompiles before its first use (ensure_current_kernels; this test calls the
     kernels directly, without it)."""
     pytest.importorskip("numba")
-    from refdem.backends.fast import kernels as k
+    from refdem.backends.fast import pair_kernel_matches_law
     rng = np.random.default_rng(5)
-    r, m, inertia, dt = 0.003, 1.3e-4, 4.8e-10, 2e-6
+    r = 0.003
     for trial in range(12):
         n = rng.normal(size=3)
         n /= np.linalg.norm(n)
         pos = np.array([[0.0, 0.5, 0.0], [0.0, 0.5, 0.0]])
         pos[1] += (2 * r - rng.uniform(1e-7, 5e-5)) * n
         vel, omega = rng.normal(0, 0.2, (2, 3)), rng.normal(0, 30.0, (2, 3))
-        kind = np.empty((k.N_KT, 3))
-        kind[k.KT_K], kind[k.KT_C] = rng.uniform(1e6, 1e8), rng.uniform(1.0, 40.0)
-        kind[k.KT_MU], kind[k.KT_M_T], kind[k.KT_R_J] = [0.0, 0.52][trial % 2], 2 / 7 * m / 2, r
-        group = np.empty((k.N_GR, 1))
-        group[k.GR_RADIUS], group[k.GR_LID] = 10.0, 10.0      # no wall contact
-        system = np.zeros((k.N_SY, 1))
-        system[k.SY_M], system[k.SY_MULT] = 1.0, 1.0
-        scalars = np.empty(k.N_SC)
-        scalars[[k.SC_R, k.SC_M, k.SC_I, k.SC_G, k.SC_DT]] = r, m, inertia, 0.0, dt
-        scalars[k.SC_SLIP], scalars[k.SC_RAMP] = [-1.0, 1e-3][trial % 3 == 0], 4.0
-        flags = np.zeros(k.N_FL, np.int64)
-        flags[k.FL_FRICTIONLESS] = kind[k.KT_MU, k.KIND_PAIR] == 0.0
-        flags[k.FL_NO_ATTRACTION] = trial % 4 == 1
-        force, torque, fs = np.empty((2, 3)), np.empty((2, 3)), np.empty((k.N_FS, 1))
-        k.forces(pos, vel, omega, np.zeros(1), np.zeros(1), np.zeros(2, np.int64),
-                 np.zeros(2, np.int64), np.array([[0, 1]]), 1, kind, group, system, scalars,
-                 flags, force, torque, fs)
-        d = [float(pos[1, a] - pos[0, a]) for a in range(3)]
-        dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        inv = 1.0 / dist
-        law = scalar_law.contact(
-            (r + r) - dist, d[0] * inv, d[1] * inv, d[2] * inv,
-            *(float(vel[0, a] - vel[1, a]) for a in range(3)),
-            *(r * float(omega[0, a] + omega[1, a]) for a in range(3)),
-            *(float(kind[q, k.KIND_PAIR]) for q in (k.KT_K, k.KT_C, k.KT_MU, k.KT_M_T)),
-            dt, float(scalars[k.SC_SLIP]), 4.0, bool(flags[k.FL_FRICTIONLESS]),
-            bool(flags[k.FL_NO_ATTRACTION]))
-        assert list(force[0]) == list(law[:3])
-        expected_torque = [0.0] * 3 if flags[k.FL_FRICTIONLESS] else [r * t for t in law[3:6]]
-        assert list(torque[0]) == expected_torque
-        assert (fs[k.FS_DAMP_PP, 0], fs[k.FS_FRIC_PP, 0], fs[k.FS_ENERGY, 0]) == law[6:]
+        assert pair_kernel_matches_law(
+            pos, vel, omega, rng.uniform(1e6, 1e8), rng.uniform(1.0, 40.0),
+            [0.0, 0.52][trial % 2], [-1.0, 1e-3][trial % 3 == 0], trial % 4 == 1, r=r), trial
 
 
 # -- the planted errors (tests/planted.py) ----------------------------------------------

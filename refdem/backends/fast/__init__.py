@@ -44,7 +44,7 @@ from refdem.model.forces import Forces
 from refdem.run.chunked import Chunk
 
 __all__ = ["FastBackend", "FAST", "compile_report", "ensure_current_kernels", "law_is_current",
-           "warm_up"]
+           "pair_kernel_matches_law", "warm_up"]
 
 
 class _Packed:
@@ -113,46 +113,60 @@ def _f64(a, shape=None):
 _CURRENT = []        # [True] once ensure_current_kernels has passed in this process
 
 
-def law_is_current(law=None) -> bool:
-    """True if the compiled force kernel computes what the law ``law`` (default
-    :func:`refdem.backends.scalar_law.contact`, the source it compiles) computes, bit for
-    bit, on three pair contacts (sliding with friction, the implicit ramp, the clamp of
-    no attraction). False means the kernels came from a cache of an older law."""
+def pair_kernel_matches_law(pos, vel, omega, stiffness, damping, friction, slip_speed=-1.0,
+                            no_attraction=False, law=None, r=0.003, m=1.3e-4, dt=2e-6) -> bool:
+    """True if :func:`refdem.backends.fast.kernels.forces` on one pair contact gives the
+    numbers of the law ``law`` (default :func:`refdem.backends.scalar_law.contact`, the
+    source it compiles) bit for bit: the force and torque on grain 0, the damping and
+    friction powers and the elastic energy. pos, vel, omega (2, 3) of two grains of radius
+    r (m) and mass m (kg) that overlap, far from any wall, no gravity; the pair's Hertz
+    stiffness (N/m^1.5), damping (c_n) and friction coefficient; slip_speed (m/s; < 0:
+    the implicit ramp, factor 4); frictionless when friction is 0."""
     from refdem.backends import scalar_law
     law = scalar_law.contact if law is None else law
     k = kernels
-    r, m, dt = 0.003, 1.3e-4, 2e-6
+    m_t = 2 / 7 * m / 2
+    kind = np.zeros((k.N_KT, 1))
+    kind[k.KT_K, k.KIND_PAIR], kind[k.KT_C, k.KIND_PAIR] = stiffness, damping
+    kind[k.KT_MU, k.KIND_PAIR], kind[k.KT_M_T, k.KIND_PAIR] = friction, m_t
+    kind[k.KT_R_J, k.KIND_PAIR] = r
+    group = np.full((k.N_GR, 1), 10.0)                     # no wall within reach
+    system = np.zeros((k.N_SY, 1))
+    system[k.SY_M], system[k.SY_MULT] = 1.0, 1.0
+    scalars = np.zeros(k.N_SC)
+    scalars[k.SC_R], scalars[k.SC_M], scalars[k.SC_I], scalars[k.SC_DT] = r, m, 0.4 * m * r * r, dt
+    scalars[k.SC_SLIP], scalars[k.SC_RAMP] = slip_speed, 4.0
+    flags = np.zeros(k.N_FL, np.int64)
+    flags[k.FL_FRICTIONLESS] = friction == 0.0
+    flags[k.FL_NO_ATTRACTION] = bool(no_attraction)
+    pos, vel, omega = (np.ascontiguousarray(a, float) for a in (pos, vel, omega))
+    force, torque, fs = np.empty((2, 3)), np.empty((2, 3)), np.empty((k.N_FS, 1))
+    k.forces(pos, vel, omega, np.zeros(1), np.zeros(1), np.zeros(2, np.int64),
+             np.zeros(2, np.int64), np.array([[0, 1]]), 1, kind, group, system, scalars,
+             flags, force, torque, fs)
+    d = [float(pos[1, a] - pos[0, a]) for a in range(3)]
+    dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    inv = 1.0 / dist
+    out = law((r + r) - dist, d[0] * inv, d[1] * inv, d[2] * inv,
+              *(float(vel[0, a] - vel[1, a]) for a in range(3)),
+              *(r * float(omega[0, a] + omega[1, a]) for a in range(3)),
+              float(stiffness), float(damping), float(friction), m_t, dt, float(slip_speed), 4.0,
+              friction == 0.0, bool(no_attraction))
+    torque_law = [0.0] * 3 if friction == 0.0 else [r * t for t in out[3:6]]
+    return (list(force[0]) == list(out[:3]) and list(torque[0]) == torque_law
+            and (fs[k.FS_DAMP_PP, 0], fs[k.FS_FRIC_PP, 0], fs[k.FS_ENERGY, 0]) == tuple(out[6:]))
+
+
+def law_is_current(law=None) -> bool:
+    """True if the compiled force kernel computes what the law ``law`` (default the one
+    it compiles) computes, bit for bit, on three pair contacts (sliding with friction, the
+    implicit ramp, the clamp of no attraction: :func:`pair_kernel_matches_law`). False
+    means the kernels came from a cache of an older law."""
     pos = np.array([[0.0, 0.5, 0.0], [0.0015, 0.5 + 0.0052, 0.0009]])
     vel = np.array([[0.03, -0.2, 0.01], [-0.02, 0.05, 0.04]])
     omega = np.array([[12.0, -3.0, 7.0], [-5.0, 9.0, 2.0]])
-    for slip, no_attraction in ((1e-3, 0), (-1.0, 0), (-1.0, 1)):
-        kind = np.zeros((k.N_KT, 1))
-        kind[k.KT_K, k.KIND_PAIR], kind[k.KT_C, k.KIND_PAIR] = 1e7, 2.0
-        kind[k.KT_MU, k.KIND_PAIR], kind[k.KT_M_T, k.KIND_PAIR] = 0.52, 2 / 7 * m / 2
-        kind[k.KT_R_J, k.KIND_PAIR] = r
-        group = np.full((k.N_GR, 1), 10.0)                     # no wall within reach
-        system = np.zeros((k.N_SY, 1))
-        system[k.SY_M], system[k.SY_MULT] = 1.0, 1.0
-        scalars = np.zeros(k.N_SC)
-        scalars[k.SC_R], scalars[k.SC_M], scalars[k.SC_I], scalars[k.SC_DT] = r, m, 4.8e-10, dt
-        scalars[k.SC_SLIP], scalars[k.SC_RAMP] = slip, 4.0
-        flags = np.zeros(k.N_FL, np.int64)
-        flags[k.FL_NO_ATTRACTION] = no_attraction
-        force, torque, fs = np.empty((2, 3)), np.empty((2, 3)), np.empty((k.N_FS, 1))
-        k.forces(pos, vel, omega, np.zeros(1), np.zeros(1), np.zeros(2, np.int64),
-                 np.zeros(2, np.int64), np.array([[0, 1]]), 1, kind, group, system, scalars,
-                 flags, force, torque, fs)
-        d = [float(pos[1, a] - pos[0, a]) for a in range(3)]
-        dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        inv = 1.0 / dist
-        out = law((r + r) - dist, d[0] * inv, d[1] * inv, d[2] * inv,
-                  *(float(vel[0, a] - vel[1, a]) for a in range(3)),
-                  *(r * float(omega[0, a] + omega[1, a]) for a in range(3)),
-                  1e7, 2.0, 0.52, 2 / 7 * m / 2, dt, slip, 4.0, False, bool(no_attraction))
-        if (list(force[0]) != list(out[:3]) or list(torque[0]) != [r * t for t in out[3:6]]
-                or (fs[k.FS_DAMP_PP, 0], fs[k.FS_FRIC_PP, 0], fs[k.FS_ENERGY, 0]) != out[6:]):
-            return False
-    return True
+    return all(pair_kernel_matches_law(pos, vel, omega, 1e7, 2.0, 0.52, slip, no_attraction, law)
+               for slip, no_attraction in ((1e-3, False), (-1.0, False), (-1.0, True)))
 
 
 def ensure_current_kernels(law=None) -> bool:
