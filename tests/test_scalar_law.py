@@ -182,7 +182,10 @@ def test_the_backend_detects_kernels_compiled_from_another_law():
         out[6] = out[6] * (1.0 + 2.0 ** -52)      # the damping power, one ulp off
         return tuple(out)
     assert fast.law_is_current()
-    assert not fast.law_is_current(nudged)
+    pos = np.array([[0.0, 0.5, 0.0], [0.0015, 0.5 + 0.0052, 0.0009]])
+    vel, omega = np.array([[0.03, -0.2, 0.01], [0.0, 0.0, 0.0]]), np.zeros((2, 3))
+    assert fast.pair_kernel_matches_law(pos, vel, omega, 1e7, 2.0, 0.52)
+    assert not fast.pair_kernel_matches_law(pos, vel, omega, 1e7, 2.0, 0.52, law=nudged)
 
 
 def test_stale_kernels_are_recompiled_once_and_an_unfixable_mismatch_is_an_error(monkeypatch):
@@ -197,14 +200,18 @@ def test_stale_kernels_are_recompiled_once_and_an_unfixable_mismatch_is_an_error
             self.recompiled += 1
     kernels = [Kernel({"sig": 1}), Kernel({})]       # the second was never compiled
     answers = iter([False, True])
+    exercised = []
     monkeypatch.setattr(fast, "_dispatchers", lambda: kernels)
-    monkeypatch.setattr(fast, "law_is_current", lambda law=None: next(answers))
+    monkeypatch.setattr(fast, "_exercise_kernels", lambda: exercised.append(1))
+    monkeypatch.setattr(fast, "law_is_current", lambda: next(answers))
     monkeypatch.setattr(fast, "_CURRENT", [])
     assert fast.ensure_current_kernels() is True
+    assert exercised == [1]                   # every kernel loaded before the check
     assert [k.recompiled for k in kernels] == [1, 0]
     assert fast.ensure_current_kernels() is False           # once per process
     assert [k.recompiled for k in kernels] == [1, 0]
     monkeypatch.setattr(fast, "_CURRENT", [])
-    monkeypatch.setattr(fast, "law_is_current", lambda law=None: False)
+    monkeypatch.setattr(fast, "law_is_current", lambda: False)
     with pytest.raises(RuntimeError, match="even after recompiling them; delete"):
         fast.ensure_current_kernels()
+    assert fast._CURRENT == []                # a later call checks again

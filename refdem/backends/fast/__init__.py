@@ -157,41 +157,70 @@ def pair_kernel_matches_law(pos, vel, omega, stiffness, damping, friction, slip_
             and (fs[k.FS_DAMP_PP, 0], fs[k.FS_FRIC_PP, 0], fs[k.FS_ENERGY, 0]) == tuple(out[6:]))
 
 
-def law_is_current(law=None) -> bool:
-    """True if the compiled force kernel computes what the law ``law`` (default the one
-    it compiles) computes, bit for bit, on three pair contacts (sliding with friction, the
-    implicit ramp, the clamp of no attraction: :func:`pair_kernel_matches_law`). False
-    means the kernels came from a cache of an older law."""
+def law_is_current() -> bool:
+    """True if the compiled force kernel computes what refdem/backends/scalar_law.py
+    computes, bit for bit, on three pair contacts (sliding with friction, the implicit
+    ramp, the clamp of no attraction: :func:`pair_kernel_matches_law`). False means the
+    kernels came from a cache of an older law."""
     pos = np.array([[0.0, 0.5, 0.0], [0.0015, 0.5 + 0.0052, 0.0009]])
     vel = np.array([[0.03, -0.2, 0.01], [-0.02, 0.05, 0.04]])
     omega = np.array([[12.0, -3.0, 7.0], [-5.0, 9.0, 2.0]])
-    return all(pair_kernel_matches_law(pos, vel, omega, 1e7, 2.0, 0.52, slip, no_attraction, law)
+    return all(pair_kernel_matches_law(pos, vel, omega, 1e7, 2.0, 0.52, slip, no_attraction)
                for slip, no_attraction in ((1e-3, False), (-1.0, False), (-1.0, True)))
 
 
-def ensure_current_kernels(law=None) -> bool:
-    """Check once per process that the compiled kernels run today's law
-    (:func:`law_is_current`); if not, recompile every kernel (Numba's ``recompile``, which
-    also replaces the stale cache entries) and check again. Returns True if it had to
-    recompile; raises RuntimeError if the kernels still differ from the law."""
+def ensure_current_kernels() -> bool:
+    """Check once per process that the compiled kernels run today's law; if not, recompile
+    every kernel and check again. Returns True if it had to recompile; raises RuntimeError
+    if the kernels still differ from the law.
+
+    Every kernel is loaded first (:func:`_exercise_kernels`: a step of a tiny scene), so
+    that the stale ones are all among those Numba's ``recompile`` reaches (it recompiles
+    the signatures a dispatcher has, and replaces their cache entries): ``run_steps``
+    carries its own copy of the law (it calls ``forces``, which inlines ``contact``), and
+    one left out would load the old law on its first call. The check itself is
+    :func:`law_is_current` on the force kernel."""
     if _CURRENT:
         return False
-    if law_is_current(law):
-        _CURRENT.append(True)
-        return False
-    import logging
-    logging.getLogger(__name__).info(
-        "fast backend: the cached kernels were compiled from an older contact law "
-        "(refdem/backends/scalar_law.py): recompiling them")
-    for dispatcher in _dispatchers():
-        if dispatcher.overloads:
-            dispatcher.recompile()
-    if not law_is_current(law):
-        raise RuntimeError("the fast backend's compiled kernels do not compute the contact law "
-                           "of refdem/backends/scalar_law.py even after recompiling them; delete "
-                           f"{kernels.forces.stats.cache_path} and try again")
-    _CURRENT.append(True)
-    return True
+    _CURRENT.append(True)          # the tiny scene below goes through _pack: no recursion
+    try:
+        _exercise_kernels()
+        if law_is_current():
+            return False
+        import logging
+        logging.getLogger(__name__).info(
+            "fast backend: the cached kernels were compiled from an older contact law "
+            "(refdem/backends/scalar_law.py): recompiling them")
+        for dispatcher in _dispatchers():
+            if dispatcher.overloads:
+                dispatcher.recompile()
+        if not law_is_current():
+            raise RuntimeError("the fast backend's compiled kernels do not compute the contact "
+                               "law of refdem/backends/scalar_law.py even after recompiling them; "
+                               f"delete {kernels.forces.stats.cache_path} and try again")
+        return True
+    except BaseException:
+        _CURRENT.clear()
+        raise
+
+
+def _exercise_kernels():
+    """Call every kernel once (compiled, or loaded from Numba's cache) on a tiny scene:
+    two grains, one on the floor, init and two steps of advance."""
+    from refdem.model.neighbors import VerletList
+    from refdem.model.presets import saeki2005
+    from refdem.model.scene import scene_from_configs
+    from refdem.model.state import State
+    cfg = saeki2005()
+    scene = scene_from_configs([cfg], cfg.time_step())
+    r = scene.r
+    pos = np.array([[0.0, 0.9 * r, 0.0], [0.0, 2.8 * r, 0.0]])
+    state = State(0.0, pos, np.zeros((2, 3)), np.zeros((2, 3)), np.zeros(1), np.zeros(1),
+                  np.zeros(2, np.int64), np.zeros(2, np.int64))
+    backend = FastBackend()
+    nl = VerletList.for_scene(scene, 0.1)
+    forces = backend.init(state, scene, nl)
+    backend.advance(state, forces, scene, nl, 2)
 
 
 class FastBackend:
@@ -286,21 +315,9 @@ def warm_up() -> dict:
     :func:`compile_report`. Called by the CLI before a run so that the time is reported."""
     if _COMPILE:
         return compile_report()
-    from refdem.model.neighbors import VerletList
-    from refdem.model.presets import saeki2005
-    from refdem.model.scene import scene_from_configs
-    from refdem.model.state import State
     t0 = time.perf_counter()
-    cfg = saeki2005()
-    scene = scene_from_configs([cfg], cfg.time_step())
-    r = scene.r
-    pos = np.array([[0.0, 0.9 * r, 0.0], [0.0, 2.8 * r, 0.0]])
-    state = State(0.0, pos, np.zeros((2, 3)), np.zeros((2, 3)), np.zeros(1), np.zeros(1),
-                  np.zeros(2, np.int64), np.zeros(2, np.int64))
-    backend = FastBackend()
-    nl = VerletList.for_scene(scene, 0.1)
-    forces = backend.init(state, scene, nl)
-    backend.advance(state, forces, scene, nl, 2)
+    ensure_current_kernels()
+    _exercise_kernels()
     _COMPILE["seconds"] = time.perf_counter() - t0
     hits = sum(len(getattr(f, "stats").cache_hits) for f in _dispatchers())
     misses = sum(len(getattr(f, "stats").cache_misses) for f in _dispatchers())
