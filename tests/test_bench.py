@@ -288,3 +288,22 @@ def test_the_scene_builder_names_its_cases_and_refuses_others():
     assert soft.contacts == harness.damper_config(contact_scale=0.1).contacts
     with pytest.raises(ValueError, match="unknown case 'big'"):
         harness.damper_config("big")
+
+
+def test_refdem_bench_imports_only_the_studies_it_runs():
+    """The registry lists every study from its summary; ``refdem bench STUDY`` imports that
+    study (and speed, whose options are refdem bench's own), not the seven others."""
+    import subprocess
+    import sys
+    code = ("import sys, contextlib, io\n"
+            "from refdem.cli.bench import cmd_bench\n"
+            "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+            "    cmd_bench(sys.argv[1:])\n"
+            "assert 'chatter' in out.getvalue() and 'stationarity' in out.getvalue()\n"
+            "print(' '.join(sorted(m for m in sys.modules if m.startswith('refdem.studies.'))))\n")
+    for argv, studies in ((["--help"], ["speed"]), (["chatter", "--help"], ["chatter", "speed"])):
+        done = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True,
+                              check=True)
+        loaded = done.stdout.split()
+        assert sorted(m.rsplit(".", 1)[1] for m in loaded
+                      if m.rsplit(".", 1)[1] not in ("harness", "registry")) == studies, loaded

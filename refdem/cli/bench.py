@@ -5,7 +5,7 @@
 speed of a step. The parser is built here from the registry, each study adding its own
 options (its ``add_arguments``); the study chosen then runs through
 refdem.studies.harness.run_parsed. The studies are imported only when ``refdem bench``
-runs, never for ``refdem --help``.
+runs, and then only the default one and the one named, never for ``refdem --help``.
 """
 
 from __future__ import annotations
@@ -32,10 +32,12 @@ def _load(study):
                            f"available in this installation of refdem {__version__}") from None
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv=()) -> argparse.ArgumentParser:
     """The parser of ``refdem bench``: the default study's options (speed), and a
-    subcommand per study of refdem.studies.registry.STUDIES with that study's options.
-    Imports every study module (StudyMissing if one is not installed)."""
+    subcommand per study of refdem.studies.registry.STUDIES, listed from the registry.
+    Only the default study and the studies named in ``argv`` are imported (their
+    options added; StudyMissing if one is not installed): a study that is not run costs
+    nothing, and one whose imports fail breaks only itself."""
     from refdem.studies import harness, registry
     default = registry.by_name(registry.DEFAULT)
     module = _load(default)
@@ -45,7 +47,11 @@ def build_parser() -> argparse.ArgumentParser:
                     f"{default.name} [options]'; 'refdem bench STUDY --help' describes each study.")
     harness.study_parser(module, parser)
     sub = parser.add_subparsers(dest="study", metavar="STUDY", title="studies")
+    named = set(argv)
     for study in registry.STUDIES:
+        if study.name not in named:     # listed by its summary; its options when named
+            sub.add_parser(study.name, help=study.summary, add_help=False)
+            continue
         mod = _load(study)
         p = sub.add_parser(study.name, help=study.summary, description=mod.DESCRIPTION,
                            formatter_class=getattr(mod, "FORMATTER", argparse.HelpFormatter))
@@ -60,7 +66,7 @@ def cmd_bench(argv) -> int:
     from refdem.studies import harness, registry
     argv = list(argv)
     try:
-        parser = build_parser()
+        parser = build_parser(argv)
     except StudyMissing as exc:
         print(exc, file=sys.stderr)
         return 1
