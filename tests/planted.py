@@ -2,8 +2,8 @@
 
 The shipped backends hold no deliberate-error switch (tests/test_scalar_law.py
 checks it). To show that the conformance kit rejects a wrong backend, the
-tests build one here, as the physics mutation suite (``refdem bench
-mutants``) builds its mutants: the source text of a shipped module
+tests build one here, as the physics mutation suite (``python -m
+tests.maintenance.mutants``) builds its mutants: the source text of a shipped module
 is copied, one line of it is replaced by its broken version (the line must
 occur exactly once, else :class:`StalePlantedError` says the list is stale),
 the copy is written to a temporary directory and imported as a fresh module

@@ -45,7 +45,7 @@ grains of d = 6 mm per cavity), Table 1 contact laws, reduced model (one cavity
 simulated, its force on the primary times 5), 3 s of shaking. It takes {run_cold}
 the first time (settling included), {run} with the packing cached, {run_fast} with
 --backend fast; --quick is a smoke test of {quick_cold} ({quick} cached). Times
-measured by tests/maintenance/times.py ({where}; docs/performance.md).{slower}
+measured by tests/maintenance/times.py in a checkout ({where}; docs/performance.md).{slower}
 
 The grains are first settled under gravity (settled packings are cached in
 $REFDEM_CACHE or ~/.cache/refdem), then the support is shaken. A progress bar
@@ -123,7 +123,7 @@ DESCRIPTION = "\n\n".join(
     for par in DESCRIPTION.split("\n\n"))
 
 QUICK_HELP = ("a short smoke test: 40 grains per cavity (lambda about 0.02) and 0.3 s of "
-              "shaking ({quick_cold} with settling, {quick} cached; tests/maintenance/times.py); the "
+              "shaking ({quick_cold} with settling, {quick} cached; tests/maintenance/times.py in a checkout); the "
               "primary system is still in its transient, so the rms is not the paper's; other "
               "options override it").format(**quoted_times())
 
