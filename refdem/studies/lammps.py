@@ -454,7 +454,8 @@ def friction_reference_check(ms=22, log=print) -> list[dict]:
     """
     from refdem.interop.lammps import (data_file, input_script, mapping, prescribed_initial_state,
                          run_lammps, thermo_rows)
-    from refdem.model.presets import saeki2005, table1_contact_model
+    from refdem.model.presets import table1_contact_model
+    from refdem.studies.harness import damper_config
     ms = int(ms)
     if ms < 3:
         raise ValueError(f"ms = {ms!r} is out of range: must be an integer >= 3")
@@ -465,8 +466,7 @@ def friction_reference_check(ms=22, log=print) -> list[dict]:
             pp, pw = cm.particle_particle, cm.particle_wall
             cm = cm.with_(particle_particle=pp.__class__(pp.stiffness, pp.alpha, mu),
                           particle_wall=pw.__class__(pw.stiffness, pw.alpha, mu))
-        cfgs = [saeki2005(n_cavities=1, per_cavity=32, radius=0.015, steps_per_contact=10.0,
-                          model="prescribed", contacts=cm)]
+        cfgs = [damper_config("q32", model="prescribed", contacts=cm)]
         state, scene = prescribed_initial_state(cfgs)
         mp = mapping(cfgs[0], friction_reference=ref)
         every = int(round(1e-3 / cfgs[0].time_step()))
