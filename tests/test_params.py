@@ -173,3 +173,89 @@ def test_parameter_error_survives_pickling():
     back = pickle.loads(pickle.dumps(exc))
     assert type(back) is type(exc) and str(back) == str(exc)
     assert (back.field, back.value, back.allowed) == ("v", -2.0, "> 0 (m/s)")
+
+
+# --- units: every field's, from its own metadata (refdem.model.params.config_units) ---
+
+def _param_dataclasses():
+    import refdem.model.params as params
+    return [obj for obj in vars(params).values()
+            if isinstance(obj, type) and dataclasses.is_dataclass(obj)
+            and obj.__module__ == params.__name__]
+
+
+def test_every_field_of_every_section_has_a_unit():
+    from refdem.model.params import DamperConfig, WallMaterial
+    import typing
+    classes = _param_dataclasses()
+    assert DamperConfig in classes and WallMaterial in classes and len(classes) >= 11
+    missing = []
+    for cls in classes:
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            if isinstance(hints[f.name], type) and dataclasses.is_dataclass(hints[f.name]):
+                continue                                    # a section: its own fields count
+            unit = f.metadata.get("unit")
+            if not (isinstance(unit, str) and unit.strip()):
+                missing.append(f"{cls.__name__}.{f.name}")
+    assert not missing, f"fields without a unit in their metadata: {missing}"
+
+
+def _flat(d, prefix=""):
+    out = {}
+    for key, value in d.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def test_config_units_names_every_field_reachable_from_a_damper_config():
+    from refdem.model.params import config_units, field_unit
+    from refdem.model.presets import saeki2005
+    units = config_units()
+    assert list(units) == list(_flat(saeki2005().to_dict()))     # the same fields, in order
+    assert all(isinstance(u, str) and u for u in units.values())
+    assert units["excitation.frequency"] == "Hz" and units["primary.damping"] == "N s/m"
+    assert units["particle.material.density"] == "kg/m^3"
+    assert units["contacts.particle_wall.stiffness"] == "N/m^1.5"
+    assert units["contacts.no_attraction"] == "bool" and units["numerics.model"] == "text"
+    assert units["filling.mass_ratio"] == units["contacts.particle_particle.friction"] == "1"
+    assert field_unit("numerics.gravity") == "m/s^2"
+    assert field_unit("youngs_modulus", WallMaterial) == "Pa"
+    units["excitation.frequency"] = "changed"                      # a fresh dict each call
+    assert config_units()["excitation.frequency"] == "Hz"
+    with pytest.raises(ValueError, match="DamperConfig has no field 'particle.density'"):
+        field_unit("particle.density")
+
+
+def _sections_of(obj, prefix=""):
+    """(dotted prefix, section object) for obj and every section inside it."""
+    yield prefix, obj
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
+            yield from _sections_of(value, f"{prefix}{f.name}.")
+
+
+def test_the_units_agree_with_those_the_range_checks_name():
+    """Every field with a physical unit refuses -1 naming that same unit (the validation's
+    own text, refdem.model._validate.check_range): the metadata cannot drift from it."""
+    from refdem.model._validate import ParameterError
+    from refdem.model.params import config_units
+    from refdem.model.presets import saeki2005
+    units = config_units()
+    checked = []
+    sections = [*_sections_of(saeki2005()), ("wall.", WallMaterial(2.0e9, 0.3))]
+    for prefix, obj in sections:
+        for f in dataclasses.fields(obj):
+            unit = units.get(prefix + f.name, f.metadata.get("unit"))
+            if unit in (None, "1", "text", "bool") or dataclasses.is_dataclass(getattr(obj, f.name)):
+                continue
+            with pytest.raises(ParameterError) as info:
+                dataclasses.replace(obj, **{f.name: -1.0})
+            assert info.value.allowed.endswith(f"({unit})"), (prefix + f.name, info.value.allowed)
+            checked.append(prefix + f.name)
+    assert {"excitation.frequency", "primary.damping", "particle.material.density",
+            "contacts.slip_speed", "numerics.transient", "wall.youngs_modulus"} <= set(checked)

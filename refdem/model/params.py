@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, replace
+import dataclasses
+import typing
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 from refdem.model import integrate as _integrate
@@ -28,6 +30,13 @@ from refdem.model.contact.hertz import (combined_modulus, cylinder_stiffness_fac
 
 #: How the Tsuji damping coefficient c_n = alpha sqrt(m K) picks its mass m.
 DAMPING_MASS_CONVENTIONS = ("reduced", "particle")
+
+
+def _unit(unit: str, **kw):
+    """A dataclass field whose metadata gives its unit (:func:`config_units`): an SI unit
+    such as "kg" or "N/m^1.5", "1" for a pure number, "text" for a choice among names,
+    "bool" for a flag; ``kw`` as for dataclasses.field (e.g. ``default=``)."""
+    return field(metadata={"unit": unit}, **kw)
 
 
 def _field_range(obj, name, lo=None, hi=None, **kw):
@@ -45,10 +54,10 @@ class ParticleMaterial:
     (Table 1), and the moduli are needed only to derive K from Eqs. (9)-(11).
     """
 
-    density: float
-    youngs_modulus: float | None = None
-    poisson_ratio: float | None = None
-    name: str = ""
+    density: float = _unit("kg/m^3")
+    youngs_modulus: float | None = _unit("Pa", default=None)
+    poisson_ratio: float | None = _unit("1", default=None)
+    name: str = _unit("text", default="")
 
     def __post_init__(self):
         _field_range(self, "density", 0.0, lo_open=True, unit="kg/m^3")
@@ -71,9 +80,9 @@ class WallMaterial:
     """Material of the cavity walls: youngs_modulus (Pa, > 0; ``math.inf`` = rigid)
     and poisson_ratio (in (-1, 0.5])."""
 
-    youngs_modulus: float
-    poisson_ratio: float
-    name: str = ""
+    youngs_modulus: float = _unit("Pa")
+    poisson_ratio: float = _unit("1")
+    name: str = _unit("text", default="")
 
     def __post_init__(self):
         _field_range(self, "youngs_modulus", 0.0, lo_open=True, unit="Pa", allow_inf=True)
@@ -89,7 +98,7 @@ class Particle:
     I = (2/5) m r^2 (uniform sphere).
     """
 
-    diameter: float
+    diameter: float = _unit("m")
     material: ParticleMaterial
 
     def __post_init__(self):
@@ -127,9 +136,9 @@ class ContactParams:
     friction: Coulomb coefficient mu (>= 0) of Eq. (5).
     """
 
-    stiffness: float
-    alpha: float
-    friction: float
+    stiffness: float = _unit("N/m^1.5")
+    alpha: float = _unit("1")
+    friction: float = _unit("1")
 
     def __post_init__(self):
         _field_range(self, "stiffness", 0.0, lo_open=True, unit="N/m^1.5")
@@ -165,11 +174,11 @@ class ContactModel:
 
     particle_particle: ContactParams
     particle_wall: ContactParams
-    no_attraction: bool = False
-    damping_mass: str = "reduced"
-    cylinder_stiffness: str = "exact"
-    slip_speed: float | None = None
-    slip_ramp_factor: float = FRICTION_RAMP_FACTOR
+    no_attraction: bool = _unit("bool", default=False)
+    damping_mass: str = _unit("text", default="reduced")
+    cylinder_stiffness: str = _unit("text", default="exact")
+    slip_speed: float | None = _unit("m/s", default=None)
+    slip_ramp_factor: float = _unit("1", default=FRICTION_RAMP_FACTOR)
 
     def __post_init__(self):
         for name in ("particle_particle", "particle_wall"):
@@ -295,9 +304,9 @@ class PrimarySystem:
     """Single-degree-of-freedom primary system of Eq. (2): mass (M, kg, > 0),
     damping (c, N s/m, >= 0) and stiffness (k, N/m, >= 0)."""
 
-    mass: float
-    damping: float
-    stiffness: float
+    mass: float = _unit("kg")
+    damping: float = _unit("N s/m")
+    stiffness: float = _unit("N/m")
 
     def __post_init__(self):
         _field_range(self, "mass", 0.0, lo_open=True, unit="kg")
@@ -325,9 +334,9 @@ class Excitation:
     itself follows x = a cos(wt) (or sin).
     """
 
-    amplitude: float
-    frequency: float
-    phase: str = "cos"
+    amplitude: float = _unit("m")
+    frequency: float = _unit("Hz")
+    phase: str = _unit("text", default="cos")
 
     def __post_init__(self):
         _field_range(self, "amplitude", 0.0, unit="m")
@@ -346,9 +355,9 @@ class Cavities:
     and height H of the lid above the floor (m, > 0; the highest point a
     particle can reach, paper Section 4)."""
 
-    count: int
-    radius: float
-    height: float
+    count: int = _unit("1")
+    radius: float = _unit("m")
+    height: float = _unit("m")
 
     def __post_init__(self):
         object.__setattr__(self, "count", check_int("Cavities.count", self.count, 1))
@@ -367,8 +376,8 @@ class Filling:
     realised value.
     """
 
-    mass_ratio: float | None = None
-    per_cavity: int | None = None
+    mass_ratio: float | None = _unit("1", default=None)
+    per_cavity: int | None = _unit("1", default=None)
 
     def __post_init__(self):
         if (self.mass_ratio is None) == (self.per_cavity is None):
@@ -419,19 +428,19 @@ class Numerics:
     record_every: store x and u every this many steps (>= 1).
     """
 
-    dt: float | None = None
-    impact_speed: float = 1.0
-    steps_per_contact: float = 50.0
-    duration: float | str = 3.0
-    transient: float | None = None
-    model: str = "reduced"
-    integrator: str = "velocity_verlet"
-    seed: int = 0
-    gravity: float = 9.81
-    skin: float = 0.1
-    record_every: int = 10
-    max_duration: float = 20.0
-    rms_target: float = 0.01
+    dt: float | None = _unit("s", default=None)
+    impact_speed: float = _unit("m/s", default=1.0)
+    steps_per_contact: float = _unit("1", default=50.0)
+    duration: float | str = _unit("s", default=3.0)
+    transient: float | None = _unit("s", default=None)
+    model: str = _unit("text", default="reduced")
+    integrator: str = _unit("text", default="velocity_verlet")
+    seed: int = _unit("1", default=0)
+    gravity: float = _unit("m/s^2", default=9.81)
+    skin: float = _unit("1", default=0.1)
+    record_every: int = _unit("1", default=10)
+    max_duration: float = _unit("s", default=20.0)
+    rms_target: float = _unit("1", default=0.01)
 
     def __post_init__(self):
         if self.dt is not None:
@@ -809,6 +818,50 @@ class DamperConfig:
                                   **{k: v for k, v in c.items()
                                      if k not in ("particle_particle", "particle_wall")}),
             **sec)
+
+
+def _sections(cls) -> dict:
+    """{field name: dataclass} of the fields of the dataclass ``cls`` that are themselves
+    sections (DamperConfig.particle, Particle.material, ContactModel.particle_wall, ...)."""
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)
+            if isinstance(hints[f.name], type) and dataclasses.is_dataclass(hints[f.name])}
+
+
+@functools.lru_cache(maxsize=None)
+def _units_of(cls) -> tuple:
+    sections = _sections(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        if f.name in sections:
+            out += [(f"{f.name}.{name}", unit) for name, unit in _units_of(sections[f.name])]
+        else:
+            out.append((f.name, f.metadata.get("unit")))
+    return tuple(out)
+
+
+def config_units(section=DamperConfig) -> dict:
+    """{dotted field name: unit} of every field reachable from the dataclass ``section``
+    (default DamperConfig), nested sections included, read from each field's metadata
+    (its "unit", given where the field is declared), e.g. {"primary.mass": "kg", ...,
+    "excitation.frequency": "Hz", "particle.material.density": "kg/m^3",
+    "contacts.particle_wall.stiffness": "N/m^1.5", "numerics.model": "text", ...}:
+    an SI unit, "1" for a pure number, "text" for a choice among names, "bool" for a
+    flag (None for a field declared without one: tests/test_params.py refuses that).
+    A fresh dict, in the order of the fields."""
+    return dict(_units_of(section))
+
+
+def field_unit(name: str, section=DamperConfig) -> str:
+    """The unit of the dotted field ``name`` of ``section`` (:func:`config_units`), e.g.
+    field_unit("excitation.frequency") == "Hz", field_unit("density", ParticleMaterial)
+    == "kg/m^3"; ParameterError (a ValueError) naming the fields for another name."""
+    units = config_units(section)
+    if name not in units:
+        raise ParameterError(f"{section.__name__} has no field {name!r}; fields: "
+                             f"{', '.join(units)}", field=f"{section.__name__}.{name}",
+                             value=name, allowed=f"one of the fields {list(units)}")
+    return units[name]
 
 
 #: Most steps a run may take (DamperConfig.check_step_count). The default Fig. 6
