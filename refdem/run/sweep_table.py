@@ -2,7 +2,8 @@
 
 :class:`SweepResult` holds the points, their results and a row per point (and per
 run, with several seeds), made by :func:`_tabulate`; :data:`SWEEP_UNITS` and
-:data:`FIELD_UNITS` give each column's unit (:func:`sweep_units`);
+:data:`FIELD_UNITS` (the configuration fields', from their metadata) give each column's
+unit (:func:`sweep_units`);
 :func:`write_table` writes rows as CSV.
 """
 
@@ -15,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from refdem.model.params import DamperConfig
+from refdem.model.params import DamperConfig, config_units
 from refdem.run.files import atomic_write
 from refdem.run.results import provenance
 from refdem.run.sweep_ensemble import ENSEMBLE_QUANTITIES, ensemble_summary, summarize
@@ -34,22 +35,17 @@ SWEEP_UNITS = {
 }
 
 
-#: The units of the configuration fields a sweep most often varies (a column of the table
-#: is the field's dotted name with "_" for "."); any other field's: "SI".
-FIELD_UNITS = {
-    "excitation.frequency": "Hz", "excitation.amplitude": "m", "excitation.phase": "text",
-    "cavities.radius": "m", "cavities.height": "m", "cavities.count": "1",
-    "filling.mass_ratio": "1", "filling.per_cavity": "1", "primary.mass": "kg",
-    "primary.damping": "N s/m", "primary.stiffness": "N/m", "particle.diameter": "m",
-    "particle.density": "kg/m^3", "numerics.dt": "s", "numerics.seed": "1",
-    "numerics.duration": "s", "numerics.steps_per_contact": "1",
-    "contacts.friction": "1", "contacts.restitution": "1",
-}
+#: The unit of every configuration field, by its dotted name (a column of the table is the
+#: field's dotted name with "_" for "."): read from the parameter classes' own field
+#: metadata (refdem.model.params.config_units), nested sections included.
+FIELD_UNITS = config_units()
 
 
 def sweep_units(columns) -> dict:
     """{column: unit} for the columns of a sweep's table: SWEEP_UNITS, FIELD_UNITS for a
-    configuration field's column, "SI" for another field's, "text" for a label."""
+    configuration field's column (e.g. "excitation_frequency": "Hz",
+    "contacts_particle_wall_friction": "1"), "SI" for another name with "_", "text" for
+    a label (a figure's "curve")."""
     fields = {name.replace(".", "_"): unit for name, unit in FIELD_UNITS.items()}
     out = {}
     for c in columns:
