@@ -109,3 +109,50 @@ def test_sweep_bad_point_names_the_option(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "Cavities.radius = 0.001" in err and "[from --vary cavities.radius=0.03,0.001]" in err
     assert not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
+
+
+def test_a_sweeps_printout_gives_units_and_each_points_verdict(tmp_path, capsys):
+    """The printed table: each header with its unit (the rms in mm, as refdem run prints
+    it; the frequency in Hz), the values in those units, and a verdict per point ("-" and
+    why for the prescribed model, which has no stationarity test)."""
+    out = tmp_path / "p"
+    assert main(["sweep", *TINY, "--model", "prescribed", "--frequencies", "8", "9",
+                 "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    header = lines[0].split("  ")
+    header = [h.strip() for h in header if h.strip()]
+    assert header == ["excitation_frequency (Hz)", "rms_x (mm)", "rms_x_stderr (mm)",
+                      "rms_relative (mm)", "rms_relative_stderr (mm)", "steady_start (s)",
+                      "steady"]
+    rows = list(csv.DictReader(open(out / "sweep.csv")))
+    for line, row in zip(lines[1:3], rows):
+        cells = line.split()
+        assert float(cells[0]) == float(row["excitation_frequency"])
+        assert float(cells[1]) == pytest.approx(1e3 * float(row["rms_x"]), rel=1e-4)   # mm
+        assert cells[-1] == "-" and row["settled"] == ""
+    assert lines[3] == "-: no stationarity test (prescribed model: x = u is imposed, from half the run)"
+
+
+def test_the_printed_verdict_follows_each_points_settled():
+    from refdem.cli.sweep import format_table
+    from refdem.model.presets import saeki2005
+    from refdem.run.sweep_table import SweepResult
+    cfg = saeki2005(duration=1.0)
+
+    def row(f, settled):
+        return {"point": 0, "excitation_frequency": f, "cavities_radius": 0.03, "rms_x": 0.00123,
+                "rms_x_stderr": 1e-5, "rms_relative": 0.0005, "rms_relative_stderr": 2e-6,
+                "steady_start": 0.25, "settled": settled, "n_blocks": 4}
+    rows = [row(8.0, True), row(8.5, False), row(9.0, None)]
+    configs = [cfg, cfg, cfg.replace(**{"numerics.transient": 0.5})]
+    text = format_table(SweepResult(changes=[{}] * 3, configs=configs, results=[], rows=rows))
+    lines = text.splitlines()
+    assert lines[0].split() == ["excitation_frequency", "(Hz)", "cavities_radius", "(m)", "rms_x",
+                                "(mm)", "rms_x_stderr", "(mm)", "rms_relative", "(mm)",
+                                "rms_relative_stderr", "(mm)", "steady_start", "(s)", "steady"]
+    assert lines[1].split() == ["8", "0.03", "1.23", "0.01", "0.5", "0.002", "0.25", "steady"]
+    assert lines[2].endswith("  NOT steady") and lines[3].endswith("  -")
+    assert len({len(line) for line in lines[:4]}) == 1                  # aligned columns
+    assert lines[4].startswith("NOT steady: the stationarity test rejects")
+    assert "--duration, or --duration auto" in lines[4]
+    assert lines[5] == "-: no stationarity test (numerics.transient given)"

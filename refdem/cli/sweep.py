@@ -218,6 +218,59 @@ def _point_time_step_warnings(config, freqs, axes, most=3) -> None:
         print(f"refdem sweep: warning: point {what}: {text}", file=sys.stderr)
 
 
+#: The result columns of the printed table (after the swept ones), and those printed in mm
+#: as `refdem run` prints them (sweep.csv and sweep.npz keep SI: m).
+PRINTED_COLUMNS = ("rms_x", "rms_x_stderr", "rms_relative", "rms_relative_stderr",
+                   "steady_start")
+MM_COLUMNS = ("rms_x", "rms_x_stderr", "rms_relative", "rms_relative_stderr")
+
+
+def verdict(settled) -> str:
+    """A point's verdict from its ``settled``: "steady", "NOT steady", or "-" (None: no
+    stationarity test, the prescribed model or a given numerics.transient)."""
+    return {True: "steady", False: "NOT steady"}.get(None if settled is None else bool(settled), "-")
+
+
+def format_table(result) -> str:
+    """The table refdem sweep prints: a row per point with the swept columns, the rms of x
+    and of x - u (mm) with their errors, the window's start (s) and the point's verdict
+    (:func:`verdict`); each header with its unit (refdem.run.sweep_table.sweep_units;
+    none for a pure number, a name or a flag), and a note for a point NOT steady or
+    not tested."""
+    from refdem.run.sweep_table import SWEEP_UNITS, sweep_units
+    first = result.rows[0]
+    swept = [c for c in first if c != "point" and c not in SWEEP_UNITS]
+    cols = swept + [c for c in PRINTED_COLUMNS if c in first]
+    units = sweep_units(cols)
+
+    def header(c):
+        unit = "mm" if c in MM_COLUMNS else units[c]
+        return c if unit in ("1", "text", "bool") else f"{c} ({unit})"
+
+    def cell(c, value):
+        if isinstance(value, (float, np.floating)):
+            return f"{1e3 * value if c in MM_COLUMNS else value:.5g}"
+        return str(value)
+
+    table = [[header(c) for c in cols] + ["steady"]]
+    table += [[cell(c, row[c]) for c in cols] + [verdict(row["settled"])] for row in result.rows]
+    width = [max(10, *(len(line[k]) for line in table)) for k in range(len(table[0]))]
+    lines = ["  ".join(f"{text:>{w}}" for text, w in zip(line, width)) for line in table]
+    settled = [row["settled"] for row in result.rows]
+    if any(s is False for s in settled):
+        auto = all(cfg.numerics.auto for cfg in result.configs)
+        lines.append("NOT steady: the stationarity test rejects the point's window (its "
+                     "steady_reason: in sweep.csv), the transient may not be over: its rms is "
+                     "not a steady state; run longer ("
+                     + ("--max-duration" if auto else "--duration, or --duration auto") + ")")
+    if any(s is None for s in settled):
+        why = sorted({"numerics.transient given" if cfg.numerics.transient is not None
+                      else "prescribed model: x = u is imposed, from half the run"
+                      for cfg, s in zip(result.configs, settled) if s is None})
+        lines.append(f"-: no stationarity test ({'; '.join(why)})")
+    return "\n".join(lines)
+
+
 def cmd_sweep(args) -> int:
     from refdem.run.sweep import sweep
     try:
@@ -247,14 +300,10 @@ def cmd_sweep(args) -> int:
     if status:
         return status
     result, png = done
-    cols = [c for c in result.rows[0] if c not in ("point",)]
-    print("  ".join(f"{c:>14}" for c in cols[:6]))
-    for row in result.rows:
-        print("  ".join(f"{row[c]:>14.5g}" if isinstance(row[c], float) else f"{str(row[c]):>14}"
-                        for c in cols[:6]))
+    print(format_table(result))
     if args.seeds > 1:
         print(f"rms_x_stderr: the between-seed standard error of the mean over {args.seeds} "
-              "seeds (rms_x_seed_sd, rms_x_run_stderr: in sweep.csv)")
+              "seeds (rms_x_seed_sd, rms_x_run_stderr: in sweep.csv); steady: every seed's run")
     print(f"wrote {args.out}/sweep.csv, sweep.npz, {png.name}"
           + (", sweep_seeds.csv" if args.seeds > 1 else "") + " and points/")
     return 0
