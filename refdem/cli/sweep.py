@@ -29,7 +29,11 @@ JSON) and DIR/sweep.png (rms of x versus frequency, with the primary system
 alone). Each point's steady window is that of `refdem run` (the
 stationarity test; see refdem run --help); --duration auto runs each point
 until it is steady (or --max-duration), and the table says how long each ran
-(duration) and why it stopped (stop_reason).
+(duration) and why it stopped (stop_reason). It prints a row per point: the
+swept values, the rms of x and of x - u (mm) with their errors, the window's
+start (s) and the point's verdict (steady, NOT steady, or - where no
+stationarity test applies: the prescribed model, a given numerics.transient);
+sweep.csv holds every column (numbers in SI units, each named in sweep.json).
 
 Which error a number carries: with one seed (the default) a point is one run
 of one settled bed, and its rms_x_stderr is that run's standard error (the
