@@ -369,3 +369,21 @@ def test_the_time_left_is_measured_from_the_first_progress_seen():
     assert left(44.8, 0.031, 0.969) == "9 min"            # (44.8 - 33.6) / 0.021 * 0.969 = 517 s
     # whole points done and nothing running: their whole cost per point
     assert TimeLeft(4)(120.0, 1.0, 3.0) == "6 min"
+
+
+def test_sweep_units_cover_every_configuration_column():
+    """Each configuration field's column (its dotted name with "_") has the field's own unit,
+    from the parameter classes' metadata: none is left to the "SI" fallback."""
+    from refdem.model.params import config_units
+    from refdem.run.sweep import FIELD_UNITS, SWEEP_UNITS, sweep_units
+    fields = config_units()
+    assert FIELD_UNITS == fields
+    columns = {name.replace(".", "_"): unit for name, unit in fields.items()}
+    units = sweep_units(columns)
+    assert "SI" not in units.values()
+    for column, unit in columns.items():
+        assert units[column] == SWEEP_UNITS.get(column, unit), column
+    assert units["excitation_frequency"] == "Hz"
+    assert units["contacts_particle_wall_friction"] == "1"
+    assert units["particle_material_density"] == "kg/m^3"
+    assert sweep_units(["curve", "point"]) == {"curve": "text", "point": "1"}
