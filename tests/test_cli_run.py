@@ -402,7 +402,7 @@ def test_the_default_run_resolves_its_impacts_without_a_warning():
 
 
 PRESCRIBED_5 = ["--model", "prescribed", "--cavities", "1", "--per-cavity", "5",
-                "--duration", "0.01", "--no-progress"]
+                "--duration", "0.01", "--no-progress", "--set", "numerics.steps_per_contact=10"]
 
 
 def test_a_given_dt_gets_step_advice_not_impact_speed_advice(tmp_path, cache, capsys):
